@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -15,6 +16,7 @@ from backend import stream
 from backend.api import experiments, offline, rigs, session
 from backend.auth import load_token
 from backend.experiments import ExperimentManager
+from backend.outbox import ExposeTransport
 from backend.records import Recorder, Store
 from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
@@ -37,6 +39,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store.recover()  # experiments and runs a killed process left 'running' become 'interrupted'
         recorder.start()  # subscribes before the loops start: no command or capture goes unrecorded
         manager.start()
+        gc.freeze()  # the startup heap (a few hundred thousand objects) leaves the cyclic collector's scans
         try:
             yield
         finally:
@@ -70,6 +73,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 status_code=status.HTTP_413_CONTENT_TOO_LARGE,
             )
         return await call_next(request)
+
+    app.add_middleware(ExposeTransport)  # outermost: it must see the server's own send
 
     @app.get("/api/health", tags=["service"])
     def health() -> dict[str, Any]:

@@ -15,6 +15,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+SWITCH_INTERVAL = 2e-4
+"""s: how long a thread that wants the interpreter waits before its holder must let it go (``serve``)."""
+
 
 def _read_json(source: str) -> Any:
     text = sys.stdin.read() if source == "-" else Path(source).read_text()
@@ -87,6 +90,9 @@ def _serve(args: argparse.Namespace) -> int:
         return 2
     sock.listen(256)
     print(f"stagelab: serving on http://{settings.host}:{sock.getsockname()[1]}", file=sys.stderr, flush=True)
+    # the loop threads share the interpreter with the event loop: one that wants it gets it within
+    # SWITCH_INTERVAL (CPython's default is 5 ms, longer than the lateness a block may have)
+    sys.setswitchinterval(SWITCH_INTERVAL)
     config = uvicorn.Config(app, ws_per_message_deflate=False, log_level="warning", lifespan="on")
     uvicorn.Server(config).run(sockets=[sock])
     return 0

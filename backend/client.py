@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
-from backend.stream import FrameHeader, decode_frame
+from backend.frames import FrameHeader, decode_frame
 
 __all__ = ["ApiError", "Event", "Frame", "Reply", "StagelabClient", "Stream"]
 
@@ -327,6 +327,10 @@ class StagelabClient:
         return cast(
             dict[str, Any], self._call("PUT", f"/api/rigs/{rig_id}/time_scale", {"time_scale": scale})
         )
+
+    def reset_loop_stats(self, rig_id: str) -> dict[str, Any]:
+        """Restart the loop timing statistics of ``rig_id`` (blocks, overruns, lateness, CPU share)."""
+        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/loop/reset"))
 
     def captures(self, rig_id: str) -> list[dict[str, Any]]:
         """The latest captures' summaries (metrics, trigger sample), oldest first."""

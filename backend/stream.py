@@ -1,184 +1,41 @@
-"""Live streams: the ``SLF1`` binary frame format, the per-app :class:`StreamHub` and the WebSocket route.
+"""Live streams: the per-app :class:`StreamHub` and the WebSocket route ``/api/rigs/{rig_id}/stream``.
 
-A client opens ``WS /api/rigs/{rig_id}/stream``. It first gets a JSON ``hello`` (channel names and
-units, sample rate, decimation), then binary frames (one per published block, at its decimation)
-and JSON ``event`` and ``reply`` messages, in order. docs/stream.md documents the wire format
-field by field; :func:`encode_frame` and :func:`decode_frame` are its reference implementation.
+A client first gets a JSON ``hello`` (channel names and units, sample rate, decimation), then SLF1
+binary frames (:mod:`backend.frames`, one per published block at its decimation) and JSON ``event``
+and ``reply`` messages, in order (docs/stream.md).
 
-Each frame is built once per block and decimation and the same ``bytes`` object goes into every
-such client's bounded queue; a client that does not keep up loses its oldest frames (never events
-or replies) and learns how many from the ``dropped`` field of the frames it gets afterwards. A slow
-client never slows the rig's loop or the other clients: the loop thread only schedules a callback
-on the event loop, and every client has its own sender task.
+Each frame is built once per block and decimation, wire bytes included, and the same bytes go to
+every client at that decimation (:mod:`backend.outbox`); a client that does not keep up loses frames
+(never events or replies) and learns how many from the ``dropped`` field of the frames it gets
+afterwards. A slow client never slows the rig's loop or the other clients: the loop thread only
+schedules a callback on the event loop, and no write waits for a client.
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
-import itertools
 import json
 import logging
 import math
-import struct
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import JSONResponse
-from numpy.typing import NDArray
 from starlette.websockets import WebSocketDisconnect
 
 from backend.auth import Reader, is_operator, websocket_origin_allowed
+from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
+from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData, CommandError, Rig
 from backend.settings import Settings
 
 log = logging.getLogger("stagelab.stream")
-
-FORMAT = "SLF1"
-MAGIC = FORMAT.encode("ascii")
-VERSION = 1
-FLAG_ARMED = 1
-FLAG_TRIPPED = 2
-HEADER = struct.Struct("<4sHHHHIIIQd")
-"""magic, version, flags, channels, header_size, samples, decimation, dropped, first, sample_rate."""
-HEADER_SIZE = HEADER.size
-DROPPED_OFFSET = 20
 MAX_DECIMATION = 1_000_000
-MAX_PENDING_MESSAGES = 1024
-"""Events and replies queued for one client beyond which it is disconnected (1013): they are never dropped."""
-_U32 = 2**32 - 1
-_F32_MAX = float(np.finfo(np.float32).max)
-assert HEADER_SIZE == 40 and struct.calcsize("<4sHHHHII") == DROPPED_OFFSET
-
-
-class FrameError(ValueError):
-    """Bytes that are not a valid SLF1 frame."""
-
-
-@dataclass(frozen=True)
-class FrameHeader:
-    """The fixed header of an SLF1 frame (40 bytes, little-endian; docs/stream.md has the offsets)."""
-
-    first: int
-    """Absolute index of the first sample since the rig started (uint64); time = first / sample_rate."""
-    sample_rate: float
-    """The rig's full sample rate in Hz (float64), not divided by the decimation."""
-    channels: int
-    """Number of channels (uint16): the columns, named and in the order of the hello message."""
-    samples: int
-    """Number of samples (rows) in this frame (uint32)."""
-    decimation: int = 1
-    """Every ``decimation``-th sample is sent (uint32, >= 1): row k is sample first + k * decimation."""
-    armed: bool = False
-    """Flag bit 0: the rig's controller was driving the outputs during this block."""
-    tripped: bool = False
-    """Flag bit 1: a trip was latched (outputs safe) during this block."""
-    dropped: int = 0
-    """Frames dropped for this client so far because it read too slowly (uint32, cumulative, saturates)."""
-    version: int = VERSION
-    """Minor version of the SLF1 format (uint16); readers accept any version with magic ``SLF1``."""
-    header_size: int = HEADER_SIZE
-    """Bytes before the samples (uint16, 40 in version 1); readers must skip to this offset."""
-
-    @property
-    def flags(self) -> int:
-        """The flag bits as sent (bit 0 armed, bit 1 tripped)."""
-        return (FLAG_ARMED if self.armed else 0) | (FLAG_TRIPPED if self.tripped else 0)
-
-    def indices(self) -> NDArray[np.int64]:
-        """Absolute sample index of every row."""
-        return self.first + self.decimation * np.arange(self.samples, dtype=np.int64)
-
-    def times(self) -> NDArray[np.float64]:
-        """Time of every row in seconds since the rig started (index / sample_rate)."""
-        return self.indices() / self.sample_rate
-
-
-def encode_frame(
-    data: NDArray[Any],
-    *,
-    first: int,
-    sample_rate: float,
-    decimation: int = 1,
-    armed: bool = False,
-    tripped: bool = False,
-    dropped: int = 0,
-) -> bytes:
-    """One SLF1 frame of ``data`` (samples x channels, SI units) whose first row has absolute index ``first``.
-
-    Values go out as little-endian float32, row by row; non-finite values become 0 (never NaN on the
-    wire) and values beyond the float32 range are clipped to it.
-    """
-    values = np.asarray(data, dtype=np.float64)
-    if values.ndim != 2:
-        raise ValueError(f"data must be samples x channels, got shape {values.shape}")
-    n, channels = values.shape
-    if not 1 <= channels <= 0xFFFF:
-        raise ValueError(f"channels must be 1 to 65535, got {channels}")
-    if n > _U32 or not 0 <= first < 2**64 or not 1 <= decimation <= _U32:
-        raise ValueError("samples, first or decimation out of range")
-    if not (math.isfinite(sample_rate) and sample_rate > 0):
-        raise ValueError(f"sample_rate must be a positive number of Hz, got {sample_rate}")
-    if not np.isfinite(values).all():
-        values = np.nan_to_num(values, nan=0.0, posinf=_F32_MAX, neginf=-_F32_MAX)
-    values = np.clip(values, -_F32_MAX, _F32_MAX)
-    samples = np.ascontiguousarray(values, dtype="<f4")
-    flags = (FLAG_ARMED if armed else 0) | (FLAG_TRIPPED if tripped else 0)
-    head = HEADER.pack(
-        MAGIC,
-        VERSION,
-        flags,
-        channels,
-        HEADER_SIZE,
-        n,
-        decimation,
-        min(max(dropped, 0), _U32),
-        first,
-        float(sample_rate),
-    )
-    return head + samples.tobytes()
-
-
-def decode_frame(frame: bytes | bytearray | memoryview) -> tuple[FrameHeader, NDArray[np.float64]]:
-    """The header and samples (samples x channels, float64 copies of the float32 values) of an SLF1 frame."""
-    buf = memoryview(frame).cast("B")
-    if len(buf) < HEADER_SIZE:
-        raise FrameError(f"a frame has at least {HEADER_SIZE} bytes, got {len(buf)}")
-    magic, version, flags, channels, header_size, n, decimation, dropped, first, rate = HEADER.unpack_from(
-        buf
-    )
-    if magic != MAGIC:
-        raise FrameError(f"bad magic {bytes(magic)!r}, expected {MAGIC!r}")
-    if header_size < HEADER_SIZE:
-        raise FrameError(f"header_size {header_size} is below {HEADER_SIZE}")
-    expected = header_size + 4 * n * channels
-    if len(buf) != expected:
-        raise FrameError(f"frame of {n} x {channels} samples needs {expected} bytes, got {len(buf)}")
-    samples = np.frombuffer(buf, dtype="<f4", count=n * channels, offset=header_size).reshape(n, channels)
-    header = FrameHeader(
-        first=first,
-        sample_rate=rate,
-        channels=channels,
-        samples=n,
-        decimation=decimation,
-        armed=bool(flags & FLAG_ARMED),
-        tripped=bool(flags & FLAG_TRIPPED),
-        dropped=dropped,
-        version=version,
-        header_size=header_size,
-    )
-    return header, samples.astype(np.float64)
-
-
-def with_dropped(frame: bytes, dropped: int) -> bytes:
-    """A copy of ``frame`` with its ``dropped`` field set (the shared frame itself is never changed)."""
-    return frame[:DROPPED_OFFSET] + struct.pack("<I", min(dropped, _U32)) + frame[DROPPED_OFFSET + 4 :]
 
 
 def block_frame(block: BlockData, decimation: int) -> bytes | None:
@@ -247,60 +104,24 @@ def channel_units(rig: Rig) -> dict[str, str]:
 
 
 class StreamClient:
-    """One connected stream: decimation, queues (frames bounded, messages never dropped), counters."""
+    """One connected stream: its rig, decimation, access, and the outbox its items go to."""
 
-    def __init__(self, rig: str, decimation: int, queue_frames: int, operator: bool, who: str) -> None:
+    def __init__(self, rig: str, decimation: int, operator: bool, who: str, outbox: Outbox) -> None:
         self.rig = rig
         self.decimation = decimation
         self.operator = operator
         self.who = who
-        self.frames: collections.deque[tuple[int, bytes]] = collections.deque(maxlen=queue_frames)
-        self.messages: collections.deque[tuple[int, str]] = collections.deque()
-        self.dropped = 0
-        self.frames_sent = 0
-        self.kick: tuple[int, str] | None = None
-        self.wake = asyncio.Event()
-        self._seq = itertools.count()
-
-    def put_frame(self, frame: bytes) -> None:
-        """Queue a frame; a full queue drops (and counts) its oldest frame."""
-        if self.kick is not None:
-            return
-        if len(self.frames) == self.frames.maxlen:
-            self.dropped += 1
-        self.frames.append((next(self._seq), frame))
-        self.wake.set()
-
-    def put_message(self, text: str) -> None:
-        """Queue an event or reply (kept in order with the frames, never dropped)."""
-        if self.kick is not None:
-            return
-        if len(self.messages) >= MAX_PENDING_MESSAGES:
-            self.kick = (1013, "client too slow: its backlog of events exceeded the limit")
-            self.frames.clear()
-            self.messages.clear()
-        else:
-            self.messages.append((next(self._seq), text))
-        self.wake.set()
-
-    def pop(self) -> bytes | str | None:
-        """The oldest queued frame or message, or None."""
-        if self.messages and (not self.frames or self.messages[0][0] < self.frames[0][0]):
-            return self.messages.popleft()[1]
-        if self.frames:
-            return self.frames.popleft()[1]
-        return None
+        self.outbox = outbox
 
     def stats(self) -> dict[str, Any]:
-        """Decimation, operator, queued frames and messages, frames sent and dropped."""
+        """Decimation, operator, bytes queued, frames sent and dropped."""
         return {
             "rig": self.rig,
             "decimation": self.decimation,
             "operator": self.operator,
-            "queued_frames": len(self.frames),
-            "queued_messages": len(self.messages),
-            "frames_sent": self.frames_sent,
-            "dropped": self.dropped,
+            "queued_bytes": self.outbox.backlog(),
+            "frames_sent": self.outbox.frames_sent,
+            "dropped": self.outbox.dropped,
         }
 
 
@@ -356,16 +177,18 @@ class StreamHub:
         if not clients:
             return
         events = [event_message(block.rig, e) for e in block.events]
-        frames: dict[int, bytes | None] = {}
+        frames: dict[int, tuple[bytes, bytes] | None] = {}
         for client in list(clients):
+            outbox = client.outbox
             for event in events:
-                client.put_message(event)
+                outbox.put_message(event)
             d = client.decimation
             if d not in frames:
-                frames[d] = block_frame(block, d)
-            frame = frames[d]
-            if frame is not None:
-                client.put_frame(frame)
+                frame = block_frame(block, d)
+                frames[d] = None if frame is None else (frame, ws_frame(OPCODE_BINARY, frame))
+            built = frames[d]
+            if built is not None:
+                outbox.put_frame(*built)
 
 
 # ---- the route -------------------------------------------------------------------------------------------
@@ -483,29 +306,6 @@ async def _handle(text: str, client: StreamClient, rig: Rig) -> str:
         return reply_error(request_id, "rig", f"internal error: {type(e).__name__}")
 
 
-async def _send_loop(ws: WebSocket, client: StreamClient) -> tuple[int, str] | None:
-    """Send the client's queue in order until it disconnects (None) or must be closed (code, reason)."""
-    try:
-        while client.kick is None:
-            item = client.pop()
-            if item is None:
-                client.wake.clear()
-                await client.wake.wait()
-            elif isinstance(item, bytes):
-                await ws.send(
-                    {
-                        "type": "websocket.send",
-                        "bytes": with_dropped(item, client.dropped) if client.dropped else item,
-                    }
-                )
-                client.frames_sent += 1
-            else:
-                await ws.send({"type": "websocket.send", "text": item})
-    except (WebSocketDisconnect, OSError, RuntimeError):
-        return None
-    return client.kick
-
-
 async def _receive_loop(ws: WebSocket, client: StreamClient, rig: Rig, limit: int) -> tuple[int, str] | None:
     """Answer the client's messages until it disconnects (None) or sends one larger than ``limit`` (1009)."""
     while True:
@@ -521,11 +321,11 @@ async def _receive_loop(ws: WebSocket, client: StreamClient, rig: Rig, limit: in
         if size > limit:
             return 1009, f"message larger than {limit} bytes"
         if text is None:
-            client.put_message(
+            client.outbox.put_message(
                 reply_error(None, "message", "binary messages are not accepted; send JSON text")
             )
             continue
-        client.put_message(await _handle(text, client, rig))
+        client.outbox.put_message(await _handle(text, client, rig))
 
 
 @router.websocket("/api/rigs/{rig_id}/stream")
@@ -563,10 +363,10 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
         return
     await ws.accept()
     host = ws.client.host if ws.client else "unknown"
-    client = StreamClient(
-        rig.id, decimation, hub.queue_frames, operator, f"operator@{host}" if operator else host
-    )
-    client.put_message(
+    transport = ws.scope.get(TRANSPORT_KEY)
+    outbox = SocketOutbox(transport, hub.queue_frames) if transport else AsgiOutbox(hub.queue_frames)
+    client = StreamClient(rig.id, decimation, operator, f"operator@{host}" if operator else host, outbox)
+    outbox.put_message(
         dumps(
             {
                 "type": "hello",
@@ -586,7 +386,7 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
         )
     )
     hub.register(client)
-    sender = asyncio.create_task(_send_loop(ws, client))
+    sender = asyncio.create_task(outbox.run(ws))
     receiver = asyncio.create_task(_receive_loop(ws, client, rig, settings.max_ws_message_bytes))
     close: tuple[int, str] | None = None
     try:

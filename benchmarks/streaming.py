@@ -25,6 +25,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from backend.client import StagelabClient
 from benchmarks.common import Row, format_table
 
 RIG = "piezo-x"
@@ -62,8 +63,8 @@ class Server:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             try:
-                status = httpx.get(f"{self.base}/api/rigs/{RIG}", timeout=2).json()
-                if status.get("pacing"):
+                rigs = httpx.get(f"{self.base}/api/health", timeout=2).json()["rigs"]
+                if all(r["ready"] for r in rigs.values()):  # every kernel compiled: none holds the GIL
                     return
             except httpx.HTTPError:
                 pass
@@ -72,6 +73,11 @@ class Server:
 
     def status(self) -> dict[str, Any]:
         return dict(httpx.get(f"{self.base}/api/rigs/{RIG}", timeout=5).json())
+
+    def reset_loop_stats(self) -> None:
+        """Restart the rig's loop timing statistics: what the status reports is this measurement's."""
+        with StagelabClient(self.base, self.token) as api:
+            api.reset_loop_stats(RIG)
 
     def cpu_seconds(self) -> float:
         fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -92,62 +98,40 @@ class Server:
         self.dir.cleanup()
 
 
-CLIENT = r"""
-import asyncio, json, struct, sys, time
-import websockets
-
-url, clients, seconds, stalled = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
-
-async def reader(results):
-    lat, frames, dropped = [], 0, 0
-    async with websockets.connect(url, compression=None, max_queue=None) as ws:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            msg = await asyncio.wait_for(ws.recv(), timeout=10)
-            now = time.time()
-            if isinstance(msg, bytes):
-                n, dec, drops, first = struct.unpack_from("<IIIQ", msg, 12)
-                lat.append((first, now))
-                frames += 1
-                dropped = drops
-    results.append({"samples": lat, "frames": frames, "dropped": dropped})
-
-async def staller():
-    async with websockets.connect(url, compression=None, max_queue=1):
-        await asyncio.sleep(seconds + 2)
-
-async def main():
-    results = []
-    tasks = [asyncio.create_task(reader(results)) for _ in range(clients)]
-    tasks += [asyncio.create_task(staller()) for _ in range(stalled)]
-    await asyncio.gather(*tasks[:clients])
-    for t in tasks[clients:]:
-        t.cancel()
-    print(json.dumps(results))
-
-asyncio.run(main())
-"""
-
-
 def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> dict[str, Any]:
     """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``."""
-    before = server.status()["loop"]
-    cpu0, wall0, rss0 = server.cpu_seconds(), time.monotonic(), server.rss_bytes()
     url = f"ws://127.0.0.1:{server.port}/api/rigs/{RIG}/stream"
-    done = subprocess.run(
-        [sys.executable, "-c", CLIENT, url, str(clients), str(seconds), str(stalled)],
-        capture_output=True,
+    out = Path(server.dir.name) / "clients.json"
+    clients_proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "benchmarks.ws_clients",
+            url,
+            str(clients),
+            str(seconds),
+            str(stalled),
+            str(out),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
         text=True,
-        timeout=seconds + 120,
-        check=True,
     )
+    assert clients_proc.stdout is not None
+    if clients_proc.stdout.readline().strip() != "ready":
+        raise RuntimeError("the benchmark clients did not connect")
+    server.reset_loop_stats()
+    cpu0, wall0, rss0 = server.cpu_seconds(), time.monotonic(), server.rss_bytes()
+    clients_proc.communicate(timeout=seconds + 120)
+    if clients_proc.returncode:
+        raise RuntimeError(f"the benchmark clients failed ({clients_proc.returncode})")
     cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
     status = server.status()
     pacing, after = status["pacing"], status["loop"]
     block = status["block_samples"]
     latencies = []
     frames, dropped = 0, 0
-    for result in json.loads(done.stdout):
+    for result in json.loads(out.read_text()):
         frames += result["frames"]
         dropped += result["dropped"]
         for first, received in result["samples"]:
@@ -161,8 +145,10 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         "dropped": dropped,
         "latency_p50": float(np.percentile(lat, 50)),
         "latency_p99": float(np.percentile(lat, 99)),
+        "latency_p90": float(np.percentile(lat, 90)),
+        "latency_p999": float(np.percentile(lat, 99.9)),
         "cpu_share": cpu,
-        "overruns": after["overruns"] - before["overruns"],
+        "overruns": after["overruns"],
         "lateness_p99": after["lateness_p99"],
         "lateness_max": after["lateness_max"],
         "rss_growth": server.rss_bytes() - rss0,

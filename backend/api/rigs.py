@@ -148,6 +148,12 @@ async def set_time_scale(rig: RigDep, body: TimeScaleBody, who: Operator) -> dic
     return await _command(rig.set_time_scale, body.time_scale, who)
 
 
+@router.post("/{rig_id}/loop/reset")
+async def reset_loop_stats(rig: RigDep, who: Operator) -> dict[str, Any]:
+    """Start the loop timing statistics in the status (blocks, overruns, lateness, CPU share) afresh."""
+    return await _command(rig.reset_stats, who)
+
+
 @router.get("/{rig_id}/captures")
 def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
     """The latest captures (without samples), oldest first."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from fastapi import HTTPException, status
 
 from backend.rigs.config import RigConfig
@@ -15,9 +17,10 @@ class RigManager:
         self.rigs = {c.id: Rig(c) for c in configs}
 
     def start(self) -> None:
-        """Start every rig's loop thread."""
-        for rig in self.rigs.values():
-            rig.start()
+        """Start every rig's loop thread, their block schedules spread evenly over a block period."""
+        epoch = time.monotonic()
+        for i, rig in enumerate(self.rigs.values()):
+            rig.start(epoch, phase=i / len(self.rigs))
 
     def stop(self) -> None:
         """Stop every loop; outputs stay safe."""

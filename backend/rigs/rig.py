@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from backend.rigs.config import RigConfig
+from backend.rigs.pacing import Pacer, tighten_timer_slack
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
@@ -103,17 +104,34 @@ class LoopStats:
     overruns: int = 0
     lateness: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=2000))
     compute: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=2000))
+    lateness_max: float = 0.0
     cpu_share: float = 0.0
+    since: float = field(default_factory=time.monotonic)
+    """When (``time.monotonic``) the counting started: the loop's start or the last reset."""
+    since_cpu: float = 0.0
+    """The loop thread's CPU time (``time.thread_time``) then."""
+
+    def account(self, deadline: float, start: float, done: float, period: float) -> None:
+        """Count one block due at ``deadline`` that ran from ``start`` to ``done`` (loop thread)."""
+        late = max(0.0, start - deadline)
+        self.lateness.append(late)
+        self.lateness_max = max(self.lateness_max, late)
+        self.compute.append(done - start)
+        self.blocks += 1
+        if done > deadline + period:
+            self.overruns += 1
+        self.cpu_share = (time.thread_time() - self.since_cpu) / max(done - self.since, 1e-9)
 
     def as_dict(self) -> dict[str, Any]:
-        """Blocks, overruns, lateness p99/max and compute time p99 (s), CPU share of one core."""
+        """Blocks, overruns, the largest lateness (s) since ``since``; lateness and compute time p99 (s) of
+        the last 2000 blocks; the loop's CPU share of one core."""
         late = np.array(self.lateness) if self.lateness else np.zeros(1)
         comp = np.array(self.compute) if self.compute else np.zeros(1)
         return {
             "blocks": self.blocks,
             "overruns": self.overruns,
             "lateness_p99": float(np.percentile(late, 99)),
-            "lateness_max": float(late.max()),
+            "lateness_max": self.lateness_max,
             "compute_p99": float(np.percentile(comp, 99)),
             "cpu_share": self.cpu_share,
         }
@@ -157,6 +175,7 @@ class Rig:
         self._announced: list[dict[str, Any]] = []
         self._subscribers: list[Callable[[BlockData], None]] = []
         self._thread: threading.Thread | None = None
+        self._epoch = self._phase = 0.0
         self._stop = threading.Event()
         self.ready = threading.Event()  # set once the loop runs paced (after its kernel compiled)
         self._lock = threading.Lock()
@@ -178,9 +197,13 @@ class Rig:
         """True while the loop thread runs."""
         return self._thread is not None and self._thread.is_alive()
 
-    def start(self) -> None:
-        """Start the loop thread."""
+    def start(self, epoch: float | None = None, phase: float = 0.0) -> None:
+        """Start the loop thread. Its blocks fall due ``phase`` (0 to 1) of a block period after the
+        multiples of the period since ``epoch`` (``time.monotonic`` s; default now), so that rigs sharing
+        an epoch at different phases do not all wake, and want the interpreter, at the same instant."""
         self._stop.clear()
+        self._epoch = time.monotonic() if epoch is None else epoch
+        self._phase = phase
         self._thread = threading.Thread(target=self._run, name=f"rig-{self.id}", daemon=True)
         self._thread.start()
 
@@ -208,32 +231,27 @@ class Rig:
     def _run(self) -> None:
         self.step_block()  # the first block compiles the kernel (about 2 s): keep it out of the timing
         self.ready.set()
-        wall0 = t0 = time.monotonic()
-        self._anchor(t0)
-        cpu0 = time.thread_time()
-        k = 0
+        tighten_timer_slack()
+        pacer = Pacer()
         period = self.block_samples / self.rate * self.time_scale
+        slots = math.ceil((time.monotonic() - self._epoch) / period - self._phase)
+        t0 = self._epoch + (slots + self._phase) * period
+        self._anchor(t0)
+        self.stats = LoopStats(since=t0, since_cpu=time.thread_time())
+        k = 0
         while not self._stop.is_set():
             deadline = t0 + k * period
-            now = time.monotonic()
-            if now < deadline:
-                time.sleep(deadline - now)
+            pacer.wait(deadline)
             start = time.monotonic()
-            self.stats.lateness.append(max(0.0, start - deadline))
             self.step_block()
-            done = time.monotonic()
-            self.stats.compute.append(done - start)
-            self.stats.blocks += 1
-            if done > deadline + period:
-                self.stats.overruns += 1
-            self.stats.cpu_share = (time.thread_time() - cpu0) / max(done - wall0, 1e-9)
+            self.stats.account(deadline, start, time.monotonic(), period)
             k += 1
             new_period = self.block_samples / self.rate * self.time_scale
             if new_period != period:
                 t0, k, period = time.monotonic(), 0, new_period
                 self._anchor(t0)
-            elif done > t0 + k * period + 10 * period:
-                t0, k = done, 0  # fell far behind (e.g. the process was suspended): re-anchor
+            elif time.monotonic() > t0 + (k + 10) * period:
+                t0, k = time.monotonic(), 0  # fell far behind (e.g. the process was suspended): re-anchor
                 self._anchor(t0)
 
     def _anchor(self, t0: float) -> None:
@@ -562,6 +580,15 @@ class Rig:
         def apply() -> dict[str, Any]:
             old, self.time_scale = self.time_scale, float(scale)
             return self._accepted("time_scale", who, old, scale)
+
+        return self._submit(apply)
+
+    def reset_stats(self, who: str) -> dict[str, Any]:
+        """Start the loop timing statistics (blocks, overruns, lateness, compute, CPU share) afresh."""
+
+        def apply() -> dict[str, Any]:
+            old, self.stats = self.stats.as_dict(), LoopStats(since_cpu=time.thread_time())
+            return self._accepted("reset_stats", who, old, self.stats.as_dict())
 
         return self._submit(apply)
 

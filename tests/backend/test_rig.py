@@ -139,3 +139,22 @@ def test_status_warns_of_a_design_unstable_at_the_rig_rate() -> None:
     assert rig.status()["stability"]["continuous_stable"] is False
     rig.set_controller("p", {}, "test")
     assert rig.status()["stability"]["sampled_stable"] is False
+
+
+def test_loop_stats_reset_starts_the_counts_afresh_and_is_audited() -> None:
+    rig = _rig("piezo-x")
+    rig.stats.account(deadline=0.0, start=0.004, done=0.025, period=0.01)  # 4 ms late, an overrun
+    assert rig.stats.as_dict()["overruns"] == 1 and rig.stats.as_dict()["lateness_max"] == pytest.approx(
+        0.004
+    )
+    record = rig.reset_stats("test")
+    assert record["command"] == "reset_stats" and record["old"]["overruns"] == 1
+    assert rig.stats.as_dict() | {"cpu_share": 0.0} == {
+        "blocks": 0,
+        "overruns": 0,
+        "lateness_p99": 0.0,
+        "lateness_max": 0.0,
+        "compute_p99": 0.0,
+        "cpu_share": 0.0,
+    }
+    assert [e["command"] for e in rig.step_block().events if e["type"] == "command"] == ["reset_stats"]

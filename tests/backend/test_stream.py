@@ -18,7 +18,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from backend.client import ApiError, Event, Frame, Reply, StagelabClient, Stream
-from backend.stream import HEADER_SIZE, FrameError, FrameHeader, decode_frame, encode_frame, with_dropped
+from backend.frames import HEADER_SIZE, FrameError, FrameHeader, decode_frame, encode_frame, with_dropped
 
 if TYPE_CHECKING:
     from .conftest import RunningServer
@@ -290,8 +290,8 @@ def test_oversized_message_closes_with_1009(api: StagelabClient) -> None:
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
 
 
-def test_stalled_client_drops_its_oldest_frames_and_others_get_every_frame(api: StagelabClient) -> None:
-    """A client that stops reading fills its socket, then its queue (64 frames) drops oldest first;
+def test_stalled_client_drops_frames_and_others_get_every_frame(api: StagelabClient) -> None:
+    """A client that stops reading fills its socket, then its queue (64 frames), then loses frames;
     a client beside it loses nothing, and the stalled one learns its drop count once it reads again."""
     stalled_sock = socket.socket()
     stalled_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)

@@ -1,0 +1,58 @@
+"""Keeping a loop thread on its wall-clock schedule: a sleep that ends on time."""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import sys
+import time
+
+PR_SET_TIMERSLACK = 29
+"""prctl(2) option: how late the kernel may wake this thread's timed sleeps, in ns (50 000 by default)."""
+
+
+def tighten_timer_slack(slack_ns: int = 1000) -> bool:
+    """Let the kernel wake the calling thread's sleeps at most ``slack_ns`` late (Linux; False elsewhere)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return bool(libc.prctl(PR_SET_TIMERSLACK, slack_ns, 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
+class Pacer:
+    """Waits until absolute ``time.monotonic`` deadlines (s), on time to a few microseconds.
+
+    The kernel wakes a sleeping thread late by a varying amount (about 0.1 ms on these machines, more
+    on a busy one). The pacer sleeps until the deadline minus a margin, the ``quantile`` of its recent
+    oversleeps (at most ``max_margin``), and spins the little that is left: a block starts late only
+    when a wake-up is later than most, and the spinning costs about the margin per deadline.
+    """
+
+    def __init__(self, quantile: float = 0.9, max_margin: float = 1e-3, window: int = 256) -> None:
+        self.quantile = quantile
+        self.max_margin = max_margin
+        self.margin = 0.0
+        """Seconds before a deadline at which the sleep ends (adapted every ``window // 4`` sleeps)."""
+        self._oversleeps: collections.deque[float] = collections.deque(maxlen=window)
+        self._until_update = 0
+
+    def wait(self, deadline: float) -> None:
+        """Return at ``deadline`` (at once if it has passed)."""
+        wake = deadline - self.margin
+        now = time.monotonic()
+        if now < wake:
+            time.sleep(wake - now)
+            self._learn(time.monotonic() - wake)
+        while time.monotonic() < deadline:
+            time.sleep(0)  # spin, but let any other thread that wants the interpreter have it
+
+    def _learn(self, oversleep: float) -> None:
+        self._oversleeps.append(max(0.0, oversleep))
+        self._until_update -= 1
+        if self._until_update <= 0:
+            ordered = sorted(self._oversleeps)
+            self.margin = min(self.max_margin, ordered[int(self.quantile * (len(ordered) - 1))])
+            self._until_update = max(1, (self._oversleeps.maxlen or 4) // 4)
