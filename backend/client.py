@@ -381,15 +381,14 @@ class StagelabClient:
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
         url = self.stream_url(rig_id, None if max_rate is not None else decimation, max_rate)
         with contextlib.ExitStack() as resources:
-            ws = resources.enter_context(
-                connect(
-                    url,
-                    additional_headers=headers,
-                    origin=cast(Any, origin),
-                    compression=None,
-                    open_timeout=open_timeout,
-                    **options,
-                )
+            ws = connect(
+                url,
+                additional_headers=headers,
+                origin=cast(Any, origin),
+                compression=None,
+                open_timeout=open_timeout,
+                **options,
             )
+            resources.callback(ws.close)
             stream = Stream(ws, resources.pop_all())
         return stream

@@ -1,11 +1,17 @@
 """Streaming the piezo rig at full rate to many WebSocket clients (the live rig service issue's targets).
 
-A real ``stagelab serve`` runs in its own process; the clients run in another (asyncio, websockets),
-so the server's CPU is measured alone from ``/proc``. Sample-to-client latency is the receive time of
-a frame minus the wall time its block was due (the rig's pacing anchor + k block periods, from
-``GET /api/rigs/{id}``): it includes the block's computation and everything after it.
+A real ``stagelab serve`` runs in its own process; the clients (:mod:`benchmarks.ws_clients`) run in
+another, so the server's CPU is measured alone from ``/proc``. Measurements start once every client
+is connected (the connection storm is left out) with the loop statistics reset. Sample-to-client
+latency is the receive time of a frame minus the wall time its block was due (the rig's pacing anchor
++ k block periods, from ``GET /api/rigs/{id}``): it includes the block's computation and everything
+after it.
 
-``python -m benchmarks.streaming [--quick] [--seconds S]`` prints the rows; ``run(quick)`` returns them.
+The same clients measure a plain FastAPI broadcaster (:mod:`benchmarks.plain_broadcaster`) in the
+same run, so every figure also comes as a ratio to that floor.
+
+``python -m benchmarks.streaming [--quick] [--seconds S]`` prints the rows (``run`` returns them);
+``--soak S`` streams to 100 clients for S seconds instead (the 10-minute test is ``--soak 600``).
 """
 
 from __future__ import annotations
@@ -30,7 +36,8 @@ from benchmarks.common import Row, format_table
 
 RIG = "piezo-x"
 ROOT = Path(__file__).resolve().parents[1]
-HEADER = 40  # bytes of an SLF1 frame header (docs/stream.md)
+WARM_UP = 3.0
+"""s between a server's readiness and the first measurement (first requests, first frames)."""
 
 
 def _free_port() -> int:
@@ -40,9 +47,11 @@ def _free_port() -> int:
 
 
 class Server:
-    """``stagelab serve`` in a child process with a fresh data folder."""
+    """A streaming server in a child process with a fresh data folder: ``stagelab serve``, or with
+    ``plain=True`` the plain FastAPI broadcaster of :mod:`benchmarks.plain_broadcaster`."""
 
-    def __init__(self) -> None:
+    def __init__(self, plain: bool = False) -> None:
+        self.plain = plain
         self.port = _free_port()
         self.token = secrets.token_urlsafe(16)
         self.dir = tempfile.TemporaryDirectory()
@@ -51,33 +60,45 @@ class Server:
             "STAGELAB_TOKEN": self.token,
             "STAGELAB_DATA_DIR": self.dir.name,
             "STAGELAB_CLIENT_QUEUE_FRAMES": "256",
+            "STAGELAB_SCENE": "false",
         }
-        exe = Path(sys.executable).with_name("stagelab")
+        if plain:
+            command = [sys.executable, "-m", "benchmarks.plain_broadcaster", str(self.port)]
+            self.url = f"ws://127.0.0.1:{self.port}/stream"
+        else:
+            command = [str(Path(sys.executable).with_name("stagelab")), "serve", "--port", str(self.port)]
+            self.url = f"ws://127.0.0.1:{self.port}/api/rigs/{RIG}/stream"
         self.proc = subprocess.Popen(
-            [str(exe), "serve", "--port", str(self.port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+            command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
         self.base = f"http://127.0.0.1:{self.port}"
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             try:
-                rigs = httpx.get(f"{self.base}/api/health", timeout=2).json()["rigs"]
-                if all(r["ready"] for r in rigs.values()):  # every kernel compiled: none holds the GIL
+                if self._ready():
+                    time.sleep(WARM_UP)
                     return
             except httpx.HTTPError:
                 pass
             time.sleep(0.3)
         raise RuntimeError("the server did not start")
 
+    def _ready(self) -> bool:
+        if self.plain:
+            return bool(httpx.get(f"{self.base}/pacing", timeout=2).json()["pacing"])
+        rigs = httpx.get(f"{self.base}/api/health", timeout=2).json()["rigs"]
+        return all(r["ready"] for r in rigs.values())  # every kernel compiled: none holds the GIL
+
     def status(self) -> dict[str, Any]:
-        return dict(httpx.get(f"{self.base}/api/rigs/{RIG}", timeout=5).json())
+        """``pacing``, ``block_samples`` and (stagelab) ``loop``: the rig's loop statistics."""
+        path = "/pacing" if self.plain else f"/api/rigs/{RIG}"
+        return dict(httpx.get(f"{self.base}{path}", timeout=5).json())
 
     def reset_loop_stats(self) -> None:
         """Restart the rig's loop timing statistics: what the status reports is this measurement's."""
-        with StagelabClient(self.base, self.token) as api:
-            api.reset_loop_stats(RIG)
+        if not self.plain:
+            with StagelabClient(self.base, self.token) as api:
+                api.reset_loop_stats(RIG)
 
     def cpu_seconds(self) -> float:
         fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -100,7 +121,7 @@ class Server:
 
 def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> dict[str, Any]:
     """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``."""
-    url = f"ws://127.0.0.1:{server.port}/api/rigs/{RIG}/stream"
+    url = server.url
     out = Path(server.dir.name) / "clients.json"
     clients_proc = subprocess.Popen(
         [
@@ -127,7 +148,7 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         raise RuntimeError(f"the benchmark clients failed ({clients_proc.returncode})")
     cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
     status = server.status()
-    pacing, after = status["pacing"], status["loop"]
+    pacing, after = status["pacing"], status.get("loop", {})
     block = status["block_samples"]
     latencies = []
     frames, dropped = 0, 0
@@ -148,105 +169,144 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         "latency_p90": float(np.percentile(lat, 90)),
         "latency_p999": float(np.percentile(lat, 99.9)),
         "cpu_share": cpu,
-        "overruns": after["overruns"],
-        "lateness_p99": after["lateness_p99"],
-        "lateness_max": after["lateness_max"],
+        "overruns": after.get("overruns"),
+        "lateness_p99": after.get("lateness_p99"),
+        "lateness_max": after.get("lateness_max"),
         "rss_growth": server.rss_bytes() - rss0,
     }
 
 
+def retune_delays(server: Server, count: int = 20) -> list[float]:
+    """Seconds from sending a retune of the rig's controller to the due time of the sample where it
+    took effect (the first sample of the next block: at most one block period plus the request)."""
+    delays = []
+    with StagelabClient(server.base, server.token) as api:
+        pacing = api.rig(RIG)["pacing"]
+        rate = api.rig(RIG)["sample_rate"]
+        original = api.rig(RIG)["controller"]["params"]["k_mp"]
+        for i in range(count):
+            sent = time.time()
+            record = api.patch_params(RIG, {"k_mp": original * (1.1 if i % 2 == 0 else 1.0)})
+            due = pacing["anchor_time"] + (record["sample"] - pacing["anchor_sample"]) / rate
+            delays.append(due - sent)
+            time.sleep(0.05)
+        api.patch_params(RIG, {"k_mp": original})
+    return delays
+
+
+def _row(name: str, what: str, value: float, unit: str, target: float) -> Row:
+    return Row(name, what, value, unit, target, "lower")
+
+
 def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
-    """The streaming rows: latency p99 at 10/50/100 clients, CPU at 50, 200 sustained, a stalled client."""
+    """The streaming rows: latency p99, overruns and lateness at 10/50/100 clients, CPU at 50, the
+    plain broadcaster side by side, 200 clients, a stalled client, and the retune delay."""
     seconds = seconds or (3.0 if quick else 20.0)
-    server = Server()
+    counts = (10, 50) if quick else (10, 50, 100)
+    targets = {10: 1e-3, 50: 2.5e-3, 100: 5e-3}
     rows: list[Row] = []
+    plain = Server(plain=True)
     try:
-        targets = {10: 1e-3, 50: 2.5e-3, 100: 5e-3}
-        results = {n: measure(server, n, seconds) for n in ((10, 50) if quick else (10, 50, 100))}
+        floor = {n: measure(plain, n, seconds) for n in counts}
+    finally:
+        plain.close()
+    server = Server()
+    try:
+        results = {n: measure(server, n, seconds) for n in counts}
         for n, r in results.items():
             rows.append(
-                Row(
+                _row(
                     f"stream_p99_{n}",
                     f"sample-to-client latency p99, {n} clients",
                     r["latency_p99"] * 1e3,
                     "ms",
                     targets[n] * 1e3,
-                    "lower",
                 )
             )
             rows.append(
-                Row(
-                    f"stream_overruns_{n}",
-                    f"loop overruns while streaming to {n} clients",
-                    r["overruns"],
-                    "blocks",
-                    0,
-                    "lower",
+                _row(
+                    f"stream_p99_{n}_vs_plain",
+                    f"that p99 / a plain FastAPI broadcaster's ({floor[n]['latency_p99'] * 1e3:.2f} ms)",
+                    r["latency_p99"] / floor[n]["latency_p99"],
+                    "x",
+                    1.0,
                 )
             )
-        rows.append(
-            Row(
-                "stream_cpu_50",
-                "server CPU with 50 clients",
-                results[50]["cpu_share"] * 100,
-                "% of a core",
-                15,
-                "lower",
+            rows.append(
+                _row(f"stream_overruns_{n}", f"loop overruns, {n} clients", r["overruns"], "blocks", 0)
             )
+            rows.append(
+                _row(
+                    f"stream_lateness_p99_{n}",
+                    f"block lateness p99, {n} clients",
+                    r["lateness_p99"] * 1e3,
+                    "ms",
+                    0.3,
+                )
+            )
+            rows.append(
+                _row(
+                    f"stream_lateness_max_{n}",
+                    f"block lateness max, {n} clients",
+                    r["lateness_max"] * 1e3,
+                    "ms",
+                    2.0,
+                )
+            )
+        cpu, cpu_plain = results[50]["cpu_share"] * 100, floor[50]["cpu_share"] * 100
+        rows.append(
+            _row("stream_cpu_50", "server CPU with 50 clients (two rigs running)", cpu, "% of a core", 15)
         )
         rows.append(
-            Row(
-                "stream_lateness_p99",
-                "block lateness p99 while streaming",
-                max(r["lateness_p99"] for r in results.values()) * 1e3,
-                "ms",
-                0.3,
-                "lower",
-            )
-        )
-        rows.append(
-            Row(
-                "stream_lateness_max",
-                "block lateness max while streaming",
-                max(r["lateness_max"] for r in results.values()) * 1e3,
-                "ms",
-                2.0,
-                "lower",
+            _row(
+                "stream_cpu_50_vs_plain",
+                f"that CPU / the plain broadcaster's ({cpu_plain:.1f} %)",
+                cpu / cpu_plain,
+                "x",
+                1.0,
             )
         )
         if not quick:
             many = measure(server, 200, seconds)
             rows.append(
-                Row(
+                _row(
                     "stream_200_drop_share",
                     "frames dropped with 200 clients",
                     100 * many["dropped"] / max(1, many["frames"] + many["dropped"]),
                     "%",
                     1.0,
-                    "lower",
                 )
             )
-        base = results[10]
+        base = measure(server, 10, seconds)
         stalled = measure(server, 10, seconds, stalled=1)
         change = abs(stalled["latency_p99"] / base["latency_p99"] - 1) * 100
         rows.append(
-            Row(
+            _row(
                 "stream_stalled_p99_change",
                 "p99 change of 10 clients when one more is stalled",
                 change,
                 "%",
                 10,
-                "lower",
             )
         )
         rows.append(
-            Row(
+            _row(
                 "stream_stalled_rss",
                 "server memory growth with a stalled client",
                 stalled["rss_growth"] / 1e6,
                 "MB",
                 20,
-                "lower",
+            )
+        )
+        delays = retune_delays(server)
+        period = server.status()["pacing"]["block_period"]
+        rows.append(
+            _row(
+                "stream_retune_delay",
+                "retune: request to effect, max of 20",
+                max(delays) * 1e3,
+                "ms",
+                period * 1e3 + 5,
             )
         )
     finally:
@@ -254,12 +314,36 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
     return rows
 
 
+def soak(seconds: float, clients: int = 100) -> list[Row]:
+    """``clients`` readers on the piezo rig for ``seconds``: overruns, lateness max, frames dropped."""
+    server = Server()
+    try:
+        r = measure(server, clients, seconds)
+    finally:
+        server.close()
+    minutes = seconds / 60
+    return [
+        _row(
+            "soak_overruns", f"loop overruns, {clients} clients, {minutes:g} min", r["overruns"], "blocks", 0
+        ),
+        _row("soak_lateness_max", f"block lateness max, {minutes:g} min", r["lateness_max"] * 1e3, "ms", 2.0),
+        _row("soak_lateness_p99", "block lateness p99, last 2000 blocks", r["lateness_p99"] * 1e3, "ms", 0.3),
+        _row(
+            "soak_p99", f"sample-to-client latency p99, {clients} clients", r["latency_p99"] * 1e3, "ms", 5.0
+        ),
+        _row("soak_dropped", "frames dropped", r["dropped"], "frames", 0),
+        _row("soak_rss", "server memory growth", r["rss_growth"] / 1e6, "MB", 20),
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--seconds", type=float, default=None)
+    parser.add_argument("--seconds", type=float, default=None, help="s per measurement (default 20)")
+    parser.add_argument("--soak", type=float, default=None, help="instead: 100 clients for this many s")
     args = parser.parse_args()
-    print(format_table(run(args.quick, args.seconds)))
+    rows = soak(args.soak) if args.soak else run(args.quick, args.seconds)
+    print(format_table(rows))
 
 
 if __name__ == "__main__":

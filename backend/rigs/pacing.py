@@ -31,7 +31,7 @@ class Pacer:
     when a wake-up is later than most, and the spinning costs about the margin per deadline.
     """
 
-    def __init__(self, quantile: float = 0.9, max_margin: float = 1e-3, window: int = 256) -> None:
+    def __init__(self, quantile: float = 0.9, max_margin: float = 5e-4, window: int = 256) -> None:
         self.quantile = quantile
         self.max_margin = max_margin
         self.margin = 0.0
