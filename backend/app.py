@@ -13,13 +13,14 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend import stream
-from backend.api import experiments, offline, rigs, session
+from backend.api import experiments, offline, rigs, scene, session, shapers
 from backend.auth import load_token
 from backend.experiments import ExperimentManager
 from backend.outbox import ExposeTransport
 from backend.records import Recorder, Store
 from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
+from backend.scene import StageScene
 from backend.settings import Settings
 
 VERSION = "0.1.0"
@@ -29,21 +30,26 @@ PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A new service instance; its rigs start with the app's lifespan and stop with it."""
     settings = settings or Settings()
-    manager = RigManager(load_rigs(settings.config))
+    manager = RigManager(load_rigs(settings.config), settings.loop_priority)
     store = Store(settings.db_url)
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)
+    stage_scene = StageScene(manager.rigs.values(), settings.scene_port) if settings.scene else None
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store.recover()  # experiments and runs a killed process left 'running' become 'interrupted'
         recorder.start()  # subscribes before the loops start: no command or capture goes unrecorded
         manager.start()
+        if stage_scene is not None:
+            stage_scene.start()
         gc.freeze()  # the startup heap (a few hundred thousand objects) leaves the cyclic collector's scans
         try:
             yield
         finally:
             lab.stop()
+            if stage_scene is not None:
+                stage_scene.stop()
             manager.stop()
             recorder.stop()
             store.close()
@@ -60,6 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = store
     app.state.recorder = recorder
     app.state.experiments = lab
+    app.state.scene = stage_scene
     app.state.stream = stream.StreamHub(manager, settings)
 
     @app.middleware("http")
@@ -91,8 +98,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(session.router)
     app.include_router(rigs.router)
     app.include_router(offline.router)
+    app.include_router(shapers.router)
     app.include_router(experiments.router)
     app.include_router(stream.router)
+    app.include_router(scene.router)
     if PANEL.is_dir():  # the built front panel (make run builds it), served at /
         app.mount("/", StaticFiles(directory=PANEL, html=True), name="panel")
     return app

@@ -124,7 +124,7 @@ class ExperimentRunner:
         self.message: str | None = None
         self.write_times: list[float] = []
         self._cond = threading.Condition()
-        self._end = rig.loop.samples
+        self._end = rig.samples
         self._last_block = time.monotonic()
         self._captures: collections.OrderedDict[int, Capture] = collections.OrderedDict()
         self._cancel = threading.Event()

@@ -40,7 +40,17 @@ class Settings(BaseSettings):
     stream_send_buffer: int = Field(
         32_768, ge=4096, description="Kernel send buffer of each client socket, bytes"
     )
-    viser_port: int | None = Field(None, description="Port of the 3D view's viser server (None: no 3D view)")
+    loop_priority: int = Field(
+        10,
+        ge=0,
+        le=99,
+        description="Real-time (SCHED_FIFO) priority of the rigs' loop threads where the process may set "
+        "one (root or CAP_SYS_NICE); 0: the normal scheduler",
+    )
+    scene: bool = Field(True, description="Serve the 3D view of the stages (a viser server on loopback)")
+    scene_port: int = Field(
+        0, ge=0, le=65535, description="Loopback port of the 3D view's viser server (0: any free port)"
+    )
 
     @property
     def origins(self) -> list[str]:

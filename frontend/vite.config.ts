@@ -1,6 +1,6 @@
 import { defineConfig } from "vitest/config";
 
-// `npm run dev` proxies the API (HTTP and the WebSocket stream) to a backend on STAGELAB_API
+// `npm run dev` proxies the API and the 3D view (HTTP and WebSockets) to a backend on STAGELAB_API
 // (default http://127.0.0.1:8000); `npm run build` writes dist/, which the backend serves at /.
 const target = process.env.STAGELAB_API ?? "http://127.0.0.1:8000";
 
@@ -8,7 +8,12 @@ export default defineConfig({
   base: "/",
   build: { outDir: "dist", emptyOutDir: true, target: "es2022", sourcemap: true, chunkSizeWarningLimit: 600 },
   worker: { format: "es" },
-  server: { proxy: { "/api": { target, ws: true, changeOrigin: false } } },
+  server: {
+    proxy: {
+      "/api": { target, ws: true, changeOrigin: false },
+      "/scene": { target, ws: true, changeOrigin: false },
+    },
+  },
   test: {
     environment: "happy-dom",
     include: ["tests/**/*.test.ts"],

@@ -233,6 +233,14 @@ def stability(loop: ClosedLoop) -> dict[str, Any]:
     }
 
 
+def shaped_modes(found: list[Mode]) -> list[Mode]:
+    """The modes a shaper cancels, of ``modes()``'s list: 0 <= zeta < 0.5 and at least 5 % of the
+    dominant (first) mode's share of the step, in the same order."""
+    if not found:
+        return []
+    return [m for m in found if 0 <= m.zeta < 0.5 and m.amplitude >= 0.05 * found[0].amplitude]
+
+
 def linearize(data: Any) -> dict[str, Any]:
     """The ``stagelab linearize`` contract: poles, sampled poles, DC gain, dominant mode, ZV shaper."""
     req = validate_request(LinearizeRequest, data, "request")
@@ -246,9 +254,7 @@ def linearize(data: Any) -> dict[str, Any]:
     dc = loop.continuous.dc_gain if stable else None
     found = modes(loop.continuous)
     dominant = found[0] if found else None
-    shaping = [
-        m for m in found if 0 <= m.zeta < 0.5 and dominant and m.amplitude >= 0.05 * dominant.amplitude
-    ]
+    shaping = shaped_modes(found)
     shaper = design([(m.omega_n, m.zeta) for m in shaping]) if shaping else None
     settle = shaped_settling_time(loop.continuous, shaper, req.settling_band) if shaper and stable else None
     return {

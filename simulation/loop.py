@@ -76,6 +76,7 @@ class Loop:
     ) -> None:
         if not (np.isfinite(sample_rate) and sample_rate > 0):
             raise ValueError("sample_rate: must be a positive number of Hz")
+        initial_position = float(initial_position)  # an int would make the sensor-state array integer
         self.plant = plant
         self.output_low = np.maximum(plant.input_low, -np.inf if output_low is None else output_low)
         self.output_high = np.minimum(plant.input_high, np.inf if output_high is None else output_high)

@@ -159,6 +159,20 @@ def from_step(overshoot: float, peak_time: float) -> Impulses:
     return _two_impulses(overshoot, peak_time)
 
 
+def mode_from_step(overshoot: float, peak_time: float) -> tuple[float, float]:
+    """``(omega_n, zeta)`` (rad/s, 1) of the second-order mode whose step overshoots by ``overshoot``
+    (fraction, 0 < M_p < 1) at ``peak_time`` (s after the step, > 0).
+
+    ``zeta = -ln M_p / sqrt(pi^2 + ln^2 M_p)`` inverts (3.20); the peak comes half a damped period after
+    the step, ``t_p = pi / omega_d`` ((3.17) with n = 1, the t_2 = t_p of (4.43)/(4.44)); and
+    ``omega_n = omega_d / sqrt(1 - zeta^2)`` by (3.9). ``zv(*mode_from_step(M_p, t_p))`` is ``from_step``.
+    """
+    from_step(overshoot, peak_time)  # the same validation
+    log = math.log(overshoot)
+    zeta = -log / math.sqrt(math.pi**2 + log**2)
+    return math.pi / peak_time / math.sqrt(1 - zeta**2), zeta
+
+
 def from_measured_step(t: FloatArray, y: FloatArray, initial: float, final: float) -> Impulses:
     """ZV shaper (`from_step`) from an under-damped step trace, rising or falling, at any offset.
 

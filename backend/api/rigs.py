@@ -4,14 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import Field
 
 from backend.api.deps import RecordId, RigDep, RigsDep, unprocessable
 from backend.auth import Operator, Reader
-from backend.rigs.rig import CommandError
+from backend.rigs.rig import Capture, CommandError
+from simulation.controllers import CONTROLLERS
+from simulation.envelope import error_envelope
 from simulation.params import Params, quantity
+from simulation.plants.base import PlantModel
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
 
@@ -61,7 +65,10 @@ async def _command(call: Any, *args: Any) -> dict[str, Any]:
     try:
         result: dict[str, Any] = await run_in_threadpool(call, *args)
     except CommandError as e:
-        raise unprocessable(e.field, e.detail) from None
+        error = unprocessable(e.field, e.detail)
+        if e.conflict:  # a valid request the rig's state or kind refuses
+            error.status_code = status.HTTP_409_CONFLICT
+        raise error from None
     return result
 
 
@@ -162,7 +169,8 @@ def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
 
 @router.get("/{rig_id}/captures/{capture_id}")
 def get_capture(rig: RigDep, capture_id: RecordId, who: Reader) -> dict[str, Any]:
-    """One capture with its full-rate samples (channels x samples lists, SI units)."""
+    """One capture with its full-rate samples (channels x samples lists, SI units) and ``error_bound``: the
+    predicted envelope of ``model_position - position`` per sample (m), null without a reference model."""
     try:
         c = rig.capture(capture_id)
     except KeyError:
@@ -171,4 +179,16 @@ def get_capture(rig: RigDep, capture_id: RecordId, who: Reader) -> dict[str, Any
         **c.summary(),
         "channels": list(c.channels),
         "data": {name: c.data[:, i].tolist() for i, name in enumerate(c.channels)},
+        "error_bound": capture_error_bound(rig.plant, c),
+        "error_bound_unit": "m",
     }
+
+
+def capture_error_bound(plant: PlantModel, c: Capture) -> list[float] | None:
+    """:func:`simulation.envelope.error_envelope` of a capture's controller and step on ``plant``, m per
+    sample, or None."""
+    spec = CONTROLLERS[plant.name][c.controller["name"]]
+    design = spec.build(spec.params.model_validate(c.controller["params"]), plant)
+    t = (np.arange(c.data.shape[0]) + c.start - c.trigger) / c.sample_rate
+    bound = error_envelope(plant, design, c.sample_rate, c.setpoint - c.initial, t)
+    return None if bound is None else bound.tolist()

@@ -2,25 +2,41 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 from fastapi import HTTPException, status
 
-from backend.rigs.config import RigConfig
+from backend.rigs.config import HardwareRigConfig, LiveRigConfig, RigConfig
 from backend.rigs.rig import Rig
+from backend.rigs.simulated import SimulatedRig
+from backend.rigs.station_rig import StationRig
+from backend.rigs.target_rig import TargetRig
+
+
+def build_rig(config: LiveRigConfig) -> Rig:
+    """The live rig a configuration entry describes: simulated, a Station, or a target."""
+    if isinstance(config, RigConfig):
+        return SimulatedRig(config)
+    assert isinstance(config, HardwareRigConfig)
+    return TargetRig(config) if config.io_kind == "target" else StationRig(config)
 
 
 class RigManager:
     """Owns the rigs: builds them from configuration, starts and stops their loops."""
 
-    def __init__(self, configs: list[RigConfig]) -> None:
-        self.rigs = {c.id: Rig(c) for c in configs}
+    def __init__(self, configs: list[LiveRigConfig], loop_priority: int = 0) -> None:
+        self.rigs = {c.id: build_rig(c) for c in configs}
+        self.loop_priority = loop_priority
+        """Real-time priority of the paced loops (0: the normal scheduler)."""
 
     def start(self) -> None:
-        """Start every rig's loop thread, their block schedules spread evenly over a block period."""
+        """Start every rig's loop thread, their block schedules spread evenly over a block period, paced
+        once every rig has compiled its kernels, at ``loop_priority``."""
         epoch = time.monotonic()
+        warmed = threading.Barrier(len(self.rigs))
         for i, rig in enumerate(self.rigs.values()):
-            rig.start(epoch, phase=i / len(self.rigs))
+            rig.start(epoch, phase=i / len(self.rigs), warmed=warmed, priority=self.loop_priority)
 
     def stop(self) -> None:
         """Stop every loop; outputs stay safe."""

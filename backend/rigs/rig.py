@@ -1,16 +1,25 @@
-"""A live rig: a positioning loop in its own thread, paced to the wall clock in blocks.
+"""A live rig of the service: a positioning loop in its own thread, paced to the wall clock in blocks.
 
-Commands are validated in the caller's thread (controllers are built there), queued, and applied by
-the loop thread at the next block boundary, which is a sample boundary; each returns the sample index
-at which it took effect. Every block is published to the subscribers (the stream hub, the recorder) as
-a :class:`BlockData`; events (commands, trips, captures) travel with the block they happened in.
+:class:`Rig` holds what every live rig shares, whatever runs its samples: the command queue and its
+replies, the audit events, captures over a ring of the latest samples, the loop statistics, the
+subscribers and the loop thread. Commands are validated in the caller's thread (controllers are built
+there), queued, and applied by the loop thread at the next block boundary, which is a sample boundary;
+each returns the sample index at which it took effect. Every block is published to the subscribers
+(the stream hub, the recorder, experiments) as a :class:`BlockData` with the channels
+``position, command, model_position, error, control_<input>``; events (commands, trips, captures)
+travel with the block they happened in.
+
+The rigs are :class:`backend.rigs.simulated.SimulatedRig` (the simulation library's block kernel),
+:class:`backend.rigs.station_rig.StationRig` (a hardware Station on simulated or NI-DAQmx I/O) and
+:class:`backend.rigs.target_rig.TargetRig` (a real-time target behind the target link).
 """
 
 from __future__ import annotations
 
 import collections
-import dataclasses
+import contextlib
 import itertools
+import logging
 import math
 import queue
 import threading
@@ -21,32 +30,34 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
-from backend.rigs.config import RigConfig
-from backend.rigs.pacing import Pacer, tighten_timer_slack
+from backend.rigs.config import LiveRigConfig
+from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
-from simulation.loop import Loop, Measurement
 from simulation.metrics import step_metrics
-from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, ScenarioError, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")
-FAULTS = ("sensor_nan", "sensor_stuck", "converter_timeout")
 COMMAND_TIMEOUT = 5.0
+WARM_UP_TIMEOUT = 120.0
+"""s a rig waits for the others sharing its start barrier to compile their kernels."""
+
+log = logging.getLogger(__name__)
 
 
 class CommandError(ValueError):
-    """A command the rig refuses; ``field`` names the offending input."""
+    """A command the rig refuses; ``field`` names the offending input. ``conflict`` is True when the
+    input is valid but the rig's state or kind refuses it (HTTP 409 rather than 422)."""
 
-    def __init__(self, field: str, message: str) -> None:
+    def __init__(self, field: str, message: str, *, conflict: bool = False) -> None:
         super().__init__(f"{field}: {message}")
         self.field = field
         self.detail = message
+        self.conflict = conflict
 
 
 @dataclass(frozen=True)
@@ -138,25 +149,35 @@ class LoopStats:
 
 
 class Rig:
-    """One simulated rig (the hardware layer will put real I/O behind the same loop)."""
+    """What every live rig shares (see the module docstring); subclasses run the samples.
 
-    def __init__(self, config: RigConfig) -> None:
+    A subclass implements :meth:`_run_block` (one block of samples, in the loop thread), the hooks that
+    act on its loop (``_apply_*``), :attr:`samples`, :meth:`_position` and :meth:`_outputs`, the
+    commands only a simulated plant can obey (faults, disturbances, time scale: implemented or
+    refused), and may add to :meth:`status`.
+    """
+
+    simulated = True
+    """Whether the rig's I/O is simulated (status ``simulated``)."""
+
+    def __init__(
+        self,
+        config: LiveRigConfig,
+        plant: PlantModel,
+        plant_spec: PlantSpec,
+        design: ControllerDesign,
+        rate: float,
+    ) -> None:
         self.config = config
-        plant, design = resolve(config.plant, config.controller)
-        self._plant_params = plant.params
-        self.rate = config.sample_rate
+        self.rate = float(rate)
+        self._plant = plant
+        self._plant_spec = plant_spec
         self.block_samples = max(1, round(config.block * self.rate))
-        self.safe = np.array(config.safe_outputs, dtype=float)
-        travel = max(abs(config.travel[0]), abs(config.travel[1]))
-        self.loop = Loop(
-            plant, design, self.rate, config.initial_position, _measurement(config), limit=2.0 * travel
-        )
-        self.loop.hold(self.safe)
         self.design = design
-        self.stability = self._sampled_check(design)
+        self.stability = self._sampled_check(design, plant)
         self.controller_params: dict[str, Any] = design.params.model_dump(mode="json")
         self.previous_params: dict[str, Any] | None = None
-        self.time_scale = config.time_scale
+        self.time_scale = 1.0
         self.armed = False
         self.trip: dict[str, Any] | None = None
         self.setpoint = config.initial_position
@@ -169,16 +190,76 @@ class Rig:
         pre, post = round(config.capture_pre * self.rate), round(config.capture_post * self.rate)
         self._pre, self._post = pre, post
         self._ring = SampleRing(pre + post + 2 * self.block_samples, len(self.channels))
-        self._faults: dict[str, int] = {}
         self._commands: queue.SimpleQueue[tuple[Callable[[], dict[str, Any]], _Reply]] = queue.SimpleQueue()
         self._events: list[dict[str, Any]] = []
         self._announced: list[dict[str, Any]] = []
         self._subscribers: list[Callable[[BlockData], None]] = []
         self._thread: threading.Thread | None = None
+        self._warmed: threading.Barrier | None = None
+        self._priority = 0
+        self.realtime = False
+        """Whether the paced loop runs under the real-time scheduler."""
         self._epoch = self._phase = 0.0
         self._stop = threading.Event()
-        self.ready = threading.Event()  # set once the loop runs paced (after its kernel compiled)
+        self.ready = threading.Event()  # set once the loop runs paced (after its first block)
         self._lock = threading.Lock()
+
+    # ---- what a subclass provides ------------------------------------------------------------------
+
+    @property
+    def samples(self) -> int:
+        """Index of the next sample (samples run since the start)."""
+        raise NotImplementedError
+
+    def _run_block(self) -> tuple[int, FloatArray]:
+        """Run one block in the loop thread: ``(first sample index, samples x channels)``."""
+        raise NotImplementedError
+
+    def _position(self) -> float:
+        """The latest measured position, m (NaN when unknown)."""
+        raise NotImplementedError
+
+    def _outputs(self) -> list[float]:
+        """The latest outputs, in the plant's input units."""
+        raise NotImplementedError
+
+    def _apply_setpoint(self, position: float) -> None:
+        """Loop thread: the new set point (m) from the next sample on."""
+
+    def _prepare_controller(self, design: ControllerDesign) -> Any:
+        """Caller's thread: whatever the loop needs to swap ``design`` in (e.g. a compiled controller)."""
+        return None
+
+    def _apply_controller(self, design: ControllerDesign, prepared: Any, *, retune: bool) -> None:
+        """Loop thread: switch to (or retune to) ``design`` from the next sample on, bumpless."""
+        raise NotImplementedError
+
+    def _apply_arm(self) -> None:
+        """Loop thread: arm; raise :class:`CommandError` when the rig refuses."""
+        raise NotImplementedError
+
+    def _apply_disarm(self) -> None:
+        """Loop thread: safe outputs from the next sample on."""
+        raise NotImplementedError
+
+    def _apply_estop(self) -> None:
+        """Trip to the safe outputs, latched until an explicit arm (the loop thread; a hardware rig's
+        e-stop calls it from the caller's at once)."""
+        raise NotImplementedError
+
+    def _open(self) -> None:
+        """Loop thread, before the first block: start the I/O."""
+
+    def _paced(self) -> None:
+        """Loop thread: the paced loop starts now (after the first block)."""
+
+    def _close(self) -> None:
+        """After the loop thread ended: leave the outputs safe and release the I/O."""
+
+    @property
+    def _paced_by_io(self) -> bool:
+        """True when the I/O's own sample clock paces the loop (no wall-clock wait between blocks)."""
+        return False
 
     # ---- lifecycle ---------------------------------------------------------------------------------
 
@@ -189,30 +270,43 @@ class Rig:
 
     @property
     def plant(self) -> PlantModel:
-        """The plant model currently simulated."""
-        return self.loop.plant
+        """The plant model (simulated, or the model of the real stage)."""
+        return self._plant
 
     @property
     def running(self) -> bool:
         """True while the loop thread runs."""
         return self._thread is not None and self._thread.is_alive()
 
-    def start(self, epoch: float | None = None, phase: float = 0.0) -> None:
+    def start(
+        self,
+        epoch: float | None = None,
+        phase: float = 0.0,
+        warmed: threading.Barrier | None = None,
+        priority: int = 0,
+    ) -> None:
         """Start the loop thread. Its blocks fall due ``phase`` (0 to 1) of a block period after the
         multiples of the period since ``epoch`` (``time.monotonic`` s; default now), so that rigs sharing
-        an epoch at different phases do not all wake, and want the interpreter, at the same instant."""
+        an epoch at different phases do not all wake, and want the interpreter, at the same instant.
+        Rigs sharing the ``warmed`` barrier start their paced loops (and watchdogs) only once all have
+        run their first block: compiling a kernel holds the interpreter for seconds. The paced loop
+        runs at real-time ``priority`` where the process may set one (pacing.realtime_priority)."""
         self._stop.clear()
         self._epoch = time.monotonic() if epoch is None else epoch
         self._phase = phase
+        self._warmed = warmed
+        self._priority = priority
         self._thread = threading.Thread(target=self._run, name=f"rig-{self.id}", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the loop thread (outputs are left at the safe values)."""
+        """Stop the loop thread; the outputs are left at their safe values."""
         self._stop.set()
+        if self._warmed is not None:
+            self._warmed.abort()  # rigs still waiting for the others to warm up go on, and stop
         if self._thread is not None:
             self._thread.join(timeout=5)
-        self.loop.hold(self.safe)
+        self._close()
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
         """Call ``callback`` from the loop thread with every block; returns the unsubscribe function."""
@@ -229,9 +323,19 @@ class Rig:
     # ---- the loop ----------------------------------------------------------------------------------
 
     def _run(self) -> None:
-        self.step_block()  # the first block compiles the kernel (about 2 s): keep it out of the timing
+        try:
+            self._open()
+        except Exception as e:  # the I/O did not start: the rig stays tripped, the loop still publishes
+            log.exception("rig %s: the I/O did not start", self.id)
+            self._trip(f"the I/O did not start: {e}", self.samples, cause="io_error")
+        self.step_block()  # the first block compiles the kernels (seconds): keep it out of the timing
+        if self._warmed is not None:
+            with contextlib.suppress(threading.BrokenBarrierError):
+                self._warmed.wait(WARM_UP_TIMEOUT)
+        self._paced()
         self.ready.set()
         tighten_timer_slack()
+        self.realtime = realtime_priority(self._priority)
         pacer = Pacer()
         period = self.block_samples / self.rate * self.time_scale
         slots = math.ceil((time.monotonic() - self._epoch) / period - self._phase)
@@ -239,11 +343,17 @@ class Rig:
         self._anchor(t0)
         self.stats = LoopStats(since=t0, since_cpu=time.thread_time())
         k = 0
+        idle = False
         while not self._stop.is_set():
             deadline = t0 + k * period
-            pacer.wait(deadline)
+            if idle or not self._paced_by_io:  # an I/O that ran no sample (it failed) paces nothing
+                pacer.wait(deadline)
             start = time.monotonic()
-            self.step_block()
+            try:
+                idle = self.step_block().data.shape[0] == 0
+            except Exception:  # a failure after the samples ran (captures, publishing) must not end the loop
+                log.exception("rig %s: the block at sample %d failed", self.id, self.samples)
+                idle = True
             self.stats.account(deadline, start, time.monotonic(), period)
             k += 1
             new_period = self.block_samples / self.rate * self.time_scale
@@ -259,78 +369,71 @@ class Rig:
         anchor is computed at ``anchor_time + k * block_period`` (clients measure their latency with it)."""
         self.pacing = {
             "anchor_time": time.time() - (time.monotonic() - t0),
-            "anchor_sample": self.loop.samples,
+            "anchor_sample": self.samples,
             "block_period": self.block_samples / self.rate * self.time_scale,
         }
 
-    def step_block(self) -> BlockData:
-        """Apply queued commands, run one block of samples and publish it (the loop thread calls this)."""
+    def _apply_commands(self) -> None:
         while True:
             try:
                 apply, reply = self._commands.get_nowait()
             except queue.Empty:
-                break
+                return
             try:
                 reply.set(apply())
             except CommandError as e:
                 reply.fail(e)
-        n = self.block_samples
-        first = self.loop.samples
-        noise = self._noise_with_faults(n)
-        block = self.loop.run(np.full(n, self.setpoint), noise)
-        done = len(block.t)
-        if block.tripped:
-            self._trip("non-finite or diverging state" if done < n else "diverging state", first + done)
-            self.loop.tripped = False
-            if not np.all(np.isfinite(self.loop.x)) or abs(self.loop.position) > self.loop.limit:
-                self.loop.x = self.plant.rest_state(self.config.initial_position, self.safe)
-            rest = self.loop.run(np.full(n - done, self.setpoint))
-            block = _concat(block, rest)
-        data = self._channels(block)
-        self._ring.push(first, data)
+            except Exception as e:  # never let a request end the loop thread
+                log.exception("rig %s: a command failed", self.id)
+                reply.fail(CommandError("rig", f"the command failed: {e}", conflict=True))
+
+    def step_block(self) -> BlockData:
+        """Apply queued commands, run one block of samples and publish it (the loop thread calls this)."""
+        self._apply_commands()
+        try:
+            first, data = self._run_block()
+        except Exception as e:  # a driver error the rig did not handle: safe, latched, and carry on
+            if self.trip is None:
+                log.exception("rig %s: a block failed", self.id)
+            self._apply_estop_quietly()
+            self._trip(f"the block failed: {e}", self.samples, cause="io_error")
+            first, data = self.samples, np.zeros((0, len(self.channels)))
+        if data.shape[0]:
+            self._ring.push(first, data)
         self._finish_captures()
-        self._tick_faults(n)
         with self._lock:
             announced, self._announced = self._announced, []
         events, self._events = [*self._events, *announced], []
         out = BlockData(
             self.id, first, self.rate, data, self.channels, events, self.armed, self.trip is not None
         )
+        if not data.shape[0] and not events:
+            return out  # nothing arrived (a target's telemetry): nothing to publish
         with self._lock:
             subscribers = list(self._subscribers)
         for callback in subscribers:
-            callback(out)
+            try:
+                callback(out)
+            except Exception:  # a subscriber's bug must not end the loop thread
+                log.exception("rig %s: a subscriber failed on the block at sample %d", self.id, first)
         return out
 
-    def _channels(self, block: Any) -> FloatArray:
-        n = len(block.t)
-        data = np.empty((n, len(self.channels)))
-        data[:, 0] = block.measured
-        data[:, 1] = block.command
-        data[:, 2] = block.model_position if block.model_position is not None else block.command
-        data[:, 3] = block.command - block.measured
-        data[:, 4:] = block.control
-        return np.where(np.isfinite(data), data, 0.0)
+    def _apply_estop_quietly(self) -> None:
+        try:
+            self._apply_estop()
+        except Exception:
+            log.exception("rig %s: cannot make the outputs safe", self.id)
 
-    def _noise_with_faults(self, n: int) -> FloatArray | None:
-        """NaN readings while a sensor-NaN fault lasts; otherwise None (the loop adds its own noise)."""
-        return np.full(n, np.nan) if "sensor_nan" in self._faults else None
-
-    def _tick_faults(self, n: int) -> None:
-        for kind in list(self._faults):
-            self._faults[kind] -= n
-            if self._faults[kind] <= 0:
-                del self._faults[kind]
-                if kind == "sensor_stuck":
-                    self.loop.set_sensor_stuck(False)
-                self._event("fault_cleared", kind=kind)
-
-    def _trip(self, reason: str, sample: int) -> None:
-        self.loop.hold(self.safe)
+    def _trip(self, reason: str, sample: int, **details: Any) -> None:
+        """Latch a trip (the first one's description is kept) and publish it with the next block (from
+        the loop thread or any other: a watchdog, a link's reader)."""
         if self.trip is None:
-            self.trip = {"reason": reason, "sample": sample, "time": sample / self.rate}
+            self.trip = {"reason": reason, "sample": sample, "time": sample / self.rate, **details}
         self.armed = False
-        self._event("trip", **self.trip)
+        if self._thread is None or threading.current_thread() is self._thread:
+            self._event("trip", **self.trip)
+        else:
+            self.announce("trip", **self.trip)
 
     def announce(self, event_type: str, **fields: Any) -> None:
         """Publish an event (JSON-ready ``fields``) with the next block; callable from any thread."""
@@ -338,12 +441,13 @@ class Rig:
             self._announced.append({"type": event_type, **fields})
 
     def _event(self, event_type: str, **fields: Any) -> None:
-        self._events.append({"type": event_type, "sample": self.loop.samples, **fields})
+        """An event of the loop thread, at the current sample."""
+        self._events.append({"type": event_type, "sample": self.samples, **fields})
 
     # ---- captures ----------------------------------------------------------------------------------
 
     def _start_capture(self, initial: float) -> None:
-        self._pending_captures.append((self.loop.samples, initial, self.setpoint))
+        self._pending_captures.append((self.samples, initial, self.setpoint))
 
     def _finish_captures(self) -> None:
         end = self._ring.end
@@ -357,7 +461,7 @@ class Rig:
             metrics: dict[str, float | None] = dict.fromkeys(
                 ("overshoot_percent", "settling_time", "steady_state_error", "rmse")
             )
-            if setpoint != initial:
+            if setpoint != initial and start <= trigger < start + data.shape[0] - 1:
                 m = step_metrics(t, data[:, 0], setpoint, initial, band=self.config.settling_band)
                 metrics = {
                     k: (None if v is None or not math.isfinite(v) else float(v))
@@ -401,8 +505,8 @@ class Rig:
             "who": who,
             "old": old,
             "new": new,
-            "sample": self.loop.samples,
-            "time": self.loop.samples / self.rate,
+            "sample": self.samples,
+            "time": self.samples / self.rate,
             **extra,
         }
         self._event("command", **record)
@@ -416,6 +520,7 @@ class Rig:
 
         def apply() -> dict[str, Any]:
             old = self.setpoint
+            self._apply_setpoint(float(position))
             self.setpoint = float(position)
             if position != old:
                 self._start_capture(old)
@@ -433,11 +538,9 @@ class Rig:
         return self._submit(apply)
 
     def _design(self, name: str, params: dict[str, Any]) -> ControllerDesign:
+        """``name`` with ``params`` designed for the rig's plant; CommandError names a bad parameter."""
         try:
-            _, design = resolve(
-                self.config.plant.model_copy(update={"params": self._plant_params.model_dump()}),
-                ControllerChoice(name=name, params=params),
-            )
+            _, design = resolve(self._plant_spec, ControllerChoice(name=name, params=params))
         except ScenarioError as e:
             raise CommandError(e.field.removeprefix("controller."), e.detail) from None
         return design
@@ -457,14 +560,14 @@ class Rig:
         """Switch controller (bumpless) at the next sample; parameters are validated first."""
         design = self._design(name, params)
         check = self._sampled_check(design)
+        prepared = self._prepare_controller(design)
 
         def apply() -> dict[str, Any]:
             old = {"name": self.design.name, "params": self.controller_params}
+            self._apply_controller(design, prepared, retune=False)
             self.previous_params = self.controller_params
             self.design, self.controller_params = design, design.params.model_dump(mode="json")
             self.stability = check
-            if self.armed:
-                self.loop.switch(design)
             new = {"name": design.name, "params": self.controller_params}
             self._event("controller_switched", name=design.name, params=self.controller_params)
             return self._accepted("controller", who, old, new)
@@ -476,27 +579,28 @@ class Rig:
         merged = {**self.controller_params, **params}
         design = self._design(self.design.name, merged)
         check = self._sampled_check(design)
+        prepared = self._prepare_controller(design)
 
         def apply() -> dict[str, Any]:
             old = self.controller_params
+            self._apply_controller(design, prepared, retune=True)
             self.previous_params = old
             self.design, self.controller_params = design, design.params.model_dump(mode="json")
             self.stability = check
-            if self.armed:
-                self.loop.retune(design)
             self._event("parameters_changed", name=design.name, params=self.controller_params)
             return self._accepted("parameters", who, old, self.controller_params)
 
         return self._submit(apply)
 
     def arm(self, who: str) -> dict[str, Any]:
-        """Arm: the controller takes over from the measured state (clears a latched trip)."""
+        """Arm: the controller takes over from the measured state (clears a latched trip, unless its
+        cause persists)."""
 
         def apply() -> dict[str, Any]:
             old = {"armed": self.armed, "trip": self.trip}
+            self._apply_arm()
             self.trip = None
             self.armed = True
-            self.loop.switch(self.design)
             self._event("armed")
             return self._accepted("arm", who, old, {"armed": True})
 
@@ -507,8 +611,8 @@ class Rig:
 
         def apply() -> dict[str, Any]:
             old = self.armed
+            self._apply_disarm()
             self.armed = False
-            self.loop.hold(self.safe)
             self._event("disarmed")
             return self._accepted("disarm", who, old, False)
 
@@ -519,69 +623,23 @@ class Rig:
 
         def apply() -> dict[str, Any]:
             old = self.armed
-            self._trip("e-stop", self.loop.samples)
+            self._apply_estop()
+            self._trip("e-stop", self.samples, cause="estop")
             return self._accepted("estop", who, old, False)
 
         return self._submit(apply)
 
     def inject_fault(self, kind: str, duration: float, who: str) -> dict[str, Any]:
-        """Inject a fault for ``duration`` s (simulated rigs): sensor NaN, stuck sensor, converter timeout."""
-        if kind not in FAULTS:
-            raise CommandError("kind", f"unknown fault {kind!r}; known: {', '.join(FAULTS)}")
-        if not (math.isfinite(duration) and 0 < duration <= 3600):
-            raise CommandError("duration", "must be between 0 and 3600 s")
-
-        def apply() -> dict[str, Any]:
-            self._faults[kind] = max(1, round(duration * self.rate))
-            if kind == "sensor_stuck":
-                self.loop.set_sensor_stuck(True)
-            elif kind == "converter_timeout":
-                self._trip("converter timeout", self.loop.samples)
-            self._event("fault", kind=kind, duration=duration)
-            return self._accepted("fault", who, None, {"kind": kind, "duration": duration})
-
-        return self._submit(apply)
+        """Inject a fault of ``kind`` for ``duration`` s (a simulated rig; others refuse)."""
+        raise NotImplementedError
 
     def set_disturbance(self, changes: dict[str, Any], who: str) -> dict[str, Any]:
-        """Change the simulated plant's parameters (friction, drift) or the sensor noise; state is kept."""
-        noise = changes.pop("noise_std", None)
-        if noise is not None and not (
-            isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0
-        ):
-            raise CommandError("noise_std", "must be a non-negative number of metres")
-        model = PLANTS[self.plant.name][0]
-        try:
-            params = model.model_validate({**self._plant_params.model_dump(), **changes})
-        except ValidationError as e:
-            first = e.errors()[0]
-            raise CommandError(".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
-        plant = build_plant(self.plant.name, params)
-
-        check = self._sampled_check(self.design, plant)
-
-        def apply() -> dict[str, Any]:
-            old = {**self._plant_params.model_dump(), "noise_std": self.loop.measurement.noise_std}
-            self._plant_params = params
-            self.loop.plant = plant
-            self.stability = check
-            if noise is not None:
-                self.loop.measurement = dataclasses.replace(self.loop.measurement, noise_std=float(noise))
-            new = {**params.model_dump(), "noise_std": self.loop.measurement.noise_std}
-            self._event("disturbance", changes={**changes, **({} if noise is None else {"noise_std": noise})})
-            return self._accepted("disturbance", who, old, new)
-
-        return self._submit(apply)
+        """Change the plant's parameters or the sensor noise (a simulated rig; others refuse)."""
+        raise NotImplementedError
 
     def set_time_scale(self, scale: float, who: str) -> dict[str, Any]:
-        """Run slower than real time (``scale`` wall seconds per simulated second, 1 to 1000)."""
-        if not (math.isfinite(scale) and 1.0 <= scale <= 1000.0):
-            raise CommandError("time_scale", "must be between 1 and 1000")
-
-        def apply() -> dict[str, Any]:
-            old, self.time_scale = self.time_scale, float(scale)
-            return self._accepted("time_scale", who, old, scale)
-
-        return self._submit(apply)
+        """Run ``scale`` times slower than real time (a simulated rig; others refuse)."""
+        raise NotImplementedError
 
     def reset_stats(self, who: str) -> dict[str, Any]:
         """Start the loop timing statistics (blocks, overruns, lateness, compute, CPU share) afresh."""
@@ -596,12 +654,12 @@ class Rig:
 
     def status(self) -> dict[str, Any]:
         """Everything a front panel shows at a glance (JSON-ready, SI units)."""
-        stats = self.stats.as_dict()
+        samples = self.samples
         return {
             "id": self.id,
             "title": self.config.title,
             "plant": self.plant.name,
-            "simulated": True,
+            "simulated": self.simulated,
             "sample_rate": self.rate,
             "block_samples": self.block_samples,
             "time_scale": self.time_scale,
@@ -613,19 +671,19 @@ class Rig:
             "stability": self.stability,
             "previous_params": self.previous_params,
             "setpoint": self.setpoint,
-            "position": _finite(self.loop.measured),
-            "samples": self.loop.samples,
-            "time": self.loop.samples / self.rate,
-            "outputs": [_finite(v) for v in self.loop.outputs],
+            "position": finite(self._position()),
+            "samples": samples,
+            "time": samples / self.rate,
+            "outputs": [finite(v) for v in self._outputs()],
             "inputs": list(self.plant.inputs),
             "input_units": list(self.plant.input_units),
             "channels": list(self.channels),
             "travel": list(self.config.travel),
             "display_unit": self.config.display_unit,
-            "faults": sorted(self._faults),
-            "plant_params": self._plant_params.model_dump(mode="json"),
-            "noise_std": self.loop.measurement.noise_std,
-            "loop": stats,
+            "faults": [],
+            "plant_params": self.plant.params.model_dump(mode="json"),
+            "noise_std": None,
+            "loop": {**self.stats.as_dict(), "realtime": self.realtime},
             "pacing": self.pacing,
             "controllers": sorted(CONTROLLERS[self.plant.name]),
         }
@@ -649,42 +707,29 @@ class _Reply:
 
     def wait(self, timeout: float) -> dict[str, Any]:
         if not self._event.wait(timeout):
-            raise CommandError("rig", "the loop did not take the command in time")
+            raise CommandError("rig", "the loop did not take the command in time", conflict=True)
         if self._error is not None:
             raise self._error
         assert self._value is not None
         return self._value
 
 
-def _measurement(config: RigConfig) -> Measurement:
-    s = config.sensor
-    return Measurement(s.bandwidth, s.noise_std, s.resolution, s.seed)
-
-
-def _finite(value: float) -> float | None:
+def finite(value: float) -> float | None:
+    """``value`` as a float, None when not finite (JSON has no NaN)."""
     return float(value) if math.isfinite(value) else None
 
 
-def _concat(a: Any, b: Any) -> Any:
-    """Join two loop blocks (the part before a trip and the safe part after it)."""
-    model = None
-    if a.model_position is not None and b.model_position is not None:
-        model = np.concatenate([a.model_position, b.model_position])
-    elif a.model_position is not None or b.model_position is not None:
-        model = np.concatenate(
-            [
-                a.model_position if a.model_position is not None else a.command,
-                b.model_position if b.model_position is not None else b.command,
-            ]
-        )
-    return dataclasses.replace(
-        a,
-        t=np.concatenate([a.t, b.t]),
-        setpoint=np.concatenate([a.setpoint, b.setpoint]),
-        command=np.concatenate([a.command, b.command]),
-        position=np.concatenate([a.position, b.position]),
-        measured=np.concatenate([a.measured, b.measured]),
-        model_position=model,
-        control=np.concatenate([a.control, b.control]),
-        tripped=True,
-    )
+def channel_block(
+    position: FloatArray, command: FloatArray, model: FloatArray, control: FloatArray
+) -> FloatArray:
+    """Samples x channels in the live rigs' layout: position, command, model position (the command
+    without a reference model), error (command - position), then the controls (samples x inputs);
+    non-finite values become 0."""
+    n = position.shape[0]
+    data = np.empty((n, 4 + control.shape[1]))
+    data[:, 0] = position
+    data[:, 1] = command
+    data[:, 2] = np.where(np.isfinite(model), model, command)
+    data[:, 3] = command - position
+    data[:, 4:] = control
+    return np.where(np.isfinite(data), data, 0.0)

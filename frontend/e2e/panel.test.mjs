@@ -212,8 +212,12 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
 
   test("shaper designed from the last capture and applied", async () => {
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    const designs = [];
+    page.on("request", (r) => r.url().endsWith("/api/shapers/design") && designs.push(r.postDataJSON()));
     await page.click("#tab-shaper");
     await page.locator("#capture-metrics tbody tr").first().waitFor({ state: "attached" });
+    // the last capture (an mrzvb step) has a reference model: its error is drawn inside the predicted envelope
+    await waitFor(async () => /predicted error bound/.test(await page.textContent(".capture-chart")), { what: "the error envelope's legend" });
     await page.click("#shaper-use-capture");
     await page.selectOption("#shaper-kind", "zvd");
     // the capture's overshoot may be tiny; give a clear measured step so the design is visible
@@ -224,8 +228,10 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.click("#shaper-apply");
     await doneAt(page, "#shaper-status");
     await waitFor(async () => (await status(page)).controller.params.impulse_times?.length === 3, { what: "three impulses applied" });
+    assert.deepEqual(designs.at(-1), { kind: "zvd", source: "step", overshoot: 0.2, peak_time: 0.025 });
     await page.click("#shaper-analyse");
     await waitFor(async () => /stable/.test(await page.textContent("#shaper-status")), { what: "linearisation" });
+    await waitFor(async () => designs.at(-1)?.source === "model" && /mode 1: ω =/.test(await page.textContent("#shaper-modes")), { what: "the design from the model" });
     await shot(page, "shaper");
     // back to the designed shaper
     await page.evaluate(() => fetch("/api/rigs/solenoid-x/controller/params", { method: "PATCH", headers: { "content-type": "application/json" }, body: JSON.stringify({ params: { impulse_times: null, impulse_amplitudes: null } }) }));

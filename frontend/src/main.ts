@@ -10,6 +10,7 @@ import { ControllerPanel } from "./panels/controller";
 import { DisturbancePanel } from "./panels/disturb";
 import { ExperimentPanel } from "./panels/experiments";
 import { Header } from "./panels/header";
+import { ScenePanel } from "./panels/scene";
 import { ShaperPanel } from "./panels/shaper";
 import { LiveScope } from "./scope/live";
 import { StreamConnection } from "./stream/connection";
@@ -39,6 +40,7 @@ const captures = new CapturePanel(ctx);
 const shaper = new ShaperPanel(ctx, captures);
 const disturb = new DisturbancePanel(ctx);
 const experiments = new ExperimentPanel(ctx);
+const scene = new ScenePanel(ctx);
 
 stream.listen({
   hello: (hello) => {
@@ -62,6 +64,7 @@ app.replaceChildren(
       { id: "shaper", title: "Shaper", panel: shaper.element },
       { id: "experiments", title: "Experiments", panel: experiments.element },
       { id: "disturbances", title: "Disturbances & faults", panel: disturb.element },
+      { id: "scene", title: "3D view", panel: scene.element },
     ])),
     h("div", { class: "side-col" }, command.element, controller.element),
   ),

@@ -108,13 +108,14 @@ export interface CaptureSummary {
   initial: number;
   metrics: StepMetricsJson;
   controller: ControllerState;
-  /** Optional (not in the backend yet): predicted model-reference error bound (3.70), m. */
-  error_bound?: number | null;
 }
 
 export interface CaptureFull extends CaptureSummary {
   channels: string[];
   data: Record<string, number[]>;
+  /** Predicted envelope of model_position - position per sample (simulation/envelope.py), null without one. */
+  error_bound: number[] | null;
+  error_bound_unit: "m";
 }
 
 export interface Linearized {

@@ -13,6 +13,8 @@ from backend.auth import operator
 from backend.settings import Settings
 
 PUBLIC_MUTATIONS = {"/api/login", "/api/logout"}
+# POST only to carry a body: pure computations that change nothing, so readers may call them
+PURE_COMPUTATIONS = {"/api/shapers/design"}
 
 
 def api_routes(routes: list[object]) -> list[APIRoute]:
@@ -38,7 +40,9 @@ def test_every_mutating_route_requires_the_operator(tmp_path: Path) -> None:
     mutating = [r for r in api_routes(app.routes) if r.methods & {"POST", "PUT", "PATCH", "DELETE"}]
     assert len(mutating) >= 12
     unprotected = [
-        r.path for r in mutating if r.path not in PUBLIC_MUTATIONS and operator not in _calls(r.dependant)
+        r.path
+        for r in mutating
+        if r.path not in PUBLIC_MUTATIONS | PURE_COMPUTATIONS and operator not in _calls(r.dependant)
     ]
     assert unprotected == []
 

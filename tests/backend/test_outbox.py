@@ -43,7 +43,7 @@ def test_asgi_outbox_drops_its_oldest_frames_and_keeps_every_message_in_order() 
 
 def test_stream_without_a_server_transport_goes_through_asgi_send(tmp_path: Path) -> None:
     """The app driven as a bare ASGI server would: its ``send`` is a plain coroutine, no transport."""
-    app = create_app(Settings(data_dir=tmp_path, token="t" * 24))
+    app = create_app(Settings(data_dir=tmp_path, token="t" * 24, scene=False))
 
     async def scenario() -> None:
         async with app.router.lifespan_context(app):

@@ -29,7 +29,7 @@ from backend.records.export import table_csv, trace_csv, trace_mat
 from backend.records.models import Base
 from backend.records.traces import decode_trace, encode_trace
 from backend.rigs.config import load_rigs
-from backend.rigs.rig import Rig
+from backend.rigs.simulated import SimulatedRig
 from simulation.metrics import mean_std
 
 METRICS = {
@@ -234,8 +234,8 @@ def test_summary_table_is_the_mean_and_population_std(store: Store) -> None:
     assert lines[1].startswith("0.0003,mrzvb,3,")
 
 
-def _rig() -> Rig:
-    return Rig(next(c for c in load_rigs() if c.id == "solenoid-x"))
+def _rig() -> SimulatedRig:
+    return SimulatedRig(next(c for c in load_rigs() if c.id == "solenoid-x"))
 
 
 def test_recorder_writes_commands_and_captures_off_the_loop_thread(store: Store) -> None:

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from backend.rigs.config import ConfigError, load_rigs, parse_rigs
-from backend.rigs.rig import CommandError, Rig
+from backend.rigs.rig import CommandError
+from backend.rigs.simulated import SimulatedRig
 
 
-def _rig(rig_id: str) -> Rig:
-    return Rig(next(c for c in load_rigs() if c.id == rig_id))
+def _rig(rig_id: str) -> SimulatedRig:
+    return SimulatedRig(next(c for c in load_rigs() if c.id == rig_id))
 
 
-def _blocks(rig: Rig, n: int) -> list[np.ndarray]:
+def _blocks(rig: SimulatedRig, n: int) -> list[np.ndarray]:
     return [rig.step_block().data for _ in range(n)]
 
 

@@ -77,3 +77,10 @@ def test_measurement_noise_is_reproducible_and_quantised() -> None:
     b = Loop(plant, ctrl, 1e5, measurement=sensor).run(np.full(2000, 1e-6))
     assert np.array_equal(a.measured, b.measured)
     assert np.allclose(a.measured / 1e-9, np.round(a.measured / 1e-9), atol=1e-6)
+
+
+def test_an_integer_initial_position_is_a_position_in_metres() -> None:
+    plant, ctrl = make("dual_solenoid", "mrzvb")
+    as_int = Loop(plant, ctrl, 10_000, 0).run(np.full(500, 0.3e-3))
+    as_float = Loop(plant, ctrl, 10_000, 0.0).run(np.full(500, 0.3e-3))
+    assert np.array_equal(as_int.measured, as_float.measured) and as_int.measured[-1] > 0.1e-3

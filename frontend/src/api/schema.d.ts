@@ -341,6 +341,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/loop/reset": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Reset Loop Stats
+         * @description Start the loop timing statistics in the status (blocks, overruns, lateness, CPU share) afresh.
+         */
+        post: operations["reset_loop_stats_api_rigs__rig_id__loop_reset_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/captures": {
         parameters: {
             query?: never;
@@ -370,7 +390,8 @@ export interface paths {
         };
         /**
          * Get Capture
-         * @description One capture with its full-rate samples (channels x samples lists, SI units).
+         * @description One capture with its full-rate samples (channels x samples lists, SI units) and ``error_bound``: the
+         *     predicted envelope of ``model_position - position`` per sample (m), null without a reference model.
          */
         get: operations["get_capture_api_rigs__rig_id__captures__capture_id__get"];
         put?: never;
@@ -435,6 +456,28 @@ export interface paths {
          * @description Linear analysis of plant + controller: poles, sampled poles, DC gain, dominant mode, ZV shaper.
          */
         post: operations["analyse_api_analysis_linearize_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/shapers/design": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Design Shaper
+         * @description Design a shaper from the model's modes or from a measured step's overshoot and peak time.
+         *
+         *     A pure computation (no rig is touched), so readers may call it; 422 names a bad field.
+         */
+        post: operations["design_shaper_api_shapers_design_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -726,6 +769,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/scene": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Scene Status
+         * @description The 3D view's state and each rig's exaggeration factor and last drawn position (read-only).
+         */
+        get: operations["scene_status_api_scene_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -847,6 +910,24 @@ export interface components {
             /**
              * Name
              * @description Controller name from the catalog of the rig's plant
+             */
+            name: string;
+            /**
+             * Params
+             * @description Controller parameters
+             */
+            params?: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * ControllerChoice
+         * @description Which controller, with which parameters.
+         */
+        ControllerChoice: {
+            /**
+             * Name
+             * @description Controller name (see the catalog of the plant)
              */
             name: string;
             /**
@@ -1124,6 +1205,22 @@ export interface components {
             rise_time?: number | null;
         };
         /**
+         * ModeOut
+         * @description A vibration mode the shaper cancels.
+         */
+        ModeOut: {
+            /**
+             * Omega N
+             * @description Natural frequency
+             */
+            omega_n: number;
+            /**
+             * Zeta
+             * @description Damping ratio
+             */
+            zeta: number;
+        };
+        /**
          * ParamsBody
          * @description Parameters to change on the active controller; the others keep their values.
          */
@@ -1133,6 +1230,24 @@ export interface components {
              * @description Controller parameters to change
              */
             params: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * PlantSpec
+         * @description Which plant, with which parameters (missing ones take the thesis's values).
+         */
+        PlantSpec: {
+            /**
+             * Model
+             * @description Plant model name
+             */
+            model: string;
+            /**
+             * Params
+             * @description Plant parameters
+             */
+            params?: {
                 [key: string]: unknown;
             };
         };
@@ -1232,6 +1347,56 @@ export interface components {
             };
         };
         /**
+         * SceneRig
+         * @description How one rig is drawn.
+         */
+        SceneRig: {
+            /**
+             * Exaggeration
+             * @description Displacements are drawn this many times larger
+             */
+            exaggeration: number;
+            /**
+             * Axis
+             * @description Scene axis of the rig's motion
+             * @constant
+             */
+            axis: "x";
+            /**
+             * Position
+             * @description Measured position the scene shows, m (None: none yet)
+             */
+            position: number | null;
+            /**
+             * Scene X
+             * @description Where the moving part is drawn, scene m (None: not yet)
+             */
+            scene_x: number | null;
+        };
+        /**
+         * SceneStatus
+         * @description The 3D view: whether it runs, where the panel embeds it, how each rig is drawn.
+         */
+        SceneStatus: {
+            /**
+             * Enabled
+             * @description True while the viser server runs (setting STAGELAB_SCENE)
+             */
+            enabled: boolean;
+            /**
+             * Path
+             * @description Where the panel embeds the view, on this origin
+             */
+            path: string;
+            /**
+             * Rigs
+             * @description By rig id (none while the view is off)
+             */
+            rigs: {
+                [key: string]: components["schemas"]["SceneRig"];
+            };
+        };
+        /**
          * SetpointBody
          * @description A new set point.
          */
@@ -1241,6 +1406,96 @@ export interface components {
              * @description Set point within the rig's travel
              */
             position: number;
+        };
+        /**
+         * ShaperDesign
+         * @description The designed shaper, the mode it is designed for and its predicted residual vibration.
+         */
+        ShaperDesign: {
+            /**
+             * Kind
+             * @description Shaper kind
+             * @enum {string}
+             */
+            kind: "zv" | "zvd" | "ei";
+            /**
+             * Omega N
+             * @description Natural frequency of the design (dominant) mode
+             */
+            omega_n: number;
+            /**
+             * Zeta
+             * @description Damping ratio of the design mode
+             */
+            zeta: number;
+            /**
+             * Modes
+             * @description Every mode the shaper cancels, the design mode first
+             */
+            modes: components["schemas"]["ModeOut"][];
+            /**
+             * Times
+             * @description Impulse times, ascending, the first 0
+             */
+            times: number[];
+            /**
+             * Amplitudes
+             * @description Impulse amplitudes, summing to 1
+             */
+            amplitudes: number[];
+            /**
+             * Residual
+             * @description Residual vibration (3.12) at the design mode: 1 is unshaped
+             */
+            residual: number;
+            /**
+             * Ratio
+             * @description Frequency / design frequency of the sensitivity curve
+             */
+            ratio: number[];
+            /**
+             * Sensitivity
+             * @description Residual vibration (3.12) of a mode at each ratio, with the design mode's damping
+             */
+            sensitivity: number[];
+        };
+        /**
+         * ShaperRequest
+         * @description What to design: a shaper kind for the modes of a model, or for the mode of a measured step.
+         */
+        ShaperRequest: {
+            /**
+             * Kind
+             * @description Zero vibration (3.17)-(3.20), ZV and derivative, or extra-insensitive
+             * @default zv
+             * @enum {string}
+             */
+            kind: "zv" | "zvd" | "ei";
+            /**
+             * Source
+             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step
+             * @enum {string}
+             */
+            source: "model" | "step";
+            /** @description Plant of the loop (source model) */
+            plant?: components["schemas"]["PlantSpec"] | null;
+            /** @description Controller of the loop (source model) */
+            controller?: components["schemas"]["ControllerChoice"] | null;
+            /**
+             * Sample Rate
+             * @description Controller sample rate (source model; default per plant)
+             */
+            sample_rate?: number | null;
+            /**
+             * Overshoot
+             * @description Overshoot M_p of the measured step, a fraction of the step (source step)
+             */
+            overshoot?: number | null;
+            /**
+             * Peak Time
+             * @description Peak time t_p of the measured step after the step (source step)
+             */
+            peak_time?: number | null;
         };
         /**
          * SummaryOut
@@ -1876,6 +2131,39 @@ export interface operations {
             };
         };
     };
+    reset_loop_stats_api_rigs__rig_id__loop_reset_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     list_captures_api_rigs__rig_id__captures_get: {
         parameters: {
             query?: never;
@@ -2027,6 +2315,39 @@ export interface operations {
                     "application/json": {
                         [key: string]: unknown;
                     };
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    design_shaper_api_shapers_design_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ShaperRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ShaperDesign"];
                 };
             };
             /** @description Validation Error */
@@ -2490,6 +2811,26 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    scene_status_api_scene_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SceneStatus"];
                 };
             };
         };

@@ -1,5 +1,6 @@
 // Triggered capture: each step response frozen at full resolution with its metrics, the last ones
-// overlaid, and the predicted model-reference error envelope where the service gives one.
+// overlaid, and the model error y_m - y (right axis) inside the predicted envelope ± error_bound where the
+// service gives one (GET /api/rigs/{id}/captures/{capture_id}).
 import type uPlot from "uplot";
 import type { Context } from "../context";
 import { h } from "../dom";
@@ -9,6 +10,35 @@ import { finerUnit, fmt, fmtTime, lengthFactor, lengthLabel } from "../units";
 
 const KEEP = 6;
 const OVERLAY_COLOURS = ["#8c959f", "#a8b1ba", "#bfc7cf", "#cfd6dd", "#dde3e8"];
+const BAND_EDGE = "#1a7f37";
+const BOUND_SERIES = 5; // uPlot index of the bound: after x, position, command, model and error
+
+/** Shade ±(series ``s``) on its own scale, and draw the lower edge the series' line does not. */
+function drawBand(u: uPlot, s: number): void {
+  const xs = u.data[0] as number[];
+  const b = u.data[s] as number[];
+  const scale = u.series[s].scale ?? "y";
+  if (!xs.length) return;
+  const ctx = u.ctx;
+  const x = (i: number) => u.valToPos(xs[i], "x", true);
+  const y = (v: number) => u.valToPos(v, scale, true);
+  ctx.save();
+  ctx.fillStyle = "rgba(26, 127, 55, 0.15)";
+  ctx.beginPath();
+  ctx.moveTo(x(0), y(b[0]));
+  for (let i = 1; i < xs.length; i++) ctx.lineTo(x(i), y(b[i]));
+  for (let i = xs.length - 1; i >= 0; i--) ctx.lineTo(x(i), y(-b[i]));
+  ctx.closePath();
+  ctx.fill();
+  ctx.strokeStyle = BAND_EDGE;
+  ctx.setLineDash([2 * devicePixelRatio, 2 * devicePixelRatio]);
+  ctx.lineWidth = devicePixelRatio;
+  ctx.beginPath();
+  ctx.moveTo(x(0), y(-b[0]));
+  for (let i = 1; i < xs.length; i++) ctx.lineTo(x(i), y(-b[i]));
+  ctx.stroke();
+  ctx.restore();
+}
 
 export class CapturePanel {
   readonly element: HTMLElement;
@@ -98,29 +128,36 @@ export class CapturePanel {
   showCapture(c: CaptureFull): void {
     this.shown = c;
     const unit = this.ctx.unit;
+    const fine = finerUnit(unit);
     const f = lengthFactor(unit);
+    const ff = lengthFactor(fine);
     const t = this.times(c);
     const overlays = this.overlay.checked ? this.captures.filter((o) => o !== c).slice(-(KEEP - 1)) : [];
-    const bound = typeof c.error_bound === "number" ? c.error_bound : null;
+    const bound = c.error_bound;
     const series = [
       { label: `position #${c.id} [${lengthLabel(unit)}]`, color: PALETTE[0], width: 2 },
       { label: `command [${lengthLabel(unit)}]`, color: PALETTE[1] },
       { label: `reference model [${lengthLabel(unit)}]`, color: PALETTE[2], dash: [6, 3] },
+      { label: `model error y_m − y [${lengthLabel(fine)}]`, color: PALETTE[3], scale: "y2" as const },
+      ...(bound ? [{ label: `predicted error bound ± [${lengthLabel(fine)}]`, color: BAND_EDGE, scale: "y2" as const, dash: [2, 2] }] : []),
       ...overlays.map((o, i) => ({ label: `position #${o.id} (${o.controller.name})`, color: OVERLAY_COLOURS[i % OVERLAY_COLOURS.length] })),
     ];
-    const draw = bound === null ? undefined : (u: uPlot) => this.drawEnvelope(u, bound * f);
     this.chart?.destroy();
     this.chartBox.replaceChildren();
     this.chart = new Chart(this.chartBox, {
       xLabel: "time after the step [ms]",
       yLabel: `position [${lengthLabel(unit)}]`,
+      y2Label: `model error [${lengthLabel(fine)}]`,
       series,
       height: 300,
-      draw,
+      draw: bound ? (u: uPlot) => drawBand(u, BOUND_SERIES) : undefined,
       ariaLabel: `Capture ${c.id}: step response`,
     });
-    const col = (o: CaptureFull, name: string) => (o.data[name] ?? []).map((v) => v * f);
-    const data: number[][] = [t, col(c, "position"), col(c, "command"), col(c, "model_position")];
+    const col = (o: CaptureFull, name: string, factor = f) => (o.data[name] ?? []).map((v) => v * factor);
+    const model = col(c, "model_position", ff);
+    const error = col(c, "position", ff).map((y, i) => model[i] - y);
+    const data: number[][] = [t, col(c, "position"), col(c, "command"), col(c, "model_position"), error];
+    if (bound) data.push(bound.map((b) => b * ff));
     for (const o of overlays) {
       const op = col(o, "position");
       // overlays share the x of the shown capture (same rate and window): align by index from the trigger
@@ -128,38 +165,12 @@ export class CapturePanel {
       data.push(t.map((_, i) => op[i + offset] ?? (null as unknown as number)));
     }
     this.chart.setData(data);
+    const peak = bound ? Math.max(...bound) : 0;
     this.note.textContent =
       bound === null
-        ? `Capture #${c.id} (${c.controller.name}): ${fmt(c.initial * f)} → ${fmt(c.setpoint * f)} ${lengthLabel(unit)}. The service gives no predicted error envelope for this controller.`
-        : `Capture #${c.id} (${c.controller.name}): shaded band = reference model ± predicted error bound ${fmt(bound * lengthFactor(finerUnit(unit)))} ${lengthLabel(finerUnit(unit))} (3.70).`;
+        ? `Capture #${c.id} (${c.controller.name}): ${fmt(c.initial * f)} → ${fmt(c.setpoint * f)} ${lengthLabel(unit)}. The service gives no predicted error envelope for this controller (no reference model).`
+        : `Capture #${c.id} (${c.controller.name}): shaded band = ± predicted bound on the model error (at most ${fmt(peak * ff)} ${lengthLabel(fine)}), from the sampled linear loop, plus (3.70) where Theorem 3.3 holds.`;
     this.renderTable();
-  }
-
-  private drawEnvelope(u: uPlot, bound: number): void {
-    const xs = u.data[0] as number[];
-    const model = u.data[3] as number[];
-    if (!xs.length) return;
-    const ctx = u.ctx;
-    ctx.save();
-    ctx.fillStyle = "rgba(26, 127, 55, 0.15)";
-    ctx.beginPath();
-    let started = false;
-    for (let i = 0; i < xs.length; i++) {
-      if (xs[i] < 0) continue;
-      const x = u.valToPos(xs[i], "x", true);
-      const y = u.valToPos(model[i] + bound, "y", true);
-      if (!started) {
-        ctx.moveTo(x, y);
-        started = true;
-      } else ctx.lineTo(x, y);
-    }
-    for (let i = xs.length - 1; i >= 0; i--) {
-      if (xs[i] < 0) continue;
-      ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(model[i] - bound, "y", true));
-    }
-    ctx.closePath();
-    ctx.fill();
-    ctx.restore();
   }
 
   private renderTable(): void {

@@ -1,14 +1,19 @@
-// Shaper design: from the linearised model's modes or from the last captured step (overshoot, peak
-// time); shows the impulses and the predicted residual vibration, and applies them to the controller.
+// Shaper design: the service designs it (POST /api/shapers/design) from the linearised loop's modes or from
+// the last captured step (overshoot, peak time); the panel shows the impulses and the predicted residual
+// vibration, and applies them to the controller (operators only).
 import type uPlot from "uplot";
+import { ApiError } from "../api/client";
+import type { components } from "../api/schema";
 import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
-import { design, modeFromStep, residualVibration, sensitivityCurve, type Impulses, type Mode, type ShaperKind } from "../shaper";
 import type { Linearized } from "../types";
 import { fmt, fmtTime } from "../units";
 import type { CapturePanel } from "./captures";
+
+type ShaperRequest = components["schemas"]["ShaperRequest"];
+type ShaperDesign = components["schemas"]["ShaperDesign"];
 
 const pct = (v: number) => (v < 0.01 ? "< 0.01 %" : `${fmt(v, 2)} %`);
 
@@ -28,25 +33,25 @@ export class ShaperPanel {
   private out: HTMLElement;
   private apply: HTMLButtonElement;
   private applyWhy: HTMLElement;
-  private fieldset: HTMLFieldSetElement;
-  private modes: (Mode & { amplitude?: number; use: boolean })[] = [];
-  private shaper: Impulses | null = null;
+  private shaper: ShaperDesign | null = null;
+  /** Number of the latest design request: an older answer that arrives late is dropped. */
+  private asked = 0;
 
   constructor(private ctx: Context, private captures: CapturePanel) {
     this.kind = h("select", { id: "shaper-kind" }, h("option", { value: "zv" }, "ZV (two impulses)"), h("option", { value: "zvd" }, "ZVD (robust)"), h("option", { value: "ei" }, "EI (extra-insensitive)"));
-    this.kind.addEventListener("change", () => this.compute());
+    this.kind.addEventListener("change", () => void this.compute());
     const fromModel = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-model", value: "model" });
     const fromCapture = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-capture", value: "capture", checked: true });
-    for (const r of [fromModel, fromCapture]) r.addEventListener("change", () => { this.source = r.value as "model" | "capture"; this.compute(); });
+    for (const r of [fromModel, fromCapture]) r.addEventListener("change", () => { this.source = r.value as "model" | "capture"; void this.compute(); });
     const analyse = h("button", { type: "button", id: "shaper-analyse" }, "Analyse the model");
     analyse.addEventListener("click", () => void this.analyse());
     const useCapture = h("button", { type: "button", id: "shaper-use-capture" }, "Use the last capture");
     useCapture.addEventListener("click", () => this.fromLastCapture());
-    this.modesBox = h("div", { class: "modes" });
+    this.modesBox = h("ul", { class: "modes", id: "shaper-modes" });
     this.overshoot = h("input", { id: "shaper-overshoot", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
     this.peak = h("input", { id: "shaper-peak", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
     this.stepError = h("div", { class: "field-error", id: "shaper-step-error", role: "alert" });
-    for (const e of [this.overshoot, this.peak]) e.addEventListener("input", () => { this.source = "capture"; fromCapture.checked = true; this.compute(); });
+    for (const e of [this.overshoot, this.peak]) e.addEventListener("input", () => { this.source = "capture"; fromCapture.checked = true; void this.compute(); });
     this.result = h("div", { class: "shaper-result", "aria-live": "polite" });
     this.impulseBox = h("div", { class: "mini-chart" });
     this.curveBox = h("div", { class: "mini-chart" });
@@ -54,9 +59,9 @@ export class ShaperPanel {
     this.apply = h("button", { type: "button", id: "shaper-apply", class: "primary", "aria-describedby": "shaper-apply-why" }, "Apply to the controller");
     this.apply.addEventListener("click", () => void this.applyShaper());
     this.applyWhy = h("div", { class: "field-hint", id: "shaper-apply-why" });
-    this.fieldset = h(
+    const fieldset = h(
       "fieldset",
-      { class: "operator-only", "aria-describedby": "role-banner" },
+      {},
       h("legend", {}, "Shaper design"),
       h("div", { class: "field-row" }, labelled("Shaper", this.kind)),
       h("div", { class: "source", role: "radiogroup", "aria-label": "Design from" },
@@ -69,14 +74,12 @@ export class ShaperPanel {
       this.modesBox,
       this.result,
       h("div", { class: "shaper-charts" }, this.impulseBox, this.curveBox),
-      this.apply,
-      this.applyWhy,
     );
-    this.element = h("section", { class: "panel", "aria-labelledby": "shaper-title" }, h("h2", { id: "shaper-title" }, "Input shaper"), this.fieldset, this.out);
-    ctx.on("role", () => (this.fieldset.disabled = !ctx.isOperator));
+    const applying = h("fieldset", { class: "operator-only", "aria-describedby": "role-banner" }, this.apply, this.applyWhy);
+    this.element = h("section", { class: "panel", "aria-labelledby": "shaper-title" }, h("h2", { id: "shaper-title" }, "Input shaper"), fieldset, applying, this.out);
+    ctx.on("role", () => (applying.disabled = !ctx.isOperator));
     ctx.on("status", () => this.updateApply());
-    ctx.on("capture", () => undefined);
-    this.fieldset.disabled = !ctx.isOperator;
+    applying.disabled = !ctx.isOperator;
   }
 
   /** Prefill overshoot and peak time from the newest capture's metrics. */
@@ -91,47 +94,31 @@ export class ShaperPanel {
     this.peak.value = m.peak_time === null || m.peak_time === undefined ? "" : fmt(m.peak_time * 1e3, 4);
     this.source = "capture";
     (this.element.querySelector("#shaper-from-capture") as HTMLInputElement).checked = true;
-    this.compute();
+    void this.compute();
   }
 
+  /** Check the linearised loop's stability, then design from its modes. */
   private async analyse(): Promise<void> {
     const s = this.ctx.status;
     if (!s) return;
     const r = (await act(this.out, "Linearise", () =>
-      this.ctx.api.call("post", "/api/analysis/linearize", {
-        body: { plant: { model: s.plant, params: s.plant_params }, controller: { name: s.controller.name, params: s.controller.params }, sample_rate: s.sample_rate },
-      }),
+      this.ctx.api.call("post", "/api/analysis/linearize", { body: { plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate } }),
     )) as Linearized | null;
     if (!r) return;
-    const dominant = r.modes[0]?.amplitude ?? 0;
-    this.modes = r.modes.map((m) => ({ ...m, use: m.zeta < 0.5 && m.amplitude >= 0.05 * dominant }));
     this.out.textContent += ` — ${r.stable ? "stable" : "UNSTABLE"} in continuous time, ${r.discrete_stable ? "stable" : "UNSTABLE"} at ${fmt(r.sample_rate / 1000)} kHz (largest |z| = ${fmt(r.max_discrete_pole_magnitude, 6)})`;
     if (!r.discrete_stable && r.stable) this.out.dataset.kind = "error";
-    this.renderModes();
     this.source = "model";
     (this.element.querySelector("#shaper-from-model") as HTMLInputElement).checked = true;
-    this.compute();
+    await this.compute();
   }
 
-  private renderModes(): void {
-    this.modesBox.replaceChildren(
-      ...this.modes.map((m, i) => {
-        const box = h("input", { type: "checkbox", id: `mode-${i}`, checked: m.use });
-        box.addEventListener("change", () => { m.use = box.checked; this.compute(); });
-        return h("label", { class: "mode" }, box, ` mode ${i + 1}: ω = ${fmt(m.omega_n)} rad/s (${fmt(m.omega_n / 2 / Math.PI)} Hz), ζ = ${fmt(m.zeta, 3)}${m.amplitude !== undefined ? `, share ${fmt(m.amplitude, 2)}` : ""}`);
-      }),
-    );
-  }
-
-  private designModes(): Mode[] | null {
-    this.stepError.textContent = "";
+  /** The design request of the chosen source, or null (with the reason shown) when it is incomplete. */
+  private request(): ShaperRequest | null {
+    const kind = this.kind.value as ShaperRequest["kind"];
     if (this.source === "model") {
-      const used = this.modes.filter((m) => m.use);
-      if (!used.length) {
-        this.result.textContent = this.modes.length ? "Choose at least one mode." : "Press “Analyse the model” to find the modes.";
-        return null;
-      }
-      return used;
+      const s = this.ctx.status;
+      if (!s) return null;
+      return { kind, source: "model", plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate };
     }
     const mp = parseNumber(this.overshoot.value);
     const tp = parseNumber(this.peak.value);
@@ -139,33 +126,39 @@ export class ShaperPanel {
       this.result.textContent = "Give the step's overshoot and peak time (or use the last capture).";
       return null;
     }
-    try {
-      return [modeFromStep(mp / 100, tp / 1e3)];
-    } catch (e) {
-      this.stepError.textContent = (e as Error).message;
-      this.result.textContent = "";
-      return null;
-    }
+    return { kind, source: "step", overshoot: mp / 100, peak_time: tp / 1e3 };
   }
 
-  private compute(): void {
-    const modes = this.designModes();
+  private async compute(): Promise<void> {
+    const ask = ++this.asked;
+    this.stepError.textContent = "";
     this.shaper = null;
-    if (!modes) return this.updateApply();
-    const kind = this.kind.value as ShaperKind;
-    let shaper: Impulses;
+    this.updateApply();
+    const body = this.request();
+    if (!body) return;
+    let shaper: ShaperDesign;
     try {
-      shaper = design(kind, modes);
+      shaper = await this.ctx.api.call("post", "/api/shapers/design", { body });
     } catch (e) {
-      this.result.textContent = (e as Error).message;
-      return this.updateApply();
+      if (ask !== this.asked) return;
+      const fields = e instanceof ApiError ? e.fields : {};
+      const step = ["overshoot", "peak_time"].map((f) => fields[f] && `${f.replace("_", " ")}: ${fields[f]}`).filter(Boolean);
+      if (step.length) this.stepError.textContent = step.join("; ");
+      this.result.textContent = step.length ? "" : `Design refused: ${(e as Error).message}`;
+      return;
     }
+    if (ask !== this.asked) return;
     this.shaper = shaper;
-    const main = modes[0];
-    const at = (r: number) => residualVibration(shaper, r * main.omega_n, main.zeta) * 100;
+    this.render(shaper);
+    this.updateApply();
+  }
+
+  private render(shaper: ShaperDesign): void {
+    const worst = Math.max(...shaper.ratio.map((r, i) => (Math.abs(r - 1) <= 0.1 + 1e-9 ? shaper.sensitivity[i] : 0)));
+    this.modesBox.replaceChildren(...shaper.modes.map((m, i) => h("li", { class: "mode" }, `mode ${i + 1}: ω = ${fmt(m.omega_n)} rad/s (${fmt(m.omega_n / 2 / Math.PI)} Hz), ζ = ${fmt(m.zeta, 3)}`)));
     this.result.replaceChildren(
-      h("p", {}, `Designed for ${modes.map((m) => `ω = ${fmt(m.omega_n)} rad/s, ζ = ${fmt(m.zeta, 3)}`).join("; ")}. Delay added to every move: ${fmtTime(shaper.times[shaper.times.length - 1])}.`),
-      h("p", { id: "shaper-residual" }, `Predicted residual vibration: ${pct(at(1))} at the design frequency, ${pct(Math.max(at(0.9), at(1.1)))} with a ±10 % frequency error (unshaped: 100 %).`),
+      h("p", {}, `Designed for ω = ${fmt(shaper.omega_n)} rad/s, ζ = ${fmt(shaper.zeta, 3)}${shaper.modes.length > 1 ? ` and ${shaper.modes.length - 1} more mode(s)` : ""}. Delay added to every move: ${fmtTime(shaper.times[shaper.times.length - 1])}.`),
+      h("p", { id: "shaper-residual" }, `Predicted residual vibration: ${pct(shaper.residual * 100)} at the design frequency, ${pct(worst * 100)} with a ±10 % frequency error (unshaped: 100 %).`),
       h(
         "table",
         { class: "data", id: "shaper-impulses" },
@@ -174,11 +167,10 @@ export class ShaperPanel {
         h("tbody", {}, ...shaper.times.map((t, i) => h("tr", {}, h("td", {}, String(i + 1)), h("td", {}, fmt(t * 1e3, 5)), h("td", {}, fmt(shaper.amplitudes[i], 5))))),
       ),
     );
-    this.drawCharts(shaper, main);
-    this.updateApply();
+    this.drawCharts(shaper);
   }
 
-  private drawCharts(shaper: Impulses, mode: Mode): void {
+  private drawCharts(shaper: ShaperDesign): void {
     if (!this.impulseChart) {
       this.impulseChart = new Chart(this.impulseBox, {
         title: "Impulses",
@@ -219,8 +211,7 @@ export class ShaperPanel {
     const span = shaper.times[shaper.times.length - 1] * 1e3;
     this.impulseChart.plot.scales.x.range = () => [-0.1 * span - 1e-6, 1.1 * span + 1e-6];
     this.impulseChart.setData([shaper.times.map((t) => t * 1e3), shaper.amplitudes]);
-    const curve = sensitivityCurve(shaper, mode);
-    this.curveChart!.setData([curve.ratio, curve.residual.map((v) => v * 100)]);
+    this.curveChart!.setData([shaper.ratio, shaper.sensitivity.map((v) => v * 100)]);
   }
 
   private updateApply(): void {

@@ -1,0 +1,121 @@
+"""Shaper design: impulses and predicted residual vibration for a mode taken from the model or from a step."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from fastapi import APIRouter
+
+from backend.api.deps import unprocessable
+from backend.auth import Reader
+from simulation.analysis import closed_loop, modes, shaped_modes
+from simulation.params import Params, quantity
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
+from simulation.shapers import design, mode_from_step, residual_vibration, sensitivity
+
+router = APIRouter(prefix="/api/shapers", tags=["offline"])
+
+RATIOS = np.linspace(0.5, 1.5, 201)  # frequency / design frequency of the sensitivity curve
+SOURCE_FIELDS = {"model": ("plant", "controller", "sample_rate"), "step": ("overshoot", "peak_time")}
+REQUIRED = {"model": ("plant", "controller"), "step": ("overshoot", "peak_time")}
+Kind = Literal["zv", "zvd", "ei"]
+
+
+class ShaperRequest(Params):
+    """What to design: a shaper kind for the modes of a model, or for the mode of a measured step."""
+
+    kind: Kind = quantity("zv", "", "Zero vibration (3.17)-(3.20), ZV and derivative, or extra-insensitive")
+    source: Literal["model", "step"] = quantity(
+        ..., "", "model: the lightly damped modes of the linearised closed loop; step: a measured step"
+    )
+    plant: PlantSpec | None = quantity(None, "", "Plant of the loop (source model)")
+    controller: ControllerChoice | None = quantity(None, "", "Controller of the loop (source model)")
+    sample_rate: float | None = quantity(
+        None, "Hz", "Controller sample rate (source model; default per plant)", gt=0.0
+    )
+    overshoot: float | None = quantity(
+        None, "1", "Overshoot M_p of the measured step, a fraction of the step (source step)", gt=0.0, lt=1.0
+    )
+    peak_time: float | None = quantity(
+        None, "s", "Peak time t_p of the measured step after the step (source step)", gt=0.0
+    )
+
+
+class ModeOut(Params):
+    """A vibration mode the shaper cancels."""
+
+    omega_n: float = quantity(..., "rad/s", "Natural frequency")
+    zeta: float = quantity(..., "1", "Damping ratio")
+
+
+class ShaperDesign(Params):
+    """The designed shaper, the mode it is designed for and its predicted residual vibration."""
+
+    kind: Kind = quantity(..., "", "Shaper kind")
+    omega_n: float = quantity(..., "rad/s", "Natural frequency of the design (dominant) mode")
+    zeta: float = quantity(..., "1", "Damping ratio of the design mode")
+    modes: list[ModeOut] = quantity(..., "", "Every mode the shaper cancels, the design mode first")
+    times: list[float] = quantity(..., "s", "Impulse times, ascending, the first 0")
+    amplitudes: list[float] = quantity(..., "1", "Impulse amplitudes, summing to 1")
+    residual: float = quantity(..., "1", "Residual vibration (3.12) at the design mode: 1 is unshaped")
+    ratio: list[float] = quantity(..., "1", "Frequency / design frequency of the sensitivity curve")
+    sensitivity: list[float] = quantity(
+        ..., "1", "Residual vibration (3.12) of a mode at each ratio, with the design mode's damping"
+    )
+
+
+def model_modes(request: ShaperRequest) -> list[tuple[float, float]]:
+    """``(omega_n, zeta)`` of the modes `simulation.analysis.linearize` shapes (its ``zv_shaper``),
+    dominant first."""
+    assert request.plant is not None and request.controller is not None
+    plant, controller = resolve(request.plant, request.controller)
+    loop = closed_loop(plant, controller, request.sample_rate or plant.default_sample_rate)
+    chosen = [(m.omega_n, m.zeta) for m in shaped_modes(modes(loop.continuous))]
+    if not chosen:
+        raise ScenarioError("controller", "the closed loop has no lightly damped mode to shape")
+    return chosen
+
+
+def _checked(request: ShaperRequest) -> None:
+    """422 for a field of the other source, or a missing one of this source."""
+    for source, names in SOURCE_FIELDS.items():
+        for name in names:
+            given = getattr(request, name) is not None
+            if source != request.source and given:
+                raise unprocessable(name, f"only with source {source!r}")
+            if source == request.source and name in REQUIRED[source] and not given:
+                raise unprocessable(name, f"required with source {source!r}")
+
+
+@router.post("/design")
+def design_shaper(request: ShaperRequest, who: Reader) -> ShaperDesign:
+    """Design a shaper from the model's modes or from a measured step's overshoot and peak time.
+
+    A pure computation (no rig is touched), so readers may call it; 422 names a bad field.
+    """
+    _checked(request)
+    try:
+        if request.source == "model":
+            found = model_modes(request)
+        else:
+            assert request.overshoot is not None and request.peak_time is not None
+            found = [mode_from_step(request.overshoot, request.peak_time)]
+    except ScenarioError as e:
+        raise unprocessable(e.field, e.detail) from None
+    omega_n, zeta = found[0]
+    try:
+        shaper = design(found, request.kind)
+    except ValueError as e:
+        raise unprocessable("kind", str(e)) from None
+    return ShaperDesign(
+        kind=request.kind,
+        omega_n=omega_n,
+        zeta=zeta,
+        modes=[ModeOut(omega_n=w, zeta=z) for w, z in found],
+        times=shaper.times.tolist(),
+        amplitudes=shaper.amplitudes.tolist(),
+        residual=residual_vibration(shaper, omega_n, zeta),
+        ratio=RATIOS.tolist(),
+        sensitivity=sensitivity(shaper, RATIOS * omega_n, zeta).tolist(),
+    )

@@ -1,0 +1,209 @@
+"""A rig of the simulation library: the plant and controller run block by block by
+:class:`simulation.loop.Loop`, behind a position-referred sensor model. Faults (sensor NaN, stuck
+sensor, converter timeout), disturbances (plant parameters, sensor noise) and slow motion are its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from backend.rigs.config import RigConfig
+from backend.rigs.rig import CommandError, FloatArray, Rig, channel_block
+from simulation.controllers import ControllerDesign
+from simulation.loop import Loop, Measurement
+from simulation.plants import PLANTS, build_plant
+from simulation.plants.base import PlantModel
+from simulation.scenario import resolve
+
+FAULTS = ("sensor_nan", "sensor_stuck", "converter_timeout")
+
+
+class SimulatedRig(Rig):
+    """One simulated rig (see the module docstring)."""
+
+    config: RigConfig
+
+    def __init__(self, config: RigConfig) -> None:
+        plant, design = resolve(config.plant, config.controller)
+        super().__init__(config, plant, config.plant, design, config.sample_rate)
+        self._plant_params = plant.params
+        self.safe = np.array(config.safe_outputs, dtype=float)
+        travel = max(abs(config.travel[0]), abs(config.travel[1]))
+        self.loop = Loop(
+            plant, design, self.rate, config.initial_position, _measurement(config), limit=2.0 * travel
+        )
+        self.loop.hold(self.safe)
+        self.time_scale = config.time_scale
+        self._faults: dict[str, int] = {}
+
+    @property
+    def plant(self) -> PlantModel:
+        """The plant model currently simulated (disturbances replace it)."""
+        return self.loop.plant
+
+    @property
+    def samples(self) -> int:
+        """Index of the next sample."""
+        return self.loop.samples
+
+    def _position(self) -> float:
+        return self.loop.measured
+
+    def _outputs(self) -> list[float]:
+        return [float(v) for v in self.loop.outputs]
+
+    def _close(self) -> None:
+        self.loop.hold(self.safe)
+
+    # ---- the loop ----------------------------------------------------------------------------------
+
+    def _run_block(self) -> tuple[int, FloatArray]:
+        n = self.block_samples
+        first = self.loop.samples
+        noise = np.full(n, np.nan) if "sensor_nan" in self._faults else None
+        block = self.loop.run(np.full(n, self.setpoint), noise)
+        done = len(block.t)
+        if block.tripped:
+            self.loop.hold(self.safe)
+            self._trip("non-finite or diverging state" if done < n else "diverging state", first + done)
+            self.loop.tripped = False
+            if not np.all(np.isfinite(self.loop.x)) or abs(self.loop.position) > self.loop.limit:
+                self.loop.x = self.plant.rest_state(self.config.initial_position, self.safe)
+            rest = self.loop.run(np.full(n - done, self.setpoint))
+            block = _concat(block, rest)
+        model = block.model_position if block.model_position is not None else block.command
+        data = channel_block(block.measured, block.command, model, block.control)
+        self._tick_faults(n)
+        return first, data
+
+    def _tick_faults(self, n: int) -> None:
+        for kind in list(self._faults):
+            self._faults[kind] -= n
+            if self._faults[kind] <= 0:
+                del self._faults[kind]
+                if kind == "sensor_stuck":
+                    self.loop.set_sensor_stuck(False)
+                self._event("fault_cleared", kind=kind)
+
+    # ---- command hooks (loop thread) ----------------------------------------------------------------
+
+    def _apply_controller(self, design: ControllerDesign, prepared: Any, *, retune: bool) -> None:
+        if self.armed:
+            (self.loop.retune if retune else self.loop.switch)(design)
+
+    def _apply_arm(self) -> None:
+        self.loop.switch(self.design)
+
+    def _apply_disarm(self) -> None:
+        self.loop.hold(self.safe)
+
+    def _apply_estop(self) -> None:
+        self.loop.hold(self.safe)
+
+    # ---- simulation-only commands --------------------------------------------------------------------
+
+    def inject_fault(self, kind: str, duration: float, who: str) -> dict[str, Any]:
+        """Inject a fault for ``duration`` s: sensor NaN, stuck sensor, converter timeout."""
+        if kind not in FAULTS:
+            raise CommandError("kind", f"unknown fault {kind!r}; known: {', '.join(FAULTS)}")
+        if not (math.isfinite(duration) and 0 < duration <= 3600):
+            raise CommandError("duration", "must be between 0 and 3600 s")
+
+        def apply() -> dict[str, Any]:
+            self._faults[kind] = max(1, round(duration * self.rate))
+            if kind == "sensor_stuck":
+                self.loop.set_sensor_stuck(True)
+            elif kind == "converter_timeout":
+                self.loop.hold(self.safe)
+                self._trip("converter timeout", self.loop.samples)
+            self._event("fault", kind=kind, duration=duration)
+            return self._accepted("fault", who, None, {"kind": kind, "duration": duration})
+
+        return self._submit(apply)
+
+    def set_disturbance(self, changes: dict[str, Any], who: str) -> dict[str, Any]:
+        """Change the simulated plant's parameters (friction, drift) or the sensor noise; state is kept."""
+        noise = changes.pop("noise_std", None)
+        if noise is not None and not (
+            isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0
+        ):
+            raise CommandError("noise_std", "must be a non-negative number of metres")
+        model = PLANTS[self.plant.name][0]
+        try:
+            params = model.model_validate({**self._plant_params.model_dump(), **changes})
+        except ValidationError as e:
+            first = e.errors()[0]
+            raise CommandError(".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
+        plant = build_plant(self.plant.name, params)
+
+        check = self._sampled_check(self.design, plant)
+
+        def apply() -> dict[str, Any]:
+            old = {**self._plant_params.model_dump(), "noise_std": self.loop.measurement.noise_std}
+            self._plant_params = params
+            self._plant_spec = self._plant_spec.model_copy(update={"params": params.model_dump()})
+            self.loop.plant = plant
+            self.stability = check
+            if noise is not None:
+                self.loop.measurement = dataclasses.replace(self.loop.measurement, noise_std=float(noise))
+            new = {**params.model_dump(), "noise_std": self.loop.measurement.noise_std}
+            self._event("disturbance", changes={**changes, **({} if noise is None else {"noise_std": noise})})
+            return self._accepted("disturbance", who, old, new)
+
+        return self._submit(apply)
+
+    def set_time_scale(self, scale: float, who: str) -> dict[str, Any]:
+        """Run slower than real time (``scale`` wall seconds per simulated second, 1 to 1000)."""
+        if not (math.isfinite(scale) and 1.0 <= scale <= 1000.0):
+            raise CommandError("time_scale", "must be between 1 and 1000")
+
+        def apply() -> dict[str, Any]:
+            old, self.time_scale = self.time_scale, float(scale)
+            return self._accepted("time_scale", who, old, scale)
+
+        return self._submit(apply)
+
+    # ---- status ------------------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """The common status, with the simulation's faults and sensor noise."""
+        return {
+            **super().status(),
+            "faults": sorted(self._faults),
+            "noise_std": self.loop.measurement.noise_std,
+        }
+
+
+def _measurement(config: RigConfig) -> Measurement:
+    s = config.sensor
+    return Measurement(s.bandwidth, s.noise_std, s.resolution, s.seed)
+
+
+def _concat(a: Any, b: Any) -> Any:
+    """Join two loop blocks (the part before a trip and the safe part after it)."""
+    model = None
+    if a.model_position is not None and b.model_position is not None:
+        model = np.concatenate([a.model_position, b.model_position])
+    elif a.model_position is not None or b.model_position is not None:
+        model = np.concatenate(
+            [
+                a.model_position if a.model_position is not None else a.command,
+                b.model_position if b.model_position is not None else b.command,
+            ]
+        )
+    return dataclasses.replace(
+        a,
+        t=np.concatenate([a.t, b.t]),
+        setpoint=np.concatenate([a.setpoint, b.setpoint]),
+        command=np.concatenate([a.command, b.command]),
+        position=np.concatenate([a.position, b.position]),
+        measured=np.concatenate([a.measured, b.measured]),
+        model_position=model,
+        control=np.concatenate([a.control, b.control]),
+        tripped=True,
+    )

@@ -1,0 +1,119 @@
+"""Predicted envelope ``e_max(t)`` of the model-reference tracking error ``e = y_m - y`` (3.46) after a step.
+
+The thesis bounds the error in closed form only for MRC (3.42) on the friction oscillator (3.44): Theorem
+3.3's (3.70), proved for the gains (3.63). For MRZV (3.75), MRZVB (4.50)-(4.53) and the piezo's MRZV
+(5.12) it gives none. So for every controller with a reference model the envelope is predicted from the
+sampled linear closed loop (:func:`simulation.analysis.closed_loop`: Coulomb friction ignored, ZOH at the
+rig's rate): ``e[k] = y_m[k] - y[k]`` for the shaped step, and ``e_max[k] = max_{j >= k} |e[j]|``, the
+smallest non-increasing bound on that prediction. Where Theorem 3.3 applies, (3.70) is added to it: the
+theorem covers the friction, the linear loop the sampling that the theorem ignores.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from simulation.analysis import closed_loop, stability
+from simulation.analytic import error_bound, kmp_for_n
+from simulation.controllers.base import ControllerDesign
+from simulation.controllers.generic import MrcParams
+from simulation.loop import discretize
+from simulation.plants.base import FloatArray, PlantModel
+from simulation.plants.friction_oscillator import FrictionOscillatorParams
+from simulation.shapers import digitize
+
+GAIN_TOLERANCE = 1e-3  # relative: a k_mp this close to a (3.63) gain counts as one (typed to 4 digits)
+_BLOCK = 256  # samples per block of the step-response recursion
+
+
+def theorem_bound(plant: PlantModel, design: ControllerDesign, step: float) -> float | None:
+    """(3.70) in m when Theorem 3.3 covers the loop, else None.
+
+    Its assumptions: MRC (3.42) without shaper on the friction oscillator; the plant's linear part equal to
+    the reference model, (3.44) (same omega and zeta, F_v = 0); k_mp a (3.63) gain (within
+    ``GAIN_TOLERANCE``) above ``(F_c^2 / (omega^4 r^2) - 1)(1 - zeta^2)``; ``step`` is r (m).
+    """
+    nominal, params = plant.params, design.params
+    if not (isinstance(nominal, FrictionOscillatorParams) and isinstance(params, MrcParams)):
+        return None
+    omega, zeta = params.mode(plant)
+    if design.name != "mrc" or nominal.viscous != 0 or (omega, zeta) != (nominal.omega_n, nominal.zeta):
+        return None
+    k, coulomb = params.k_mp, nominal.coulomb
+    n = round(math.sqrt(max(k / (1 - zeta**2) + 1, 0.0) / 4))
+    on_gain = n >= 1 and abs(kmp_for_n(n, zeta) - k) <= GAIN_TOLERANCE * abs(k)
+    if not on_gain or step == 0 or k <= (coulomb**2 / (omega**4 * step**2) - 1) * (1 - zeta**2):
+        return None
+    return error_bound(coulomb, omega, zeta, k)
+
+
+def _step_states(a: FloatArray, b: FloatArray, n: int) -> FloatArray:
+    """States (n x states) of ``x[k+1] = A x[k] + b`` from ``x[0] = 0``: the sampled unit-step response.
+
+    Block by block: ``x[k + B] = A^B x[k] + x[B]``, one matrix product per ``_BLOCK`` samples.
+    """
+    x = np.zeros((_BLOCK + 1, a.shape[0]))
+    for k in range(_BLOCK):
+        x[k + 1] = a @ x[k] + b
+    jump, offset = np.linalg.matrix_power(a, _BLOCK).T, x[_BLOCK]
+    blocks = [x[:_BLOCK]]
+    while len(blocks) * _BLOCK < n:
+        blocks.append(blocks[-1] @ jump + offset)
+    return np.concatenate(blocks)[:n]
+
+
+def linear_error(
+    plant: PlantModel, design: ControllerDesign, sample_rate: float, n: int
+) -> FloatArray | None:
+    """Predicted ``e[k] = y_m[k] - y[k]`` (m per m of step) ``k = 0 .. n-1`` samples after a shaped unit step.
+
+    From the sampled linear closed loop at ``sample_rate`` (Hz), at rest before the step; None without a
+    reference model or when the sampled loop is unstable.
+    """
+    if design.reference is None or n < 1:
+        return None
+    loop = closed_loop(plant, design, sample_rate)
+    if not stability(loop)["sampled_stable"]:
+        return None
+    a_m, b_m = discretize(design.reference, 1.0 / sample_rate)
+    unit = _step_states(a_m, b_m, n) @ design.reference.c - _step_states(loop.a_d, loop.b_d, n) @ loop.c_d
+    e = np.zeros(n)
+    for delay, amplitude in zip(*digitize(design.shaper, sample_rate), strict=True):
+        e[delay:] += amplitude * unit[: max(n - delay, 0)]
+    return e
+
+
+def error_envelope(
+    plant: PlantModel, design: ControllerDesign, sample_rate: float, step: float, t: FloatArray
+) -> FloatArray | None:
+    """Predicted bound ``e_max(t)`` (m) on ``|y_m - y|`` after a step of ``step`` m at ``t = 0``, or None.
+
+    Parameters
+    ----------
+    plant, design : PlantModel, ControllerDesign
+        The loop, run at ``sample_rate`` (Hz) with zero-order hold.
+    step : float
+        Set point change, m.
+    t : FloatArray
+        Sample times relative to the step, s, on the controller's grid (``k / sample_rate``), increasing;
+        the envelope is 0 before the step.
+
+    Returns
+    -------
+    FloatArray or None
+        ``e_max`` shaped like ``t``, m; None when the controller has no reference model (or no stable
+        linear loop to predict it).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("t must be a finite, strictly increasing 1-D array")
+    k = np.rint(t * sample_rate).astype(np.int64)
+    n = int(k[-1]) + 1 if k.size else 0
+    unit = linear_error(plant, design, sample_rate, max(n, 1))
+    if unit is None:
+        return None
+    predicted = np.maximum.accumulate(np.abs(step * unit)[::-1])[::-1]
+    predicted += theorem_bound(plant, design, step) or 0.0
+    return np.where(k >= 0, predicted[np.clip(k, 0, None)], 0.0)

@@ -1,0 +1,83 @@
+"""GET /api/rigs/{id}/captures/{capture_id}: the predicted model-reference error envelope ``error_bound`` on a
+real server whose piezo rig is linear and noise-free, so that its measured error must lie inside it."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from tests.backend.conftest import RunningServer
+
+RIGS = """
+[[rigs]]
+id = "piezo-linear"
+sample_rate = 10000.0
+display_unit = "um"
+travel = [-5e-6, 5e-6]
+safe_outputs = [0.0]
+capture_post = 0.05
+controller = { name = "mrzv", params = {} }
+plant = { model = "piezo_cruciform", params = { zeta_2 = 0.05, gain_1 = 0.7692, gain_2 = 0.2309 } }
+"""
+STEP = 1e-6  # m
+# RK4 sub-steps of 25 us against the exact ZOH discretization of the prediction differ by ~5e-6 of the step
+TOLERANCE = 1e-4 * STEP
+
+
+@pytest.fixture(scope="module")
+def lab(
+    stagelab_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[httpx.Client]:
+    config = Path(tmp_path_factory.mktemp("rigs")) / "rigs.toml"
+    config.write_text(RIGS)
+    server = stagelab_server_factory(STAGELAB_CONFIG=str(config))
+    headers = {"Authorization": f"Bearer {server.token}"}
+    with httpx.Client(
+        base_url=f"{server.base_url}/api/rigs/piezo-linear", headers=headers, timeout=30
+    ) as client:
+        yield client
+
+
+def step_capture(lab: httpx.Client, position: float) -> dict[str, Any]:
+    """Step to ``position`` from rest and return the full capture of that step."""
+    time.sleep(0.3)  # rest: the previous motion has settled (the loop's slowest pole: ~20 ms)
+    trigger = lab.post("/setpoint", json={"position": position}).json()["sample"]
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        found = [c for c in lab.get("/captures").json() if c["trigger"] == trigger]
+        if found:
+            full: dict[str, Any] = lab.get(f"/captures/{found[0]['id']}").json()
+            return full
+        time.sleep(0.05)
+    raise AssertionError(f"no capture of the step at sample {trigger}")
+
+
+def test_error_bound_contains_the_measured_model_error(lab: httpx.Client) -> None:
+    assert lab.post("/arm").status_code == 200
+    try:
+        c = step_capture(lab, STEP)
+        bound = c["error_bound"]
+        assert c["error_bound_unit"] == "m"
+        assert c["controller"]["name"] == "mrzv"
+        assert len(bound) == c["samples"] == len(c["data"]["position"])
+        bound = np.array(bound)
+        error = np.array(c["data"]["model_position"]) - np.array(c["data"]["position"])
+        assert np.all(np.abs(error) <= bound + TOLERANCE)
+        assert np.all(np.diff(bound[bound > 0]) <= 0)  # an envelope: non-increasing after the step
+        assert 1e-3 * STEP < bound.max() < 0.1 * STEP  # the sampled loop's error: 18 nm per um of step
+        assert np.abs(error).max() > 0.99 * bound.max()  # a tight prediction, not a vacuous bound
+        pre = round(c["pre_trigger"] * 1e4)
+        assert np.all(bound[:pre] == 0)
+
+        assert lab.put("/controller", json={"name": "p", "params": {}}).status_code == 200
+        without = step_capture(lab, 0.0)
+        assert without["controller"]["name"] == "p"
+        assert without["error_bound"] is None
+    finally:
+        lab.post("/disarm")
