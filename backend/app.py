@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -43,7 +42,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         manager.start()
         if stage_scene is not None:
             stage_scene.start()
-        gc.freeze()  # the startup heap (a few hundred thousand objects) leaves the cyclic collector's scans
         try:
             yield
         finally:

@@ -135,6 +135,7 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
             str(out),
         ],
         cwd=ROOT,
+        stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -143,11 +144,13 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         raise RuntimeError("the benchmark clients did not connect")
     server.reset_loop_stats()
     cpu0, wall0, rss0 = server.cpu_seconds(), time.monotonic(), server.rss_bytes()
-    clients_proc.communicate(timeout=seconds + 120)
+    if clients_proc.stdout.readline().strip() != "done":
+        raise RuntimeError("the benchmark clients failed")
+    cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
+    status, rss = server.status(), server.rss_bytes()
+    clients_proc.communicate("close\n", timeout=120)
     if clients_proc.returncode:
         raise RuntimeError(f"the benchmark clients failed ({clients_proc.returncode})")
-    cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
-    status = server.status()
     pacing, after = status["pacing"], status.get("loop", {})
     block = status["block_samples"]
     latencies = []
@@ -172,23 +175,32 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         "overruns": after.get("overruns"),
         "lateness_p99": after.get("lateness_p99"),
         "lateness_max": after.get("lateness_max"),
-        "rss_growth": server.rss_bytes() - rss0,
+        "rss_growth": rss - rss0,
     }
 
 
+def idle_cpu(server: Server, seconds: float) -> float:
+    """The server's CPU share of one core with no client."""
+    cpu0, wall0 = server.cpu_seconds(), time.monotonic()
+    time.sleep(seconds)
+    return (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
+
+
 def retune_delays(server: Server, count: int = 20) -> list[float]:
-    """Seconds from sending a retune of the rig's controller to the due time of the sample where it
-    took effect (the first sample of the next block: at most one block period plus the request)."""
+    """Seconds from a retune request to the due time of the sample where it took effect (the first
+    sample of the next block), less the round trip of a status request sent just before it."""
     delays = []
     with StagelabClient(server.base, server.token) as api:
         pacing = api.rig(RIG)["pacing"]
         rate = api.rig(RIG)["sample_rate"]
         original = api.rig(RIG)["controller"]["params"]["k_mp"]
         for i in range(count):
+            start = time.time()
+            api.rig(RIG)
             sent = time.time()
             record = api.patch_params(RIG, {"k_mp": original * (1.1 if i % 2 == 0 else 1.0)})
             due = pacing["anchor_time"] + (record["sample"] - pacing["anchor_sample"]) / rate
-            delays.append(due - sent)
+            delays.append(due - sent - (sent - start))
             time.sleep(0.05)
         api.patch_params(RIG, {"k_mp": original})
     return delays
@@ -208,10 +220,12 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
     plain = Server(plain=True)
     try:
         floor = {n: measure(plain, n, seconds) for n in counts}
+        plain_idle = idle_cpu(plain, seconds / 2)
     finally:
         plain.close()
     server = Server()
     try:
+        idle = idle_cpu(server, seconds / 2)
         results = {n: measure(server, n, seconds) for n in counts}
         for n, r in results.items():
             rows.append(
@@ -253,15 +267,16 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
                     2.0,
                 )
             )
-        cpu, cpu_plain = results[50]["cpu_share"] * 100, floor[50]["cpu_share"] * 100
+        cpu = results[50]["cpu_share"] * 100
         rows.append(
             _row("stream_cpu_50", "server CPU with 50 clients (two rigs running)", cpu, "% of a core", 15)
         )
+        ours, theirs = cpu - idle * 100, (floor[50]["cpu_share"] - plain_idle) * 100
         rows.append(
             _row(
                 "stream_cpu_50_vs_plain",
-                f"that CPU / the plain broadcaster's ({cpu_plain:.1f} %)",
-                cpu / cpu_plain,
+                f"streaming CPU above idle ({ours:.1f} %) / the plain broadcaster's ({theirs:.1f} %)",
+                ours / theirs,
                 "x",
                 1.0,
             )
@@ -277,36 +292,33 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
                     1.0,
                 )
             )
-        base = measure(server, 10, seconds)
-        stalled = measure(server, 10, seconds, stalled=1)
-        change = abs(stalled["latency_p99"] / base["latency_p99"] - 1) * 100
+        pairs = [
+            (measure(server, 10, seconds / 2), measure(server, 10, seconds / 2, stalled=1)) for _ in range(3)
+        ]
+        base = float(np.median([b["latency_p99"] for b, _ in pairs]))
+        with_stalled = float(np.median([s["latency_p99"] for _, s in pairs]))
         rows.append(
             _row(
                 "stream_stalled_p99_change",
-                "p99 change of 10 clients when one more is stalled",
-                change,
+                "p99 change of 10 clients beside a stalled one (medians of 3 pairs)",
+                abs(with_stalled / base - 1) * 100,
                 "%",
                 10,
             )
         )
+        growth = max(s["rss_growth"] for _, s in pairs)
         rows.append(
-            _row(
-                "stream_stalled_rss",
-                "server memory growth with a stalled client",
-                stalled["rss_growth"] / 1e6,
-                "MB",
-                20,
-            )
+            _row("stream_stalled_rss", "server memory growth with a stalled client", growth / 1e6, "MB", 20)
         )
         delays = retune_delays(server)
         period = server.status()["pacing"]["block_period"]
         rows.append(
             _row(
                 "stream_retune_delay",
-                "retune: request to effect, max of 20",
+                "retune: request to effect less an HTTP round trip, max of 20",
                 max(delays) * 1e3,
                 "ms",
-                period * 1e3 + 5,
+                period * 1e3,
             )
         )
     finally:

@@ -6,9 +6,11 @@ latency measured is the server's, not a client library's. A stalled client compl
 and then never reads.
 
 ``python -m benchmarks.ws_clients URL CLIENTS SECONDS STALLED OUT`` connects, prints ``ready`` once
-every client is connected and settled, reads for SECONDS, then writes to the file OUT, as JSON, one
-result per reader: ``samples`` ([first sample index, UNIX receive time] of every frame), ``frames``,
-``dropped`` (the server's count in the last frame) and ``errors``.
+every client is connected and settled, reads for SECONDS, prints ``done``, disconnects when a line
+arrives on stdin (so the caller reads the server's statistics of the streaming alone, without the
+connection storms), and writes to the file OUT, as JSON, one result per reader: ``samples`` ([first
+sample index, UNIX receive time] of every frame), ``frames``, ``dropped`` (the server's count in the
+last frame) and ``errors``.
 """
 
 from __future__ import annotations
@@ -135,13 +137,16 @@ async def main(url: str, clients: int, seconds: float, stalled: int) -> list[dic
         reader.samples.clear()
     print("ready", flush=True)
     await asyncio.sleep(seconds)
-    for reader in readers:
-        assert reader.transport is not None
-        reader.transport.close()
-    return [
+    results = [
         {"samples": r.samples, "frames": len(r.samples), "dropped": r.dropped, "errors": r.errors}
         for r in readers[:clients]
     ]
+    print("done", flush=True)
+    await loop.run_in_executor(None, sys.stdin.readline)  # the caller has read the server's statistics
+    for reader in readers:
+        assert reader.transport is not None
+        reader.transport.close()
+    return results
 
 
 if __name__ == "__main__":

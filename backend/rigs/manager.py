@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 
@@ -34,7 +35,9 @@ class RigManager:
         """Start every rig's loop thread, their block schedules spread evenly over a block period, paced
         once every rig has compiled its kernels, at ``loop_priority``."""
         epoch = time.monotonic()
-        warmed = threading.Barrier(len(self.rigs))
+        # once every kernel is compiled, the heap built so far (hundreds of thousands of objects) leaves
+        # the cyclic collector's scans: a full collection of it would stop every loop for tens of ms
+        warmed = threading.Barrier(len(self.rigs), action=gc.freeze)
         for i, rig in enumerate(self.rigs.values()):
             rig.start(epoch, phase=i / len(self.rigs), warmed=warmed, priority=self.loop_priority)
 
