@@ -167,6 +167,7 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         "stalled": stalled,
         "frames": frames,
         "dropped": dropped,
+        "latencies": lat,
         "latency_p50": float(np.percentile(lat, 50)),
         "latency_p99": float(np.percentile(lat, 99)),
         "latency_p90": float(np.percentile(lat, 90)),
@@ -292,15 +293,16 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
                     1.0,
                 )
             )
+        # the p99 of 10 clients varies by +-20 % between runs of 10 s: pool 5 interleaved pairs
         pairs = [
-            (measure(server, 10, seconds / 2), measure(server, 10, seconds / 2, stalled=1)) for _ in range(3)
+            (measure(server, 10, seconds / 2), measure(server, 10, seconds / 2, stalled=1)) for _ in range(5)
         ]
-        base = float(np.median([b["latency_p99"] for b, _ in pairs]))
-        with_stalled = float(np.median([s["latency_p99"] for _, s in pairs]))
+        base = float(np.percentile(np.concatenate([b["latencies"] for b, _ in pairs]), 99))
+        with_stalled = float(np.percentile(np.concatenate([s["latencies"] for _, s in pairs]), 99))
         rows.append(
             _row(
                 "stream_stalled_p99_change",
-                "p99 change of 10 clients beside a stalled one (medians of 3 pairs)",
+                "p99 change of 10 clients beside a stalled one (5 interleaved pairs, pooled)",
                 abs(with_stalled / base - 1) * 100,
                 "%",
                 10,

@@ -136,7 +136,8 @@ class InterlockConfig:
     ``travel`` (m) bounds the position input (index ``position_input``); ``exclusive`` lists pairs of
     output indices (push-pull coils) that may not both exceed ``exclusive_above`` V at once.
     ``stuck_samples`` (0: off) is how long an input may stay unchanged while the outputs move by at
-    least ``stuck_motion`` V in total (summed |change|) during the older half of that window.
+    least ``stuck_motion`` V in total (summed |change|; a push-pull pair by its difference) during the
+    older half of that window.
     ``loop_margin`` (s) is the lateness a sample may have. ``rearm_duty`` is the fraction of a duty
     limit below which a hot coil may be re-armed.
     """
@@ -217,6 +218,8 @@ class Interlocks:
         self._half = n // 2
         self._old_motion = 0.0
         self._motion_count = 0
+        paired = {i for pair in config.exclusive for i in pair}
+        self._single = [i for i in range(n_out) if i not in paired]
         self._conditions: list[tuple[Cause, Condition]] = []
         self.armed = False
         self.trip: Trip | None = None
@@ -354,10 +357,16 @@ class Interlocks:
         return found
 
     def _record_motion(self, out: list[float]) -> None:
-        """Push this sample's total |output change|; keep the sum over the older half of the window."""
+        """Push this sample's output motion (V: the summed |change| of the single outputs and of each
+        push-pull pair's difference, since a common-mode change moves nothing); keep the sum over the
+        older half of the window."""
         m = self._motion
         self._old_motion += m[-self._half] - m[0]
-        m.append(sum(abs(a - b) for a, b in zip(out, self._last, strict=True)))
+        change = [a - b for a, b in zip(out, self._last, strict=True)]
+        motion = sum(abs(change[i]) for i in self._single) + sum(
+            abs(change[a] - change[b]) for a, b in self.config.exclusive
+        )
+        m.append(motion)
         self._motion_count += 1
         if self._motion_count >= len(m):  # recompute now and then: no drift from the running sum
             self._motion_count = 0

@@ -90,6 +90,15 @@ def test_stuck_detector_is_quiet_on_a_healthy_move() -> None:
     assert not st.interlocks.tripped
 
 
+def test_a_common_mode_drive_at_rest_is_not_motion() -> None:
+    """MRZVB raises both coils together when armed (the balance), which moves nothing: holding still
+    with a bit-identical 12-bit reading must not look like a stuck sensor."""
+    st, _ = armed(settle=0)
+    samples = st.run(5 * st.interlocks.config.stuck_samples)
+    assert not st.interlocks.tripped
+    assert max(s.outputs.sum() for s in samples) > 1.0  # the common-mode drive did rise
+
+
 def test_non_finite_controller_output_trips_when_it_takes_over() -> None:
     st, _daq = armed()
     st.load(ControllerImage.hold([math.nan, 1.0]))
