@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, WebSocket, status
+from fastapi.responses import JSONResponse
+from starlette.types import Message
 
 from backend.settings import Settings
 
@@ -86,6 +88,34 @@ def websocket_origin_allowed(ws: WebSocket, settings: Settings) -> bool:
     """Handshakes from a browser must come from an allowed Origin; non-browser clients send none."""
     origin = ws.headers.get("origin")
     return origin is None or origin in settings.origins
+
+
+def websocket_refusal(ws: WebSocket, settings: Settings, token: str) -> tuple[int, str, str] | None:
+    """Why a WebSocket handshake must be refused, as (HTTP status, field, message), or None: a foreign
+    Origin, a token in the URL, or no operator token while anonymous access is ``none``."""
+    if not websocket_origin_allowed(ws, settings):
+        return 403, "origin", f"origin {ws.headers.get('origin')!r} is not allowed"
+    if "token" in ws.query_params:
+        return 403, "token", "never put the token in a URL: use the Authorization header or the cookie"
+    if settings.anonymous == "none" and not is_operator(token, ws.headers, ws.cookies):
+        return 401, "token", "an operator token is required"
+    return None
+
+
+async def refuse_websocket(ws: WebSocket, status_code: int, field: str, message: str) -> None:
+    """Refuse a handshake: an HTTP error naming the field if the server can send one, else close 1008."""
+    if "websocket.http.response" in ws.scope.get("extensions", {}):
+        await ws.send_denial_response(
+            JSONResponse({"detail": message, "field": field}, status_code=status_code)
+        )
+    else:
+        await ws.close(code=1008, reason=f"{field}: {message}"[:120])
+
+
+def websocket_message_size(message: Message) -> int:
+    """Bytes of a received ``websocket.receive`` message (text as UTF-8)."""
+    data, text = message.get("bytes"), message.get("text")
+    return len(data) if data is not None else len(text.encode()) if text is not None else 0
 
 
 def token_file(settings: Settings) -> Path:

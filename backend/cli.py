@@ -7,6 +7,7 @@ prints ``error: <field>: <message>`` on stderr and exits with status 2, never a 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
@@ -17,6 +18,8 @@ from typing import Any
 
 SWITCH_INTERVAL = 2e-4
 """s: how long a thread that wants the interpreter waits before its holder must let it go (``serve``)."""
+SERVICE_NICE = -10
+"""The nice value ``serve`` asks for where it may: about 9x a default process's CPU share."""
 
 
 def _read_json(source: str) -> Any:
@@ -93,6 +96,10 @@ def _serve(args: argparse.Namespace) -> int:
     # the loop threads share the interpreter with the event loop: one that wants it gets it within
     # SWITCH_INTERVAL (CPython's default is 5 ms, longer than the lateness a block may have)
     sys.setswitchinterval(SWITCH_INTERVAL)
+    # the event loop holds the interpreter the loop threads need: a busy neighbour process must not
+    # preempt it for long (threads started from here on inherit it; needs root or CAP_SYS_NICE)
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, SERVICE_NICE)
     config = uvicorn.Config(app, ws_per_message_deflate=False, log_level="warning", lifespan="on")
     uvicorn.Server(config).run(sockets=[sock])
     return 0

@@ -24,10 +24,9 @@ from typing import Any
 import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
-from fastapi.responses import JSONResponse
 from starlette.websockets import WebSocketDisconnect
 
-from backend.auth import Reader, is_operator, websocket_origin_allowed
+from backend.auth import Reader, is_operator, refuse_websocket, websocket_message_size, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.manager import RigManager
@@ -223,16 +222,6 @@ def parse_decimation(decimation: Any, max_rate: Any, sample_rate: float) -> int:
     return value
 
 
-async def _refuse(ws: WebSocket, status_code: int, field: str, message: str) -> None:
-    """Refuse a handshake: an HTTP error naming the field if the server can send one, else close 1008."""
-    if "websocket.http.response" in ws.scope.get("extensions", {}):
-        await ws.send_denial_response(
-            JSONResponse({"detail": message, "field": field}, status_code=status_code)
-        )
-    else:
-        await ws.close(code=1008, reason=f"{field}: {message}"[:120])
-
-
 def _number(msg: Mapping[str, Any], key: str) -> float:
     value = msg.get(key)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -316,9 +305,7 @@ async def _receive_loop(ws: WebSocket, client: StreamClient, rig: Rig, limit: in
         if message["type"] == "websocket.disconnect":
             return None
         text: str | None = message.get("text")
-        data: bytes | None = message.get("bytes")
-        size = len(data) if data is not None else len(text.encode()) if text is not None else 0
-        if size > limit:
+        if websocket_message_size(message) > limit:
             return 1009, f"message larger than {limit} bytes"
         if text is None:
             client.outbox.put_message(
@@ -338,28 +325,21 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
     app = ws.app
     settings: Settings = app.state.settings
     hub: StreamHub = app.state.stream
-    if not websocket_origin_allowed(ws, settings):
-        await _refuse(ws, 403, "origin", f"origin {ws.headers.get('origin')!r} is not allowed")
-        return
-    if "token" in ws.query_params:
-        await _refuse(
-            ws, 403, "token", "never put the token in a URL: use the Authorization header or the cookie"
-        )
+    refusal = websocket_refusal(ws, settings, app.state.token)
+    if refusal is not None:
+        await refuse_websocket(ws, *refusal)
         return
     operator = is_operator(app.state.token, ws.headers, ws.cookies)
-    if not operator and settings.anonymous == "none":
-        await _refuse(ws, 401, "token", "an operator token is required")
-        return
     rig: Rig | None = hub.rigs.rigs.get(rig_id)
     if rig is None:
-        await _refuse(ws, 404, "rig_id", f"no rig {rig_id!r}")
+        await refuse_websocket(ws, 404, "rig_id", f"no rig {rig_id!r}")
         return
     try:
         decimation = parse_decimation(
             ws.query_params.get("decimation"), ws.query_params.get("max_rate"), rig.rate
         )
     except CommandError as e:
-        await _refuse(ws, 422, e.field, e.detail)
+        await refuse_websocket(ws, 422, e.field, e.detail)
         return
     await ws.accept()
     host = ws.client.host if ws.client else "unknown"

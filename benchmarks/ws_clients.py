@@ -15,6 +15,7 @@ last frame) and ``errors``.
 
 from __future__ import annotations
 
+import array
 import asyncio
 import base64
 import json
@@ -42,7 +43,8 @@ class Reader(asyncio.Protocol):
         self.stall = stall
         self.buffer = bytearray()
         self.handshaken = False
-        self.samples: list[tuple[int, float]] = []
+        self.firsts = array.array("q")  # not lists of tuples: millions of them would make this
+        self.times = array.array("d")  # process spend hundreds of ms in garbage collection
         self.dropped = 0
         self.errors: list[str] = []
         self.transport: asyncio.Transport | None = None
@@ -95,7 +97,8 @@ class Reader(asyncio.Protocol):
             start = pos + head
             if opcode == 2:
                 _, _, dropped, first = SLF1_FIELDS.unpack_from(buf, start + 12)
-                self.samples.append((first, now))
+                self.firsts.append(first)
+                self.times.append(now)
                 self.dropped = dropped
             elif opcode == 9:  # ping: answer with a masked pong carrying the same payload
                 assert self.transport is not None
@@ -134,11 +137,16 @@ async def main(url: str, clients: int, seconds: float, stalled: int) -> list[dic
         readers.append(reader)
     await asyncio.sleep(SETTLE)
     for reader in readers:
-        reader.samples.clear()
+        del reader.firsts[:], reader.times[:]
     print("ready", flush=True)
     await asyncio.sleep(seconds)
     results = [
-        {"samples": r.samples, "frames": len(r.samples), "dropped": r.dropped, "errors": r.errors}
+        {
+            "samples": list(zip(r.firsts, r.times, strict=True)),
+            "frames": len(r.firsts),
+            "dropped": r.dropped,
+            "errors": r.errors,
+        }
         for r in readers[:clients]
     ]
     print("done", flush=True)

@@ -20,14 +20,14 @@ from urllib.parse import quote
 
 import httpx
 from fastapi import APIRouter, FastAPI, HTTPException, Request, Response, WebSocket, status
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import RedirectResponse
 from pydantic import BaseModel, Field
 from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
-from backend.auth import Reader, is_operator, websocket_origin_allowed
+from backend.auth import Reader, refuse_websocket, websocket_message_size, websocket_refusal
 from backend.scene import HOST, StageScene
 from backend.settings import Settings
 
@@ -113,14 +113,6 @@ async def scene_file(path: str, request: Request, who: Reader) -> Response:
     )
 
 
-async def _refuse(ws: WebSocket, status_code: int, message: str) -> None:
-    """Refuse a handshake with an HTTP error if the server can send one, else close 1008."""
-    if "websocket.http.response" in ws.scope.get("extensions", {}):
-        await ws.send_denial_response(JSONResponse({"detail": message}, status_code=status_code))
-    else:
-        await ws.close(code=1008, reason=message[:120])
-
-
 async def _to_browser(upstream: ClientConnection, ws: WebSocket) -> tuple[int, str] | None:
     """Pass viser's messages on until viser closes (its close code and reason, e.g. 1002 for a client of
     another viser version) or the browser leaves (None)."""
@@ -146,10 +138,7 @@ async def _from_browser(ws: WebSocket, limit: int) -> tuple[int, str] | None:
             return None
         if message["type"] == "websocket.disconnect":
             return None
-        data = message.get("bytes")
-        text = message.get("text")
-        size = len(data) if data is not None else len(text.encode()) if text is not None else 0
-        if size > limit:
+        if websocket_message_size(message) > limit:
             return 1009, f"message larger than {limit} bytes"
 
 
@@ -157,18 +146,13 @@ async def _from_browser(ws: WebSocket, limit: int) -> tuple[int, str] | None:
 async def scene_socket(ws: WebSocket) -> None:
     """viser's WebSocket, proxied one way (viser to the browser) under the backend's access rules."""
     settings: Settings = ws.app.state.settings
-    if not websocket_origin_allowed(ws, settings):
-        await _refuse(ws, 403, f"origin {ws.headers.get('origin')!r} is not allowed")
-        return
-    if "token" in ws.query_params:
-        await _refuse(ws, 403, "never put the token in a URL: use the Authorization header or the cookie")
-        return
-    if settings.anonymous == "none" and not is_operator(ws.app.state.token, ws.headers, ws.cookies):
-        await _refuse(ws, 401, "an operator token is required")
+    refusal = websocket_refusal(ws, settings, ws.app.state.token)
+    if refusal is not None:
+        await refuse_websocket(ws, *refusal)
         return
     scene = _scene(ws.app)
     if scene is None:
-        await _refuse(ws, 404, "the 3D view is off (STAGELAB_SCENE)")
+        await refuse_websocket(ws, 404, "scene", "the 3D view is off (STAGELAB_SCENE)")
         return
     try:
         upstream = await connect(
@@ -180,7 +164,7 @@ async def scene_socket(ws: WebSocket) -> None:
             max_size=UPSTREAM_MAX_MESSAGE,
         )
     except (OSError, InvalidHandshake, TimeoutError) as e:
-        await _refuse(ws, 502, f"the 3D view does not answer: {e}")
+        await refuse_websocket(ws, 502, "scene", f"the 3D view does not answer: {e}")
         return
     async with upstream:
         await ws.accept(subprotocol=upstream.subprotocol)
