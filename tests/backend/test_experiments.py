@@ -7,8 +7,7 @@ import csv
 import io
 import signal
 import sqlite3
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,8 @@ import scipy.io
 
 from simulation.metrics import mean_std
 from tests.backend.conftest import RunningServer, start_server
+
+from .helpers import wait_for
 
 TOKEN = "experiments-test-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -65,16 +66,6 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     running = launch(tmp_path_factory.mktemp("experiments"))
     yield running
     running.stop()
-
-
-def wait_for(check: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = check()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def start(server: Server, **spec: Any) -> int:

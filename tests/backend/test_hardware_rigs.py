@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import httpx
 import numpy as np
@@ -35,21 +35,10 @@ from hardware.simdaq import SimulatedDaq
 from tests.backend.conftest import RunningServer
 from tests.hardware.fake_nidaqmx import FakeNidaqmx
 
-T = TypeVar("T")
+from .helpers import wait_for
+
 READY_TIMEOUT = 300.0  # s: a fresh emulator compiles the simulation kernels before it is ready
 CHANNELS = ["position", "command", "model_position", "error"]
-
-
-def wait_for(check: Callable[[], T | None], timeout: float, what: str) -> T:
-    """Poll ``check`` until it returns something truthy."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = check()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def _client(server: RunningServer) -> StagelabClient:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import socket
-import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +20,8 @@ from websockets.typing import Origin, Subprotocol
 
 from backend.client import StagelabClient
 from backend.scene import exaggeration
+
+from .helpers import wait_for
 
 if TYPE_CHECKING:
     from .conftest import RunningServer
@@ -55,15 +56,6 @@ def viser_messages(frame: bytes) -> list[dict[str, Any]]:
     inner = zstandard.ZstdDecompressor().decompress(frame[16 : 16 + compressed], max_output_size=size)
     messages: list[dict[str, Any]] = msgspec.msgpack.decode(inner)["messages"]
     return messages
-
-
-def wait_for(check: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while not (value := check()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.05)
-    return value
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
@@ -20,13 +20,14 @@ from websockets.sync.client import connect
 from backend.client import ApiError, Event, Frame, Reply, StagelabClient, Stream
 from backend.frames import HEADER_SIZE, FrameError, FrameHeader, decode_frame, encode_frame, with_dropped
 
+from .helpers import wait_for
+
 if TYPE_CHECKING:
     from .conftest import RunningServer
 
 SOLENOID = "solenoid-x"  # 10 kHz, blocks of 100 samples, 6 channels
 PIEZO = "piezo-x"  # 10 kHz, 5 channels, settles within 0.1 % in 50 ms
 BLOCK = 100
-T = TypeVar("T")
 
 
 @pytest.fixture(scope="module")
@@ -55,18 +56,6 @@ def server_stays_clean(stagelab_process: RunningServer, api: StagelabClient) -> 
         wait_for(gone, 5.0, f"the stream clients of {rig_id} to unregister")
     log = stagelab_process.log(start)
     assert "Traceback" not in log and "ERROR" not in log, log
-
-
-def wait_for(check: Callable[[], T | None], timeout: float, what: str) -> T:
-    """Poll ``check`` until it returns something truthy."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = check()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def frames(stream: Stream, n: int, timeout: float = 5.0) -> list[Frame]:
