@@ -17,6 +17,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, WebSocket, status
 from fastapi.responses import JSONResponse
 from starlette.types import Message
+from starlette.websockets import WebSocketDisconnect
 
 from backend.settings import Settings
 
@@ -112,10 +113,18 @@ async def refuse_websocket(ws: WebSocket, status_code: int, field: str, message:
         await ws.close(code=1008, reason=f"{field}: {message}"[:120])
 
 
-def websocket_message_size(message: Message) -> int:
-    """Bytes of a received ``websocket.receive`` message (text as UTF-8)."""
+async def receive_capped(ws: WebSocket, limit: int) -> Message | tuple[int, str] | None:
+    """The client's next message; None once it has left; (1009, reason) if it is over ``limit`` bytes
+    (text counted as UTF-8)."""
+    try:
+        message = await ws.receive()
+    except (WebSocketDisconnect, RuntimeError):
+        return None
+    if message["type"] == "websocket.disconnect":
+        return None
     data, text = message.get("bytes"), message.get("text")
-    return len(data) if data is not None else len(text.encode()) if text is not None else 0
+    size = len(data) if data is not None else len(text.encode()) if text is not None else 0
+    return (1009, f"message larger than {limit} bytes") if size > limit else message
 
 
 def token_file(settings: Settings) -> Path:

@@ -26,7 +26,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from starlette.websockets import WebSocketDisconnect
 
-from backend.auth import Reader, is_operator, refuse_websocket, websocket_message_size, websocket_refusal
+from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.manager import RigManager
@@ -298,15 +298,10 @@ async def _handle(text: str, client: StreamClient, rig: Rig) -> str:
 async def _receive_loop(ws: WebSocket, client: StreamClient, rig: Rig, limit: int) -> tuple[int, str] | None:
     """Answer the client's messages until it disconnects (None) or sends one larger than ``limit`` (1009)."""
     while True:
-        try:
-            message = await ws.receive()
-        except (WebSocketDisconnect, RuntimeError):
-            return None
-        if message["type"] == "websocket.disconnect":
-            return None
+        message = await receive_capped(ws, limit)
+        if message is None or isinstance(message, tuple):
+            return message
         text: str | None = message.get("text")
-        if websocket_message_size(message) > limit:
-            return 1009, f"message larger than {limit} bytes"
         if text is None:
             client.outbox.put_message(
                 reply_error(None, "message", "binary messages are not accepted; send JSON text")

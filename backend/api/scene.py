@@ -27,7 +27,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
-from backend.auth import Reader, refuse_websocket, websocket_message_size, websocket_refusal
+from backend.auth import Reader, receive_capped, refuse_websocket, websocket_refusal
 from backend.scene import HOST, StageScene
 from backend.settings import Settings
 
@@ -132,14 +132,9 @@ async def _to_browser(upstream: ClientConnection, ws: WebSocket) -> tuple[int, s
 async def _from_browser(ws: WebSocket, limit: int) -> tuple[int, str] | None:
     """Read (and drop) the browser's messages until it leaves (None) or sends one over ``limit`` bytes."""
     while True:
-        try:
-            message = await ws.receive()
-        except (WebSocketDisconnect, RuntimeError):
-            return None
-        if message["type"] == "websocket.disconnect":
-            return None
-        if websocket_message_size(message) > limit:
-            return 1009, f"message larger than {limit} bytes"
+        message = await receive_capped(ws, limit)
+        if message is None or isinstance(message, tuple):
+            return message
 
 
 @router.websocket("/scene")
