@@ -29,7 +29,7 @@ PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A new service instance; its rigs start with the app's lifespan and stop with it."""
     settings = settings or Settings()
-    manager = RigManager(load_rigs(settings.config), settings.loop_priority)
+    manager = RigManager(load_rigs(settings.config), settings.loop_priority, settings.loop_process)
     store = Store(settings.db_url)
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)

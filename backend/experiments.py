@@ -27,8 +27,9 @@ from pydantic import Field
 
 from backend.records.recorder import rig_units
 from backend.records.store import Store
+from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import BlockData, Capture, CommandError, Rig
+from backend.rigs.rig import BlockData, Capture, CommandError
 from simulation.metrics import StepMetrics, step_metrics, summarize
 from simulation.params import Params, quantity
 
@@ -113,7 +114,7 @@ class ExperimentRunner:
     """One experiment on one rig, in its own thread."""
 
     def __init__(
-        self, store: Store, rig: Rig, spec: ExperimentSpec, experiment_id: int, who: str, initial: float
+        self, store: Store, rig: LiveRig, spec: ExperimentSpec, experiment_id: int, who: str, initial: float
     ) -> None:
         self.store, self.rig, self.spec, self.id, self.who = store, rig, spec, experiment_id, who
         self.initial = initial
@@ -332,7 +333,7 @@ class ExperimentManager:
         self._runners: dict[int, ExperimentRunner] = {}
         self._lock = threading.Lock()
 
-    def start(self, rig: Rig, spec: ExperimentSpec, who: str) -> int:
+    def start(self, rig: LiveRig, spec: ExperimentSpec, who: str) -> int:
         """Check the spec against the rig, switch the controller, start the thread; the new experiment's id.
 
         Raises :class:`CommandError` naming the offending field (``setpoints.1``, ``controller.params.k``)

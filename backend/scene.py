@@ -19,7 +19,8 @@ from typing import Any
 import viser
 from viser import _messages as viser_messages
 
-from backend.rigs.rig import BlockData, Rig
+from backend.rigs.live import LiveRig
+from backend.rigs.rig import BlockData
 
 HOST = "127.0.0.1"
 FRAME_RATE = 30.0
@@ -102,19 +103,11 @@ class Stage:
 class StageScene:
     """The viser server and the scene of the rigs; :meth:`start` and :meth:`stop` with the app."""
 
-    def __init__(self, rigs: Iterable[Rig], port: int = 0) -> None:
+    def __init__(self, rigs: Iterable[LiveRig], port: int = 0) -> None:
         self._rigs = list(rigs)
         self._requested_port = port
-        self.stages = {
-            r.id: Stage(
-                r.id,
-                r.config.title,
-                r.plant.name,
-                exaggeration(r.config.travel),
-                r.config.display_unit,
-            )
-            for r in self._rigs
-        }
+        self.stages: dict[str, Stage] = {}
+        """The stages drawn, by rig id (from :meth:`start`, when the rigs know their plants)."""
         self._latest: dict[str, float] = {}
         self._server: viser.ViserServer | None = None
         self._text: Any = None
@@ -128,7 +121,17 @@ class StageScene:
         return None if self._server is None else self._server.get_port()
 
     def start(self) -> None:
-        """Start viser on loopback, draw the stages, follow the rigs."""
+        """Start viser on loopback, draw the stages, follow the rigs (once they have started)."""
+        self.stages = {
+            r.id: Stage(
+                r.id,
+                r.config.title,
+                r.plant.name,
+                exaggeration(r.config.travel),
+                r.config.display_unit,
+            )
+            for r in self._rigs
+        }
         server = viser.ViserServer(host=HOST, port=self._requested_port, label="stagelab", verbose=False)
         # no public share tunnel, not even if a local page that reaches the port directly asks for one
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)

@@ -47,6 +47,11 @@ class Settings(BaseSettings):
         description="Real-time (SCHED_FIFO) priority of the rigs' loop threads where the process may set "
         "one (root or CAP_SYS_NICE); 0: the normal scheduler",
     )
+    loop_process: bool = Field(
+        True,
+        description="Run each rig's loop in a process of its own (false: a thread of the service's process, "
+        "sharing its interpreter lock with the event loop and the request handlers)",
+    )
     scene: bool = Field(True, description="Serve the 3D view of the stages (a viser server on loopback)")
     scene_port: int = Field(
         0, ge=0, le=65535, description="Loopback port of the 3D view's viser server (0: any free port)"

@@ -29,8 +29,9 @@ from starlette.websockets import WebSocketDisconnect
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
+from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import BlockData, CommandError, Rig
+from backend.rigs.rig import BlockData, CommandError
 from backend.settings import Settings
 
 log = logging.getLogger("stagelab.stream")
@@ -90,7 +91,7 @@ def reply_error(request_id: Any, field: str, message: str) -> str:
     )
 
 
-def channel_units(rig: Rig) -> dict[str, str]:
+def channel_units(rig: LiveRig) -> dict[str, str]:
     """The SI unit of every channel of ``rig``."""
     units = {"position": "m", "command": "m", "model_position": "m", "error": "m"}
     units.update(
@@ -243,7 +244,7 @@ def _string(msg: Mapping[str, Any], key: str) -> str:
     return value
 
 
-def _command_call(rig: Rig, msg: Mapping[str, Any], who: str) -> Callable[[], dict[str, Any]]:
+def _command_call(rig: LiveRig, msg: Mapping[str, Any], who: str) -> Callable[[], dict[str, Any]]:
     """The rig call a ``command`` message asks for, its arguments validated (CommandError names the field)."""
     command = msg.get("command")
     if command == "setpoint":
@@ -263,7 +264,7 @@ def _command_call(rig: Rig, msg: Mapping[str, Any], who: str) -> Callable[[], di
     raise CommandError("command", f"unknown command {command!r}; known: {known}")
 
 
-async def _handle(text: str, client: StreamClient, rig: Rig) -> str:
+async def _handle(text: str, client: StreamClient, rig: LiveRig) -> str:
     """The reply to one text message from the client (never raises for bad input)."""
     try:
         msg = json.loads(text)
@@ -295,7 +296,9 @@ async def _handle(text: str, client: StreamClient, rig: Rig) -> str:
         return reply_error(request_id, "rig", f"internal error: {type(e).__name__}")
 
 
-async def _receive_loop(ws: WebSocket, client: StreamClient, rig: Rig, limit: int) -> tuple[int, str] | None:
+async def _receive_loop(
+    ws: WebSocket, client: StreamClient, rig: LiveRig, limit: int
+) -> tuple[int, str] | None:
     """Answer the client's messages until it disconnects (None) or sends one larger than ``limit`` (1009)."""
     while True:
         message = await receive_capped(ws, limit)
@@ -325,7 +328,7 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
         await refuse_websocket(ws, *refusal)
         return
     operator = is_operator(app.state.token, ws.headers, ws.cookies)
-    rig: Rig | None = hub.rigs.rigs.get(rig_id)
+    rig: LiveRig | None = hub.rigs.rigs.get(rig_id)
     if rig is None:
         await refuse_websocket(ws, 404, "rig_id", f"no rig {rig_id!r}")
         return

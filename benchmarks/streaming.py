@@ -17,13 +17,16 @@ same run, so every figure also comes as a ratio to that floor.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import secrets
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -50,7 +53,7 @@ class Server:
     """A streaming server in a child process with a fresh data folder: ``stagelab serve``, or with
     ``plain=True`` the plain FastAPI broadcaster of :mod:`benchmarks.plain_broadcaster`."""
 
-    def __init__(self, plain: bool = False) -> None:
+    def __init__(self, plain: bool = False, env: dict[str, str] | None = None) -> None:
         self.plain = plain
         self.port = _free_port()
         self.token = secrets.token_urlsafe(16)
@@ -61,6 +64,7 @@ class Server:
             "STAGELAB_DATA_DIR": self.dir.name,
             "STAGELAB_CLIENT_QUEUE_FRAMES": "256",
             "STAGELAB_SCENE": "false",
+            **(env or {}),
         }
         if plain:
             command = [sys.executable, "-m", "benchmarks.plain_broadcaster", str(self.port)]
@@ -100,15 +104,36 @@ class Server:
             with StagelabClient(self.base, self.token) as api:
                 api.reset_loop_stats(RIG)
 
+    def _pids(self) -> list[int]:
+        """The server's process and its children (the rigs' loop processes)."""
+        children = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == self.proc.pid:
+                children.append(int(stat.parent.name))
+        return [self.proc.pid, *children]
+
     def cpu_seconds(self) -> float:
-        fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        """CPU time of the server and its loop processes, s."""
+        total = 0
+        for pid in self._pids():
+            with contextlib.suppress(OSError):
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += int(fields[11]) + int(fields[12])
+        return total / os.sysconf("SC_CLK_TCK")
 
     def rss_bytes(self) -> int:
-        for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
-        return 0
+        """Resident memory of the server and its loop processes, bytes."""
+        total = 0
+        for pid in self._pids():
+            with contextlib.suppress(OSError):
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1]) * 1024
+        return total
 
     def close(self) -> None:
         self.proc.terminate()
@@ -119,8 +144,15 @@ class Server:
         self.dir.cleanup()
 
 
-def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> dict[str, Any]:
-    """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``."""
+def measure(
+    server: Server,
+    clients: int,
+    seconds: float,
+    stalled: int = 0,
+    beside: subprocess.Popen[str] | None = None,
+) -> dict[str, Any]:
+    """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``; a
+    :mod:`benchmarks.reference_pacer` ``beside`` them counts the same window."""
     url = server.url
     out = Path(server.dir.name) / "clients.json"
     clients_proc = subprocess.Popen(
@@ -143,9 +175,13 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
     if clients_proc.stdout.readline().strip() != "ready":
         raise RuntimeError("the benchmark clients did not connect")
     server.reset_loop_stats()
+    if beside is not None:
+        beside.send_signal(signal.SIGUSR1)
     cpu0, wall0, rss0 = server.cpu_seconds(), time.monotonic(), server.rss_bytes()
     if clients_proc.stdout.readline().strip() != "done":
         raise RuntimeError("the benchmark clients failed")
+    if beside is not None:
+        beside.terminate()
     cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
     status, rss = server.status(), server.rss_bytes()
     clients_proc.communicate("close\n", timeout=120)
@@ -178,6 +214,43 @@ def measure(server: Server, clients: int, seconds: float, stalled: int = 0) -> d
         "lateness_max": after.get("lateness_max"),
         "rss_growth": rss - rss0,
     }
+
+
+SIMULATION = {
+    "plant": {"model": "dual_solenoid"},
+    "controller": {"name": "mrzvb"},
+    "setpoint": 5e-4,
+    "duration": 1.0,
+    "sample_rate": 10_000,
+}
+LINEARIZE = {"plant": {"model": "piezo_cruciform"}, "controller": {"name": "zvp"}}
+
+
+def under_requests(server: Server, seconds: float) -> dict[str, Any]:
+    """The piezo rig's loop statistics while two clients send simulation and linearisation requests
+    back to back for ``seconds`` (no stream clients); ``requests``: how many were answered."""
+    stop = threading.Event()
+    answered = [0, 0]
+
+    def send(i: int, path: str, body: dict[str, Any]) -> None:
+        headers = {"Authorization": f"Bearer {server.token}"}
+        with httpx.Client(base_url=server.base, headers=headers, timeout=60) as http:
+            while not stop.is_set():
+                http.post(path, json=body).raise_for_status()
+                answered[i] += 1
+
+    server.reset_loop_stats()
+    threads = [
+        threading.Thread(target=send, args=(0, "/api/simulations", SIMULATION)),
+        threading.Thread(target=send, args=(1, "/api/analysis/linearize", LINEARIZE)),
+    ]
+    for t in threads:
+        t.start()
+    time.sleep(seconds)
+    stop.set()
+    for t in threads:
+        t.join()
+    return {**server.status()["loop"], "requests": sum(answered)}
 
 
 def idle_cpu(server: Server, seconds: float) -> float:
@@ -312,6 +385,7 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
         rows.append(
             _row("stream_stalled_rss", "server memory growth with a stalled client", growth / 1e6, "MB", 20)
         )
+        busy = under_requests(server, seconds)
         delays = retune_delays(server)
         period = server.status()["pacing"]["block_period"]
         rows.append(
@@ -325,22 +399,64 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
         )
     finally:
         server.close()
+    threaded = Server(env={"STAGELAB_LOOP_PROCESS": "false"})
+    try:
+        busy_threaded = under_requests(threaded, seconds)
+    finally:
+        threaded.close()
+    what = f"during {seconds:g} s of simulation and linearisation requests"
+    rows += [
+        _row("requests_lateness_p99", f"block lateness p99 {what}", busy["lateness_p99"] * 1e3, "ms", 0.3),
+        _row("requests_lateness_max", f"block lateness max {what}", busy["lateness_max"] * 1e3, "ms", 2.0),
+        _row(
+            "requests_lateness_max_vs_thread",
+            f"that max / the loop's as a thread of the service's process "
+            f"({busy_threaded['lateness_max'] * 1e3:.2f} ms, p99 {busy_threaded['lateness_p99'] * 1e3:.2f} ms)",
+            busy["lateness_max"] / busy_threaded["lateness_max"],
+            "x",
+            1.0,
+        ),
+    ]
     return rows
 
 
 def soak(seconds: float, clients: int = 100) -> list[Row]:
-    """``clients`` readers on the piezo rig for ``seconds``: overruns, lateness max, frames dropped."""
+    """``clients`` readers on the piezo rig for ``seconds``: overruns, lateness max, frames dropped; and
+    beside them a lone paced loop (:mod:`benchmarks.reference_pacer`): the machine's own stalls."""
     server = Server()
+    out = Path(server.dir.name) / "reference.json"
+    period = server.status()["pacing"]["block_period"]
+    reference = subprocess.Popen(
+        [sys.executable, "-m", "benchmarks.reference_pacer", str(period), str(out)], cwd=ROOT, text=True
+    )
     try:
-        r = measure(server, clients, seconds)
+        r = measure(server, clients, seconds, beside=reference)
+        reference.wait(30)
+        machine = json.loads(out.read_text())
     finally:
         server.close()
+        if reference.poll() is None:
+            reference.kill()
     minutes = seconds / 60
     return [
         _row(
             "soak_overruns", f"loop overruns, {clients} clients, {minutes:g} min", r["overruns"], "blocks", 0
         ),
+        _row(
+            "soak_reference_overruns",
+            "the same window: overruns of a lone paced loop in its own process (the machine's)",
+            machine["overruns"],
+            "blocks",
+            0,
+        ),
         _row("soak_lateness_max", f"block lateness max, {minutes:g} min", r["lateness_max"] * 1e3, "ms", 2.0),
+        _row(
+            "soak_lateness_max_vs_reference",
+            f"that max / the lone loop's ({machine['lateness_max'] * 1e3:.2f} ms)",
+            r["lateness_max"] / max(machine["lateness_max"], 1e-9),
+            "x",
+            1.0,
+        ),
         _row("soak_lateness_p99", "block lateness p99, last 2000 blocks", r["lateness_p99"] * 1e3, "ms", 0.3),
         _row(
             "soak_p99", f"sample-to-client latency p99, {clients} clients", r["latency_p99"] * 1e3, "ms", 5.0

@@ -6,8 +6,8 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, status
 
+from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import Rig
 from backend.settings import Settings
 
 
@@ -23,14 +23,14 @@ def get_rigs(request: Request) -> RigManager:
     return manager
 
 
-def get_rig(rig_id: str, rigs: Annotated[RigManager, Depends(get_rigs)]) -> Rig:
+def get_rig(rig_id: str, rigs: Annotated[RigManager, Depends(get_rigs)]) -> LiveRig:
     """The rig named in the path, or 404."""
     return rigs.get(rig_id)
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RigsDep = Annotated[RigManager, Depends(get_rigs)]
-RigDep = Annotated[Rig, Depends(get_rig)]
+RigDep = Annotated[LiveRig, Depends(get_rig)]
 
 
 RecordId = Annotated[int, Path(ge=1, le=2**63 - 1, description="Record id")]

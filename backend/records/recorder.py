@@ -18,7 +18,8 @@ from typing import Any
 from backend.records.models import AuditRow, CaptureRow, utcnow
 from backend.records.store import Store, jsonable
 from backend.records.traces import encode_trace
-from backend.rigs.rig import CHANNELS, BlockData, Capture, Rig
+from backend.rigs.live import LiveRig
+from backend.rigs.rig import CHANNELS, BlockData, Capture
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +32,7 @@ def channel_units(
     return ["m" if c in CHANNELS else by_input.get(c, "") for c in channels]
 
 
-def rig_units(rig: Rig, channels: Iterable[str]) -> list[str]:
+def rig_units(rig: LiveRig, channels: Iterable[str]) -> list[str]:
     """:func:`channel_units` for a rig's plant."""
     return channel_units(channels, rig.plant.inputs, rig.plant.input_units)
 
@@ -39,7 +40,7 @@ def rig_units(rig: Rig, channels: Iterable[str]) -> list[str]:
 class Recorder:
     """Subscribes to rigs and writes their commands and captures to the store from its own thread."""
 
-    def __init__(self, store: Store, rigs: Iterable[Rig]) -> None:
+    def __init__(self, store: Store, rigs: Iterable[LiveRig]) -> None:
         self.store = store
         self.rigs = {rig.id: rig for rig in rigs}
         self._queue: queue.Queue[tuple[str, Any, datetime] | None] = queue.Queue()

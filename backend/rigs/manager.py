@@ -8,45 +8,50 @@ import time
 
 from fastapi import HTTPException, status
 
-from backend.rigs.config import HardwareRigConfig, LiveRigConfig, RigConfig
-from backend.rigs.rig import Rig
-from backend.rigs.simulated import SimulatedRig
-from backend.rigs.station_rig import StationRig
-from backend.rigs.target_rig import TargetRig
-
-
-def build_rig(config: LiveRigConfig) -> Rig:
-    """The live rig a configuration entry describes: simulated, a Station, or a target."""
-    if isinstance(config, RigConfig):
-        return SimulatedRig(config)
-    assert isinstance(config, HardwareRigConfig)
-    return TargetRig(config) if config.io_kind == "target" else StationRig(config)
+from backend.rigs.build import build_rig
+from backend.rigs.config import LiveRigConfig
+from backend.rigs.live import LiveRig
+from backend.rigs.process import RigProcess
 
 
 class RigManager:
-    """Owns the rigs: builds them from configuration, starts and stops their loops."""
+    """Owns the rigs: builds them from configuration, starts and stops their loops.
 
-    def __init__(self, configs: list[LiveRigConfig], loop_priority: int = 0) -> None:
-        self.rigs = {c.id: build_rig(c) for c in configs}
+    With ``processes`` (the default) every rig runs in a loop process of its own
+    (:class:`backend.rigs.process.RigProcess`); otherwise its loop is a thread of this process.
+    """
+
+    def __init__(self, configs: list[LiveRigConfig], loop_priority: int = 0, processes: bool = True) -> None:
+        self._processes = [RigProcess(c) for c in configs] if processes else []
+        self._threads = [] if processes else [build_rig(c) for c in configs]
+        rigs: list[LiveRig] = [*self._processes, *self._threads]
+        self.rigs = {r.id: r for r in rigs}
         self.loop_priority = loop_priority
         """Real-time priority of the paced loops (0: the normal scheduler)."""
 
     def start(self) -> None:
-        """Start every rig's loop thread, their block schedules spread evenly over a block period, paced
-        once every rig has compiled its kernels, at ``loop_priority``."""
+        """Start every rig's loop, their block schedules spread evenly over a block period (so that they
+        do not wake together), at ``loop_priority``; returns once every loop process has built its rig."""
         epoch = time.monotonic()
+        for i, process in enumerate(self._processes):
+            process.spawn(epoch, i / len(self._processes), self.loop_priority)
+        for process in self._processes:
+            process.connect()
+        if self._processes:
+            gc.freeze()  # this process's heap as built leaves its cyclic collector's scans
+            return
         # once every kernel is compiled, the heap built so far (hundreds of thousands of objects) leaves
         # the cyclic collector's scans: a full collection of it would stop every loop for tens of ms
-        warmed = threading.Barrier(len(self.rigs), action=gc.freeze)
-        for i, rig in enumerate(self.rigs.values()):
-            rig.start(epoch, phase=i / len(self.rigs), warmed=warmed, priority=self.loop_priority)
+        warmed = threading.Barrier(len(self._threads), action=gc.freeze)
+        for i, rig in enumerate(self._threads):
+            rig.start(epoch, phase=i / len(self._threads), warmed=warmed, priority=self.loop_priority)
 
     def stop(self) -> None:
         """Stop every loop; outputs stay safe."""
         for rig in self.rigs.values():
             rig.stop()
 
-    def get(self, rig_id: str) -> Rig:
+    def get(self, rig_id: str) -> LiveRig:
         """The rig ``rig_id`` or a 404."""
         try:
             return self.rigs[rig_id]

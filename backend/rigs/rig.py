@@ -21,6 +21,7 @@ import contextlib
 import itertools
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -190,7 +191,7 @@ class Rig:
         pre, post = round(config.capture_pre * self.rate), round(config.capture_post * self.rate)
         self._pre, self._post = pre, post
         self._ring = SampleRing(pre + post + 2 * self.block_samples, len(self.channels))
-        self._commands: queue.SimpleQueue[tuple[Callable[[], dict[str, Any]], _Reply]] = queue.SimpleQueue()
+        self._commands: queue.SimpleQueue[tuple[Callable[[], dict[str, Any]], Reply]] = queue.SimpleQueue()
         self._events: list[dict[str, Any]] = []
         self._announced: list[dict[str, Any]] = []
         self._subscribers: list[Callable[[BlockData], None]] = []
@@ -495,9 +496,9 @@ class Rig:
     def _submit(self, apply: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         if self._thread is None or not self._thread.is_alive():
             return apply()
-        reply = _Reply()
+        reply = Reply()
         self._commands.put((apply, reply))
-        return reply.wait(COMMAND_TIMEOUT)
+        return dict(reply.wait(COMMAND_TIMEOUT))
 
     def _accepted(self, command: str, who: str, old: Any, new: Any, **extra: Any) -> dict[str, Any]:
         record = {
@@ -683,21 +684,21 @@ class Rig:
             "faults": [],
             "plant_params": self.plant.params.model_dump(mode="json"),
             "noise_std": None,
-            "loop": {**self.stats.as_dict(), "realtime": self.realtime},
+            "loop": {**self.stats.as_dict(), "realtime": self.realtime, "process": os.getpid()},
             "pacing": self.pacing,
             "controllers": sorted(CONTROLLERS[self.plant.name]),
         }
 
 
-class _Reply:
-    """The answer to a queued command, handed from the loop thread to the caller."""
+class Reply:
+    """The answer to a queued command, handed from the thread that carried it out to the caller."""
 
     def __init__(self) -> None:
         self._event = threading.Event()
-        self._value: dict[str, Any] | None = None
+        self._value: Any = None
         self._error: CommandError | None = None
 
-    def set(self, value: dict[str, Any]) -> None:
+    def set(self, value: Any) -> None:
         self._value = value
         self._event.set()
 
@@ -705,12 +706,12 @@ class _Reply:
         self._error = error
         self._event.set()
 
-    def wait(self, timeout: float) -> dict[str, Any]:
+    def wait(self, timeout: float) -> Any:
+        """The value, or the CommandError raised (one naming ``rig`` after ``timeout`` s)."""
         if not self._event.wait(timeout):
             raise CommandError("rig", "the loop did not take the command in time", conflict=True)
         if self._error is not None:
             raise self._error
-        assert self._value is not None
         return self._value
 
 

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from backend.client import Event, Frame, StagelabClient
+from backend.rigs.build import build_rig
 from backend.rigs.config import ConfigError, HardwareRigConfig, RigConfig, load_rigs, parse_rigs
-from backend.rigs.manager import build_rig
 from backend.rigs.rig import BlockData, CommandError
 from backend.rigs.station_rig import StationRig
 from backend.rigs.target_rig import TargetRig
