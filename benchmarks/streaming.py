@@ -405,13 +405,14 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
     finally:
         threaded.close()
     what = f"during {seconds:g} s of simulation and linearisation requests"
+    thread_max, thread_p99 = busy_threaded["lateness_max"] * 1e3, busy_threaded["lateness_p99"] * 1e3
     rows += [
         _row("requests_lateness_p99", f"block lateness p99 {what}", busy["lateness_p99"] * 1e3, "ms", 0.3),
         _row("requests_lateness_max", f"block lateness max {what}", busy["lateness_max"] * 1e3, "ms", 2.0),
         _row(
             "requests_lateness_max_vs_thread",
-            f"that max / the loop's as a thread of the service's process "
-            f"({busy_threaded['lateness_max'] * 1e3:.2f} ms, p99 {busy_threaded['lateness_p99'] * 1e3:.2f} ms)",
+            f"that max / the loop's as a thread of the service's process ({thread_max:.2f} ms, "
+            f"p99 {thread_p99:.2f} ms)",
             busy["lateness_max"] / busy_threaded["lateness_max"],
             "x",
             1.0,
