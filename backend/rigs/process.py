@@ -98,6 +98,7 @@ class RigProcess:
         self._replies: dict[int, Reply] = {}
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
         self._ended = threading.Event()
         self._stopping = False
 
@@ -180,7 +181,7 @@ class RigProcess:
         """Stop the loop process (its rig leaves the outputs safe) and wait for it."""
         self._stopping = True
         if self._sock is not None and self.running:
-            with contextlib.suppress(OSError), self._lock:
+            with contextlib.suppress(OSError), self._send_lock:
                 wire.send(self._sock, (0, "stop", (), {}))
         if self._process is not None:
             self._process.join(timeout=10)
@@ -194,7 +195,8 @@ class RigProcess:
             self._sock.close()
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
-        """Call ``callback`` with every block (from this rig's reader thread); returns the unsubscribe."""
+        """Call ``callback`` with every block, from this rig's reader thread (so it must not wait for a
+        command of this rig: the reply comes through that thread); returns the unsubscribe function."""
         with self._lock:
             self._subscribers.append(callback)
 
@@ -292,11 +294,13 @@ class RigProcess:
         with self._lock:
             ident = next(self._ids)
             self._replies[ident] = reply
-            try:
+        try:
+            with self._send_lock:
                 wire.send(self._sock, (ident, method, args, kwargs))
-            except OSError:
+        except OSError:
+            with self._lock:
                 self._replies.pop(ident, None)
-                raise CommandError("rig", "the rig's loop process is not running", conflict=True) from None
+            raise CommandError("rig", "the rig's loop process is not running", conflict=True) from None
         return reply.wait(COMMAND_TIMEOUT + 2.0)
 
     def status(self) -> dict[str, Any]:
