@@ -16,8 +16,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-SWITCH_INTERVAL = 2e-4
-"""s: how long a thread that wants the interpreter waits before its holder must let it go (``serve``)."""
 SERVICE_NICE = -10
 """The nice value ``serve`` asks for where it may: about 9x a default process's CPU share."""
 
@@ -70,6 +68,7 @@ def _serve(args: argparse.Namespace) -> int:
 
     from backend.app import create_app
     from backend.rigs.config import ConfigError
+    from backend.rigs.pacing import SWITCH_INTERVAL
     from backend.settings import Settings
 
     overrides: dict[str, Any] = {"host": args.host, "port": args.port}
@@ -93,8 +92,8 @@ def _serve(args: argparse.Namespace) -> int:
         return 2
     sock.listen(256)
     print(f"stagelab: serving on http://{settings.host}:{sock.getsockname()[1]}", file=sys.stderr, flush=True)
-    # the loop threads share the interpreter with the event loop: one that wants it gets it within
-    # SWITCH_INTERVAL (CPython's default is 5 ms, longer than the lateness a block may have)
+    # the rigs' reader threads (the loops themselves with STAGELAB_LOOP_PROCESS=false) share the
+    # interpreter with the event loop: one that wants it gets it within SWITCH_INTERVAL
     sys.setswitchinterval(SWITCH_INTERVAL)
     # the event loop holds the interpreter the loop threads need: a busy neighbour process must not
     # preempt it for long (threads started from here on inherit it; needs root or CAP_SYS_NICE)

@@ -174,7 +174,7 @@ class ExperimentRunner:
             "cancelling": self._cancel.is_set(),
         }
 
-    # ---- the rig's loop thread: note the sample count and captures, nothing else ------------------
+    # ---- the rig's publishing thread: note the sample count and captures, nothing else ------------
 
     def _on_block(self, block: BlockData) -> None:
         with self._cond:

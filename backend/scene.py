@@ -2,10 +2,10 @@
 
 viser runs its own HTTP and WebSocket server in a thread with its own event loop. :class:`StageScene`
 binds it to loopback only; browsers reach it through the backend's proxy under ``/scene/``
-(:mod:`backend.api.scene`). A rig's loop thread only stores the newest measured position of each
-block (one float); an updater thread moves the scene at most :data:`FRAME_RATE` times a second.
-Displacements are drawn exaggerated by a factor per rig, so that µm travel shows as cm; the factor
-is written in the scene and reported by :meth:`StageScene.status`. The scene has no controls.
+(:mod:`backend.api.scene`). The thread that publishes a rig's blocks only stores the newest measured
+position of each block (one float); an updater thread moves the scene at most :data:`FRAME_RATE` times a
+second. Displacements are drawn exaggerated by a factor per rig, so that µm travel shows as cm; the
+factor is written in the scene and reported by :meth:`StageScene.status`. The scene has no controls.
 """
 
 from __future__ import annotations
@@ -169,7 +169,7 @@ class StageScene:
             self._server = None
 
     def _on_block(self, block: BlockData) -> None:
-        """The rigs' callback, in their loop threads: keep the block's newest measured position (m)."""
+        """The rigs' callback, in their publishing threads: keep the block's newest measured position (m)."""
         if block.data.shape[0]:  # a target rig may publish a block of events only
             self._latest[block.rig] = float(block.data[-1, 0])
 

@@ -7,8 +7,8 @@ and ``reply`` messages, in order (docs/stream.md).
 Each frame is built once per block and decimation, wire bytes included, and the same bytes go to
 every client at that decimation (:mod:`backend.outbox`); a client that does not keep up loses frames
 (never events or replies) and learns how many from the ``dropped`` field of the frames it gets
-afterwards. A slow client never slows the rig's loop or the other clients: the loop thread only
-schedules a callback on the event loop, and no write waits for a client.
+afterwards. A slow client never slows the rig's loop or the other clients: the thread that publishes
+the rig's blocks only schedules a callback on the event loop, and no write waits for a client.
 """
 
 from __future__ import annotations
@@ -128,9 +128,10 @@ class StreamClient:
 class StreamHub:
     """Fans every rig's blocks out to the stream clients; one per app (``app.state.stream``).
 
-    It subscribes to every rig when built. The rig's loop thread only hands each block to the event
-    loop (``call_soon_threadsafe``, and only while the rig has clients); there, each block's frame is
-    built once per decimation in use and the same bytes are queued for every client at that decimation.
+    It subscribes to every rig when built. The thread that publishes a rig's blocks only hands each
+    block to the event loop (``call_soon_threadsafe``, and only while the rig has clients); there, each
+    block's frame is built once per decimation in use and the same bytes are queued for every client at
+    that decimation.
     """
 
     def __init__(self, rigs: RigManager, settings: Settings) -> None:
@@ -164,7 +165,7 @@ class StreamHub:
         return [c for clients in self._clients.values() for c in clients]
 
     def _on_block(self, block: BlockData) -> None:
-        """The rig's callback, in its loop thread: hand the block to the event loop, nothing more."""
+        """The rig's callback, in its publishing thread: hand the block to the event loop, nothing more."""
         loop = self._loop
         if loop is None or not self._clients.get(block.rig):
             return

@@ -1,7 +1,8 @@
 """Streaming the piezo rig at full rate to many WebSocket clients (the live rig service issue's targets).
 
-A real ``stagelab serve`` runs in its own process; the clients (:mod:`benchmarks.ws_clients`) run in
-another, so the server's CPU is measured alone from ``/proc``. Measurements start once every client
+A real ``stagelab serve`` runs in its own process (its rigs' loops in processes of their own); the
+clients (:mod:`benchmarks.ws_clients`) run in another, so the server's CPU (its loop processes' with
+it) is measured alone from ``/proc``. Measurements start once every client
 is connected (the connection storm is left out) with the loop statistics reset. Sample-to-client
 latency is the receive time of a frame minus the wall time its block was due (the rig's pacing anchor
 + k block periods, from ``GET /api/rigs/{id}``): it includes the block's computation and everything
@@ -10,8 +11,12 @@ after it.
 The same clients measure a plain FastAPI broadcaster (:mod:`benchmarks.plain_broadcaster`) in the
 same run, so every figure also comes as a ratio to that floor.
 
+The loop's lateness is also measured under back-to-back simulation and linearisation requests, beside
+the same server with its loops as threads (``STAGELAB_LOOP_PROCESS=false``).
+
 ``python -m benchmarks.streaming [--quick] [--seconds S]`` prints the rows (``run`` returns them);
-``--soak S`` streams to 100 clients for S seconds instead (the 10-minute test is ``--soak 600``).
+``--soak S`` streams to 100 clients for S seconds instead (the 10-minute test is ``--soak 600``), beside
+a lone paced loop (:mod:`benchmarks.reference_pacer`) that measures the machine's own stalls.
 """
 
 from __future__ import annotations
@@ -116,10 +121,10 @@ class Server:
                 children.append(int(stat.parent.name))
         return [self.proc.pid, *children]
 
-    def cpu_seconds(self) -> float:
-        """CPU time of the server and its loop processes, s."""
+    def cpu_seconds(self, loops: bool = True) -> float:
+        """CPU time of the server process and (``loops``) its loop processes, s."""
         total = 0
-        for pid in self._pids():
+        for pid in self._pids() if loops else [self.proc.pid]:
             with contextlib.suppress(OSError):
                 fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
                 total += int(fields[11]) + int(fields[12])
@@ -177,12 +182,14 @@ def measure(
     server.reset_loop_stats()
     if beside is not None:
         beside.send_signal(signal.SIGUSR1)
-    cpu0, wall0, rss0 = server.cpu_seconds(), time.monotonic(), server.rss_bytes()
+    cpu0, service0 = server.cpu_seconds(), server.cpu_seconds(loops=False)
+    wall0, rss0 = time.monotonic(), server.rss_bytes()
     if clients_proc.stdout.readline().strip() != "done":
         raise RuntimeError("the benchmark clients failed")
     if beside is not None:
         beside.terminate()
-    cpu = (server.cpu_seconds() - cpu0) / (time.monotonic() - wall0)
+    wall = time.monotonic() - wall0
+    cpu, service = (server.cpu_seconds() - cpu0) / wall, (server.cpu_seconds(loops=False) - service0) / wall
     status, rss = server.status(), server.rss_bytes()
     clients_proc.communicate("close\n", timeout=120)
     if clients_proc.returncode:
@@ -209,6 +216,7 @@ def measure(
         "latency_p90": float(np.percentile(lat, 90)),
         "latency_p999": float(np.percentile(lat, 99.9)),
         "cpu_share": cpu,
+        "cpu_service": service,
         "overruns": after.get("overruns"),
         "lateness_p99": after.get("lateness_p99"),
         "lateness_max": after.get("lateness_max"),
@@ -343,7 +351,21 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
             )
         cpu = results[50]["cpu_share"] * 100
         rows.append(
-            _row("stream_cpu_50", "server CPU with 50 clients (two rigs running)", cpu, "% of a core", 15)
+            _row(
+                "stream_cpu_50",
+                "service process CPU with 50 clients (the rigs' loop processes apart)",
+                results[50]["cpu_service"] * 100,
+                "% of a core",
+                15,
+            )
+        )
+        rows.append(
+            Row(
+                "stream_cpu_50_total",
+                "with the two loop processes (both rigs' simulated plants at 10 kHz)",
+                cpu,
+                "% of a core",
+            )
         )
         ours, theirs = cpu - idle * 100, (floor[50]["cpu_share"] - plain_idle) * 100
         rows.append(

@@ -1,9 +1,9 @@
 """The recorder: every accepted command into the audit log, every capture into the captures table.
 
-Rigs call :meth:`Recorder._on_block` from their loop threads; it only looks at the block's events and puts
-them on a queue (never blocking: the queue is unbounded and holds only events, not the sample stream). A
-writer thread drains the queue and commits what it found in one transaction, so the loop never waits on
-the database.
+Rigs call :meth:`Recorder._on_block` from the threads that publish their blocks; it only looks at the
+block's events and puts them on a queue (never blocking: the queue is unbounded and holds only events,
+not the sample stream). A writer thread drains the queue and commits what it found in one transaction,
+so the loop never waits on the database.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ class Recorder:
         """Events queued and not yet written."""
         return self._queue.qsize()
 
-    # ---- loop thread: look, copy references, queue; nothing else ----------------------------------
+    # ---- the rig's publishing thread: look, copy references, queue; nothing else ----------------
 
     def _on_block(self, block: BlockData) -> None:
         if not block.events:

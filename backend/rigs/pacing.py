@@ -8,6 +8,9 @@ import os
 import sys
 import time
 
+SWITCH_INTERVAL = 2e-4
+"""s: how long a thread that wants the interpreter waits before its holder must let it go
+(``sys.setswitchinterval``; CPython's default, 5 ms, is longer than the lateness a block may have)."""
 PR_SET_TIMERSLACK = 29
 """prctl(2) option: how late the kernel may wake this thread's timed sleeps, in ns (50 000 by default)."""
 

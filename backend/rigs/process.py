@@ -10,9 +10,10 @@ thread with steady work, and gives the service the rig's interface (:class:`back
 One socket pair (:mod:`backend.rigs.wire`) joins them:
 
 - service -> rig: requests ``(id, method, args, kwargs)``, answered in order by the child's main thread;
-- rig -> service, in order: ``("hello", description)`` once the rig is built; ``("block", BlockData,
-  captures, state)`` for every published block, with the captures its events announce and the state
-  the service reads; ``("reply", id, value, error, state)``.
+- rig -> service, in order: ``("hello", description)`` once the rig is built; ``("block", first, rows,
+  samples as float64 bytes, events, armed, tripped, captures, state)`` for every published block, with
+  the captures its events announce and the state the service reads when it changed (else None);
+  ``("reply", id, value, error, samples, state)``.
 
 A reply's state is read after its command took effect and every later block's is newer, so a caller
 sees its own command in ``setpoint``, ``armed`` and ``trip`` at once. The child stops its rig (safe
@@ -24,17 +25,17 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import dataclasses
 import gc
 import itertools
 import logging
-import multiprocessing
 import os
 import signal
 import socket
+import subprocess
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,7 @@ import numpy as np
 from backend.rigs import wire
 from backend.rigs.build import build_rig
 from backend.rigs.config import LiveRigConfig
+from backend.rigs.pacing import SWITCH_INTERVAL
 from backend.rigs.rig import COMMAND_TIMEOUT, BlockData, Capture, CommandError, Reply, Rig
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
@@ -91,7 +93,7 @@ class RigProcess:
         self._hello: dict[str, Any] | None = None
         self._plant: tuple[str, dict[str, Any], PlantModel] | None = None
         self._status: dict[str, Any] = {}
-        self._process: Any = None
+        self._process: subprocess.Popen[bytes] | None = None
         self._sock: socket.socket | None = None
         self._reader: threading.Thread | None = None
         self._subscribers: list[Callable[[BlockData], None]] = []
@@ -139,22 +141,24 @@ class RigProcess:
     @property
     def running(self) -> bool:
         """True while the loop process runs its rig."""
-        return self._process is not None and not self._ended.is_set() and self._process.is_alive()
+        return self._process is not None and not self._ended.is_set() and self._process.poll() is None
 
     # ---- lifecycle ---------------------------------------------------------------------------------
 
     def spawn(self, epoch: float, phase: float, priority: int) -> None:
         """Start the loop process; its rig's loop starts at once (see :meth:`Rig.start` for the arguments)."""
         ours, theirs = wire.pair()
-        context = multiprocessing.get_context("spawn")  # never fork a process that runs threads
-        self._process = context.Process(
-            target=_serve,
-            args=(self.config, theirs, epoch, phase, priority),
-            name=f"stagelab-rig-{self.id}",
-            daemon=True,
+        root = str(Path(__file__).resolve().parents[2])  # where ``backend`` is imported from
+        path = os.environ.get("PYTHONPATH")
+        env = {**os.environ, "PYTHONPATH": root if not path else os.pathsep.join((root, path))}
+        self._process = subprocess.Popen(  # a fresh interpreter: nothing of this process's threads or state
+            [sys.executable, "-m", "backend.rigs.process", str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),),
+            env=env,
+            stdin=subprocess.DEVNULL,
         )
-        self._process.start()
         theirs.close()
+        wire.send(ours, (self.config, epoch, phase, priority))
         self._sock = ours
 
     def connect(self) -> None:
@@ -168,7 +172,7 @@ class RigProcess:
         self._sock.settimeout(None)
         if first is None or first[0] != "hello":
             self._process.kill()
-            why = first[1] if first is not None else f"no answer (exit code {self._process.exitcode})"
+            why = first[1] if first is not None else f"no answer (exit code {self._process.wait()})"
             raise RigStartError(f"rig {self.id}: the loop process did not start: {why}")
         self._hello = first[1]
         self.pid = self._hello["pid"]
@@ -184,11 +188,12 @@ class RigProcess:
             with contextlib.suppress(OSError), self._send_lock:
                 wire.send(self._sock, (0, "stop", (), {}))
         if self._process is not None:
-            self._process.join(timeout=10)
-            if self._process.is_alive():
+            try:
+                self._process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
                 log.error("rig %s: the loop process did not stop; killing it", self.id)
                 self._process.kill()
-                self._process.join(timeout=5)
+                self._process.wait(timeout=5)
         if self._reader is not None:
             self._reader.join(timeout=5)
         if self._sock is not None:
@@ -220,12 +225,16 @@ class RigProcess:
 
     def _dispatch(self, message: tuple[Any, ...]) -> None:
         if message[0] == "block":
-            _, block, captures, state = message
-            self._update(state)
+            _, first, rows, raw, events, armed, tripped, captures, state = message
+            if state is not None:
+                self._update(state)
+            self.samples = first + rows
             self.captures.extend(captures)
-            self._publish(block)
+            data = np.frombuffer(raw, dtype=np.float64).reshape(rows, len(self.channels))
+            self._publish(BlockData(self.id, first, self.rate, data, self.channels, events, armed, tripped))
         elif message[0] == "reply":
-            _, ident, value, error, state = message
+            _, ident, value, error, samples, state = message
+            self.samples = samples
             self._update(state)
             with self._lock:
                 reply = self._replies.pop(ident, None)
@@ -240,7 +249,6 @@ class RigProcess:
         self.setpoint = state["setpoint"]
         self.trip = state["trip"]  # before ``armed``: a reader that sees it disarmed finds the trip
         self.armed = state["armed"]
-        self.samples = state["samples"]
         self.previous_params = state["previous_params"]
         name, params = state["plant"]
         if self._plant is None or self._plant[:2] != (name, params):
@@ -271,9 +279,13 @@ class RigProcess:
             reply.fail(CommandError("rig", "the rig's loop process ended", conflict=True))
         if self._stopping:
             return
-        process = self._process
-        process.join(timeout=2)
-        reason = f"the loop process ended (exit code {process.exitcode})"
+        assert self._process is not None
+        try:
+            code: int | None = self._process.wait(timeout=2)
+        except subprocess.TimeoutExpired:  # its socket closed, yet it runs on: end it
+            self._process.kill()
+            code = self._process.wait()
+        reason = f"the loop process ended (exit code {code})"
         log.error("rig %s: %s", self.id, reason)
         self.trip = {
             "reason": reason,
@@ -381,10 +393,11 @@ class RigProcess:
 # ---- the loop process ------------------------------------------------------------------------------
 
 
-def _serve(config: LiveRigConfig, sock: socket.socket, epoch: float, phase: float, priority: int) -> None:
+def _serve(config: LiveRigConfig, epoch: float, phase: float, priority: int, *, sock: socket.socket) -> None:
     """The loop process: build the rig, start its loop, answer requests until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the service, which stops us
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    sys.setswitchinterval(SWITCH_INTERVAL)  # a request being answered yields to the loop within 0.2 ms
     logging.basicConfig(level=logging.WARNING, format=f"%(levelname)s rig {config.id}: %(message)s")
     outlet = wire.Outlet(sock)
     try:
@@ -393,7 +406,7 @@ def _serve(config: LiveRigConfig, sock: socket.socket, epoch: float, phase: floa
         outlet.send(("failed", f"{type(e).__name__}: {e}"))
         outlet.drain(5.0)
         return
-    rig.subscribe(lambda block: _forward(rig, outlet, block))
+    rig.subscribe(_Forwarder(rig, outlet))
     outlet.send(
         (
             "hello",
@@ -415,7 +428,7 @@ def _serve(config: LiveRigConfig, sock: socket.socket, epoch: float, phase: floa
             if method == "stop":
                 break
             value, error = _answer(rig, method, args, kwargs)
-            outlet.send(("reply", ident, value, error, _state(rig)))
+            outlet.send(("reply", ident, value, error, rig.samples, _state(rig)))
     finally:
         rig.stop()
 
@@ -439,16 +452,52 @@ def _state(rig: Rig) -> dict[str, Any]:
         "setpoint": rig.setpoint,
         "trip": rig.trip,
         "armed": rig.armed,
-        "samples": rig.samples,
         "previous_params": rig.previous_params,
         "ready": rig.ready.is_set(),
         "plant": (rig.plant.name, rig.plant.params.model_dump(mode="json")),
     }
 
 
-def _forward(rig: Rig, outlet: wire.Outlet, block: BlockData) -> None:
-    """The loop thread's subscriber: the block, the captures its events announce, the rig's state."""
-    captures = [rig.capture(int(e["id"])) for e in block.events if e.get("type") == "capture"]
-    if outlet.full:  # the service has not read for minutes: keep the events, drop the samples
-        block = dataclasses.replace(block, data=block.data[:0])
-    outlet.send(("block", block, captures, _state(rig)))
+class _Forwarder:
+    """The loop thread's subscriber: each block's samples as raw float64 bytes, its events, the captures
+    they announce, and the rig's state when it changed since the last block sent."""
+
+    def __init__(self, rig: Rig, outlet: wire.Outlet) -> None:
+        self.rig = rig
+        self.outlet = outlet
+        self._state: dict[str, Any] | None = None
+
+    def __call__(self, block: BlockData) -> None:
+        rig = self.rig
+        captures = [rig.capture(int(e["id"])) for e in block.events if e.get("type") == "capture"]
+        data = block.data
+        if self.outlet.full:  # the service has not read for minutes: keep the events, drop the samples
+            data = data[:0]
+        state = _state(rig)
+        changed = state if state != self._state else None
+        self._state = state
+        raw = np.ascontiguousarray(data, dtype=np.float64).tobytes()
+        message = (
+            block.first,
+            data.shape[0],
+            raw,
+            block.events,
+            block.armed,
+            block.tripped,
+            captures,
+            changed,
+        )
+        self.outlet.send(("block", *message))
+
+
+def main() -> None:
+    """``python -m backend.rigs.process FD``: the loop process on the socket FD; its first message says
+    what to run (:meth:`RigProcess.spawn`)."""
+    sock = socket.socket(fileno=int(sys.argv[1]))
+    start = wire.receive(sock)
+    if start is not None:
+        _serve(*start, sock=sock)
+
+
+if __name__ == "__main__":
+    main()

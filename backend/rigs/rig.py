@@ -11,7 +11,8 @@ travel with the block they happened in.
 
 The rigs are :class:`backend.rigs.simulated.SimulatedRig` (the simulation library's block kernel),
 :class:`backend.rigs.station_rig.StationRig` (a hardware Station on simulated or NI-DAQmx I/O) and
-:class:`backend.rigs.target_rig.TargetRig` (a real-time target behind the target link).
+:class:`backend.rigs.target_rig.TargetRig` (a real-time target behind the target link). The service
+runs each in a process of its own (:class:`backend.rigs.process.RigProcess`).
 """
 
 from __future__ import annotations
@@ -310,7 +311,7 @@ class Rig:
         self._close()
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
-        """Call ``callback`` from the loop thread with every block; returns the unsubscribe function."""
+        """Call ``callback`` with every block, from the loop thread; returns the unsubscribe function."""
         with self._lock:
             self._subscribers.append(callback)
 

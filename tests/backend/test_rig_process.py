@@ -47,14 +47,11 @@ def test_a_killed_loop_process_trips_its_rig_and_the_service_goes_on(
     auth = {"Authorization": f"Bearer {server.token}"}
     pid = _rigs(server)["piezo-x"]["loop"]["process"]
     os.kill(pid, signal.SIGKILL)
-    health = wait_for(
-        lambda: (
-            (h := httpx.get(f"{server.base_url}/api/health", timeout=10).json())["rigs"]["piezo-x"]["tripped"]
-            and h
-        ),
-        10.0,
-        "the rig to read as tripped",
-    )
+
+    def health() -> dict[str, Any]:
+        return dict(httpx.get(f"{server.base_url}/api/health", timeout=10).json())
+
+    wait_for(lambda: health()["rigs"]["piezo-x"]["tripped"], 10.0, "the rig to read as tripped")
     assert health()["status"] == "ok" and health()["rigs"]["piezo-x"]["running"] is False
     status = httpx.get(f"{server.base_url}/api/rigs/piezo-x", timeout=10).json()
     assert status["trip"]["cause"] == "process_exit" and "exit code -9" in status["trip"]["reason"]
@@ -81,6 +78,22 @@ def test_the_loop_processes_end_when_the_service_is_killed(
     server.process.send_signal(signal.SIGKILL)  # no shutdown: the loops see their socket close
     server.process.wait(10)
     wait_for(lambda: all(_stat(pid) is None for pid in pids), 15.0, "the loop processes to end")
+
+
+def test_without_loop_processes_the_loops_are_threads_of_the_service(
+    stagelab_server_factory: Callable[..., RunningServer],
+) -> None:
+    server = stagelab_server_factory(STAGELAB_LOOP_PROCESS="false", STAGELAB_SCENE="false")
+    auth = {"Authorization": f"Bearer {server.token}"}
+    rigs = _rigs(server)
+    assert {r["loop"]["process"] for r in rigs.values()} == {server.process.pid}
+    with httpx.Client(base_url=server.base_url, headers=auth, timeout=10) as http:
+        assert http.post("/api/rigs/piezo-x/arm").status_code == 200
+        sample = http.post("/api/rigs/piezo-x/setpoint", json={"position": 2e-6}).json()["sample"]
+        captures = wait_for(lambda: http.get("/api/rigs/piezo-x/captures").json(), 10.0, "the step's capture")
+        assert captures[0]["trigger"] == sample and captures[0]["metrics"]["overshoot_percent"] is not None
+    server.stop()
+    assert server.process.returncode in (0, -signal.SIGTERM), server.log()
 
 
 def test_the_outlet_never_waits_for_its_reader_and_keeps_every_message_in_order() -> None:
