@@ -18,6 +18,7 @@ import contextlib
 import json
 import logging
 import math
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -139,6 +140,7 @@ class StreamHub:
         self.queue_frames = settings.client_queue_frames
         self._clients: dict[str, set[StreamClient]] = {rig_id: set() for rig_id in rigs.rigs}
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
         self._unsubscribe: list[Callable[[], None]] = [
             rig.subscribe(self._on_block) for rig in rigs.rigs.values()
         ]
@@ -152,6 +154,7 @@ class StreamHub:
     def register(self, client: StreamClient) -> None:
         """Start sending ``client`` its rig's blocks (call from the event loop)."""
         self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
         self._clients[client.rig].add(client)
 
     def unregister(self, client: StreamClient) -> None:
@@ -165,9 +168,13 @@ class StreamHub:
         return [c for clients in self._clients.values() for c in clients]
 
     def _on_block(self, block: BlockData) -> None:
-        """The rig's callback, in its publishing thread: hand the block to the event loop, nothing more."""
+        """The rig's callback: publish at once in the event loop (a loop process's blocks arrive there),
+        else hand the block to it (a loop thread's), nothing more."""
         loop = self._loop
         if loop is None or not self._clients.get(block.rig):
+            return
+        if threading.get_ident() == self._loop_thread:
+            self.publish(block)
             return
         with contextlib.suppress(RuntimeError):  # RuntimeError: the event loop is closed, the app stopped
             loop.call_soon_threadsafe(self.publish, block)

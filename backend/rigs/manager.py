@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import gc
 import threading
 import time
@@ -31,12 +32,15 @@ class RigManager:
 
     def start(self) -> None:
         """Start every rig's loop, their block schedules spread evenly over a block period (so that they
-        do not wake together), at ``loop_priority``; returns once every loop process has built its rig."""
+        do not wake together), at ``loop_priority``; returns once every loop process has built its rig.
+        Call it from the service's event loop, which reads the loop processes' blocks."""
         epoch = time.monotonic()
         for i, process in enumerate(self._processes):
             process.spawn(epoch, i / len(self._processes), self.loop_priority)
+        if self._processes:
+            loop = asyncio.get_running_loop()  # RuntimeError outside one: the rigs' blocks arrive there
         for process in self._processes:
-            process.connect()
+            process.connect(loop)
         if self._processes:
             gc.freeze()  # this process's heap as built leaves its cyclic collector's scans
             return

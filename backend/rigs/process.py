@@ -23,6 +23,7 @@ service. When the child dies, the rig reads as tripped (cause ``process_exit``) 
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import contextlib
 import gc
@@ -72,6 +73,13 @@ REQUESTS = frozenset(
 log = logging.getLogger(__name__)
 
 
+def _running_loop() -> asyncio.AbstractEventLoop | None:
+    try:
+        return asyncio.get_running_loop()
+    except RuntimeError:
+        return None
+
+
 class RigStartError(RuntimeError):
     """A loop process that did not build its rig (the message says why)."""
 
@@ -95,7 +103,8 @@ class RigProcess:
         self._status: dict[str, Any] = {}
         self._process: subprocess.Popen[bytes] | None = None
         self._sock: socket.socket | None = None
-        self._reader: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._parser = wire.Parser()
         self._subscribers: list[Callable[[BlockData], None]] = []
         self._replies: dict[int, Reply] = {}
         self._ids = itertools.count(1)
@@ -161,8 +170,10 @@ class RigProcess:
         wire.send(ours, (self.config, epoch, phase, priority))
         self._sock = ours
 
-    def connect(self) -> None:
-        """Wait for the loop process's description, then follow its messages; RigStartError if it failed."""
+    def connect(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Wait for the loop process's description, then read its messages on ``loop``, the service's
+        event loop (call from its thread): the stream's frames go out from where the blocks arrive, with
+        no thread in between. RigStartError if the process did not build its rig."""
         assert self._sock is not None and self._process is not None, "spawn first"
         self._sock.settimeout(START_TIMEOUT)
         try:
@@ -178,12 +189,14 @@ class RigProcess:
         self.pid = self._hello["pid"]
         self._status = self._hello["status"]
         self._update(self._hello["state"])
-        self._reader = threading.Thread(target=self._read, name=f"rig-{self.id}-reader", daemon=True)
-        self._reader.start()
+        self._loop = loop
+        loop.add_reader(self._sock.fileno(), self._readable)
 
     def stop(self) -> None:
         """Stop the loop process (its rig leaves the outputs safe) and wait for it."""
         self._stopping = True
+        if self._loop is not None and self._sock is not None and not self._loop.is_closed():
+            self._loop.remove_reader(self._sock.fileno())
         if self._sock is not None and self.running:
             with contextlib.suppress(OSError), self._send_lock:
                 wire.send(self._sock, (0, "stop", (), {}))
@@ -194,14 +207,13 @@ class RigProcess:
                 log.error("rig %s: the loop process did not stop; killing it", self.id)
                 self._process.kill()
                 self._process.wait(timeout=5)
-        if self._reader is not None:
-            self._reader.join(timeout=5)
+        self._ended.set()
         if self._sock is not None:
             self._sock.close()
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
-        """Call ``callback`` with every block, from this rig's reader thread (so it must not wait for a
-        command of this rig: the reply comes through that thread); returns the unsubscribe function."""
+        """Call ``callback`` with every block, in the event loop (so it must neither block nor wait for
+        a command of this rig: the reply comes through the event loop); returns the unsubscribe."""
         with self._lock:
             self._subscribers.append(callback)
 
@@ -214,14 +226,25 @@ class RigProcess:
 
     # ---- messages from the loop process ----------------------------------------------------------------
 
-    def _read(self) -> None:
-        assert self._sock is not None
-        while (message := wire.receive(self._sock)) is not None:
+    def _readable(self) -> None:
+        """The event loop's callback: the socket has data, or the loop process closed it."""
+        assert self._sock is not None and self._loop is not None
+        try:
+            data = self._sock.recv(1 << 20, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._loop.remove_reader(self._sock.fileno())
+            self._ended.set()
+            self._loop.run_in_executor(None, self._end)  # it waits for the exit code
+            return
+        for message in self._parser.feed(data):
             try:
                 self._dispatch(message)
-            except Exception:  # a subscriber's or a message's fault must not end the reader
+            except Exception:  # a subscriber's or a message's fault must not stop the reading
                 log.exception("rig %s: a message from the loop process failed", self.id)
-        self._end()
 
     def _dispatch(self, message: tuple[Any, ...]) -> None:
         if message[0] == "block":
@@ -298,14 +321,19 @@ class RigProcess:
 
     # ---- requests ----------------------------------------------------------------------------------
 
-    def _request(self, method: str, *args: Any, **kwargs: Any) -> Any:
+    def _request(self, method: str, *args: Any, wait: bool = True, **kwargs: Any) -> Any:
+        """Call ``method`` in the loop process and (``wait``) return its answer; from any thread but the
+        event loop's, which carries the answers."""
         if not self.running:
             raise CommandError("rig", "the rig's loop process is not running", conflict=True)
-        assert self._sock is not None
+        assert self._sock is not None and self._loop is not None
+        if wait and _running_loop() is self._loop:
+            raise RuntimeError(f"rig {self.id}: {method} would wait for the event loop it blocks")
         reply = Reply()
         with self._lock:
             ident = next(self._ids)
-            self._replies[ident] = reply
+            if wait:
+                self._replies[ident] = reply
         try:
             with self._send_lock:
                 wire.send(self._sock, (ident, method, args, kwargs))
@@ -313,7 +341,7 @@ class RigProcess:
             with self._lock:
                 self._replies.pop(ident, None)
             raise CommandError("rig", "the rig's loop process is not running", conflict=True) from None
-        return reply.wait(COMMAND_TIMEOUT + 2.0)
+        return reply.wait(COMMAND_TIMEOUT + 2.0) if wait else None
 
     def status(self) -> dict[str, Any]:
         """The rig's status (``loop.process``: the loop process's id); once that process has ended, the
@@ -334,7 +362,7 @@ class RigProcess:
     def announce(self, event_type: str, **fields: Any) -> None:
         """Publish an event with the rig's next block (at once, alone, when its process has ended)."""
         try:
-            self._request("announce", event_type, **fields)
+            self._request("announce", event_type, wait=False, **fields)
         except CommandError:
             self._publish_events([{"type": event_type, **fields}])
 

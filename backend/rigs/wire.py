@@ -1,6 +1,7 @@
 """Messages between the service and a rig's loop process: length-prefixed pickles on a socket pair.
 
-The service end reads and writes blocking (:func:`send`, :func:`receive`). The rig's end writes through
+The service end writes blocking (:func:`send`) and reads when its event loop finds data
+(:class:`Parser`); :func:`receive` is the blocking read. The rig's end writes through
 an :class:`Outlet`, which never blocks its caller, the loop thread: what the socket does not take at
 once waits in a backlog and goes out with the next message. Both ends are processes of one
 installation, started by the service, so pickle is safe here; nothing else speaks on these sockets.
@@ -55,6 +56,27 @@ def _exactly(sock: socket.socket, n: int) -> bytes | None:
         chunks.append(chunk)
         left -= len(chunk)
     return b"".join(chunks)
+
+
+class Parser:
+    """Messages out of a byte stream that arrives in pieces (a non-blocking reader's)."""
+
+    def __init__(self) -> None:
+        self._buffer = bytearray()
+
+    def feed(self, data: bytes) -> list[Any]:
+        """Every message completed by ``data``, in order."""
+        self._buffer += data
+        messages, at = [], 0
+        while len(self._buffer) - at >= HEADER.size:
+            (length,) = HEADER.unpack_from(self._buffer, at)
+            end = at + HEADER.size + length
+            if len(self._buffer) < end:
+                break
+            messages.append(pickle.loads(self._buffer[at + HEADER.size : end]))
+            at = end
+        del self._buffer[:at]
+        return messages
 
 
 def pair() -> tuple[socket.socket, socket.socket]:
