@@ -48,6 +48,12 @@ WARM_UP = 3.0
 """s between a server's readiness and the first measurement (first requests, first frames)."""
 
 
+def steal_seconds() -> float:
+    """CPU time the hypervisor took from this machine's virtual CPUs since boot, s (``/proc/stat``)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -182,13 +188,13 @@ def measure(
     server.reset_loop_stats()
     if beside is not None:
         beside.send_signal(signal.SIGUSR1)
-    cpu0, service0 = server.cpu_seconds(), server.cpu_seconds(loops=False)
+    cpu0, service0, steal0 = server.cpu_seconds(), server.cpu_seconds(loops=False), steal_seconds()
     wall0, rss0 = time.monotonic(), server.rss_bytes()
     if clients_proc.stdout.readline().strip() != "done":
         raise RuntimeError("the benchmark clients failed")
     if beside is not None:
         beside.terminate()
-    wall = time.monotonic() - wall0
+    wall, steal = time.monotonic() - wall0, steal_seconds() - steal0
     cpu, service = (server.cpu_seconds() - cpu0) / wall, (server.cpu_seconds(loops=False) - service0) / wall
     status, rss = server.status(), server.rss_bytes()
     clients_proc.communicate("close\n", timeout=120)
@@ -217,6 +223,7 @@ def measure(
         "latency_p999": float(np.percentile(lat, 99.9)),
         "cpu_share": cpu,
         "cpu_service": service,
+        "steal": steal,
         "overruns": after.get("overruns"),
         "lateness_p99": after.get("lateness_p99"),
         "lateness_max": after.get("lateness_max"),
@@ -343,7 +350,7 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
             rows.append(
                 _row(
                     f"stream_lateness_max_{n}",
-                    f"block lateness max, {n} clients",
+                    f"block lateness max, {n} clients (the hypervisor took {r['steal'] * 1e3:.0f} ms of CPU)",
                     r["lateness_max"] * 1e3,
                     "ms",
                     2.0,
@@ -472,7 +479,13 @@ def soak(seconds: float, clients: int = 100) -> list[Row]:
             "blocks",
             0,
         ),
-        _row("soak_lateness_max", f"block lateness max, {minutes:g} min", r["lateness_max"] * 1e3, "ms", 2.0),
+        _row(
+            "soak_lateness_max",
+            f"block lateness max, {minutes:g} min (the hypervisor took {r['steal']:.1f} s of CPU)",
+            r["lateness_max"] * 1e3,
+            "ms",
+            2.0,
+        ),
         _row(
             "soak_lateness_max_vs_reference",
             f"that max / the lone loop's ({machine['lateness_max'] * 1e3:.2f} ms)",
