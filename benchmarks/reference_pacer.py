@@ -2,16 +2,18 @@
 
 It waits for the same block deadlines as a rig (:class:`backend.rigs.pacing.Pacer`, real-time
 priority where allowed) and does nothing else, so its lateness is the machine's: the scheduler, the
-hypervisor, interrupts. The streaming benchmark runs it beside the server during the soak; a stall
-that both see is the machine's, not the service's.
+hypervisor, interrupts. The hypervisor takes one virtual CPU at a time, so the streaming benchmark runs
+one pinned to each CPU beside the server during the soak.
 
-``python -m benchmarks.reference_pacer PERIOD OUT``: SIGUSR1 starts the counting afresh, SIGTERM
-writes ``{"blocks", "overruns", "lateness_max", "lateness_p99", "realtime"}`` (s) to OUT and exits.
+``python -m benchmarks.reference_pacer PERIOD CPU OUT``: pinned to CPU; SIGUSR1 starts the counting
+afresh, SIGTERM writes ``{"blocks", "overruns", "lateness_max", "lateness_p99", "realtime"}`` (s) to OUT
+and exits.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -24,7 +26,8 @@ from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 
 
 def main() -> None:
-    period, out = float(sys.argv[1]), Path(sys.argv[2])
+    period, cpu, out = float(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3])
+    os.sched_setaffinity(0, {cpu})
     tighten_timer_slack()
     realtime = realtime_priority(10)
     lateness: list[float] = []

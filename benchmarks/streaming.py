@@ -160,10 +160,10 @@ def measure(
     clients: int,
     seconds: float,
     stalled: int = 0,
-    beside: subprocess.Popen[str] | None = None,
+    beside: list[subprocess.Popen[str]] | None = None,
 ) -> dict[str, Any]:
-    """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``; a
-    :mod:`benchmarks.reference_pacer` ``beside`` them counts the same window."""
+    """Stream to ``clients`` readers (and ``stalled`` clients that never read) for ``seconds``; the
+    :mod:`benchmarks.reference_pacer` processes ``beside`` them count the same window."""
     url = server.url
     out = Path(server.dir.name) / "clients.json"
     clients_proc = subprocess.Popen(
@@ -186,14 +186,14 @@ def measure(
     if clients_proc.stdout.readline().strip() != "ready":
         raise RuntimeError("the benchmark clients did not connect")
     server.reset_loop_stats()
-    if beside is not None:
-        beside.send_signal(signal.SIGUSR1)
+    for reference in beside or []:
+        reference.send_signal(signal.SIGUSR1)
     cpu0, service0, steal0 = server.cpu_seconds(), server.cpu_seconds(loops=False), steal_seconds()
     wall0, rss0 = time.monotonic(), server.rss_bytes()
     if clients_proc.stdout.readline().strip() != "done":
         raise RuntimeError("the benchmark clients failed")
-    if beside is not None:
-        beside.terminate()
+    for reference in beside or []:
+        reference.terminate()
     wall, steal = time.monotonic() - wall0, steal_seconds() - steal0
     cpu, service = (server.cpu_seconds() - cpu0) / wall, (server.cpu_seconds(loops=False) - service0) / wall
     status, rss = server.status(), server.rss_bytes()
@@ -452,21 +452,37 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
 
 def soak(seconds: float, clients: int = 100) -> list[Row]:
     """``clients`` readers on the piezo rig for ``seconds``: overruns, lateness max, frames dropped; and
-    beside them a lone paced loop (:mod:`benchmarks.reference_pacer`): the machine's own stalls."""
+    beside them a lone paced loop pinned to each CPU (:mod:`benchmarks.reference_pacer`): the machine's
+    own stalls, the worse CPU's reported."""
     server = Server()
-    out = Path(server.dir.name) / "reference.json"
     period = server.status()["pacing"]["block_period"]
-    reference = subprocess.Popen(
-        [sys.executable, "-m", "benchmarks.reference_pacer", str(period), str(out)], cwd=ROOT, text=True
-    )
+    outs = [Path(server.dir.name) / f"reference-{cpu}.json" for cpu in sorted(os.sched_getaffinity(0))]
+    references = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "benchmarks.reference_pacer",
+                str(period),
+                out.stem.split("-")[1],
+                str(out),
+            ],
+            cwd=ROOT,
+            text=True,
+        )
+        for out in outs
+    ]
     try:
-        r = measure(server, clients, seconds, beside=reference)
-        reference.wait(30)
-        machine = json.loads(out.read_text())
+        r = measure(server, clients, seconds, beside=references)
+        for reference in references:
+            reference.wait(30)
+        lone = [json.loads(out.read_text()) for out in outs]
     finally:
         server.close()
-        if reference.poll() is None:
-            reference.kill()
+        for reference in references:
+            if reference.poll() is None:
+                reference.kill()
+    machine = {key: max(x[key] for x in lone) for key in ("overruns", "lateness_max")}
     minutes = seconds / 60
     return [
         _row(
@@ -474,7 +490,7 @@ def soak(seconds: float, clients: int = 100) -> list[Row]:
         ),
         _row(
             "soak_reference_overruns",
-            "the same window: overruns of a lone paced loop in its own process (the machine's)",
+            "the same window: overruns of a lone paced loop pinned to a CPU, the worse CPU's (the machine's)",
             machine["overruns"],
             "blocks",
             0,
