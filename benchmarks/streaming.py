@@ -192,11 +192,11 @@ def measure(
     wall0, rss0 = time.monotonic(), server.rss_bytes()
     if clients_proc.stdout.readline().strip() != "done":
         raise RuntimeError("the benchmark clients failed")
-    for reference in beside or []:
-        reference.terminate()
     wall, steal = time.monotonic() - wall0, steal_seconds() - steal0
     cpu, service = (server.cpu_seconds() - cpu0) / wall, (server.cpu_seconds(loops=False) - service0) / wall
     status, rss = server.status(), server.rss_bytes()
+    for reference in beside or []:  # after the loop statistics: both count the same window
+        reference.terminate()
     clients_proc.communicate("close\n", timeout=120)
     if clients_proc.returncode:
         raise RuntimeError(f"the benchmark clients failed ({clients_proc.returncode})")
