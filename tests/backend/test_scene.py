@@ -34,7 +34,10 @@ def listening(pid: int) -> set[tuple[str, int]]:
     """The (IPv4 address, port) of every TCP socket process ``pid`` listens on (from /proc)."""
     inodes = set()
     for fd in os.listdir(f"/proc/{pid}/fd"):
-        target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except FileNotFoundError:  # closed meanwhile
+            continue
         if target.startswith("socket:["):
             inodes.add(target[8:-1])
     found = set()
