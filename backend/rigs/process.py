@@ -2,10 +2,12 @@
 
 In the service's process a loop thread shares the interpreter lock with the event loop, the request
 handlers and the records writer: a block that falls due while one of them holds it waits. Measured
-with the piezo rig and 20 s of simulation and linearisation requests: block lateness p99 0.10 -> 0.75 ms,
-max 0.27 -> 5.2 ms (``python -m benchmarks.streaming``, "requests" rows). :class:`RigProcess` runs the
-rig (:func:`backend.rigs.build.build_rig`) in a child process, where its loop thread is the only
-thread with steady work, and gives the service the rig's interface (:class:`backend.rigs.live.LiveRig`).
+with the piezo rig during 20 s of simulation and linearisation requests (``python -m
+benchmarks.streaming``, ``requests_*`` rows, three runs): block lateness p99 1.0-2.8 ms and max
+47-124 ms as a thread, 0.05-0.08 ms and 0.6-6 ms in its own process. :class:`RigProcess` runs the rig
+(:func:`backend.rigs.build.build_rig`) in a child process, where its loop thread is the only thread
+with steady work, and gives the service the rig's interface (:class:`backend.rigs.live.LiveRig`); the
+service's event loop reads the child's messages.
 
 One socket pair (:mod:`backend.rigs.wire`) joins them:
 
@@ -45,7 +47,7 @@ from backend.rigs import wire
 from backend.rigs.build import build_rig
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import SWITCH_INTERVAL
-from backend.rigs.rig import COMMAND_TIMEOUT, BlockData, Capture, CommandError, Reply, Rig
+from backend.rigs.rig import CAPTURES_KEPT, COMMAND_TIMEOUT, BlockData, Capture, CommandError, Reply, Rig
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
 
@@ -90,7 +92,7 @@ class RigProcess:
     def __init__(self, config: LiveRigConfig) -> None:
         self.config = config
         self.ready = threading.Event()
-        self.captures: collections.deque[Capture] = collections.deque(maxlen=20)
+        self.captures: collections.deque[Capture] = collections.deque(maxlen=CAPTURES_KEPT)
         self.setpoint = config.initial_position
         self.armed = False
         self.trip: dict[str, Any] | None = None

@@ -45,6 +45,8 @@ from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, reso
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")
 COMMAND_TIMEOUT = 5.0
+CAPTURES_KEPT = 20
+"""Captures a rig keeps (the oldest goes first)."""
 WARM_UP_TIMEOUT = 120.0
 """s a rig waits for the others sharing its start barrier to compile their kernels."""
 
@@ -186,7 +188,7 @@ class Rig:
         self.channels = (*CHANNELS, *(f"control_{name}" for name in plant.inputs))
         self.stats = LoopStats()
         self.pacing: dict[str, float] = {}
-        self.captures: collections.deque[Capture] = collections.deque(maxlen=20)
+        self.captures: collections.deque[Capture] = collections.deque(maxlen=CAPTURES_KEPT)
         self._capture_ids = itertools.count(1)
         self._pending_captures: list[tuple[int, float, float]] = []
         pre, post = round(config.capture_pre * self.rate), round(config.capture_post * self.rate)
