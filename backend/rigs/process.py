@@ -1,11 +1,11 @@
 """A live rig whose loop runs in a process of its own.
 
 In the service's process a loop thread shares the interpreter lock with the event loop, the request
-handlers and the records writer: a block that falls due while one of them holds it waits. Measured
-with the piezo rig during 20 s of simulation and linearisation requests (``python -m
-benchmarks.streaming``, ``requests_*`` rows, four runs): block lateness p99 1.0-2.8 ms as a thread,
-0.05-0.09 ms in its own process (the largest lateness, 20-124 ms and 0.6-32 ms, is the machine's). :class:`RigProcess` runs the rig
-(:func:`backend.rigs.build.build_rig`) in a child process, where its loop thread is the only thread
+handlers and the records writer: a block that falls due while one of them holds it waits. Measured with
+the piezo rig during 20 s of simulation and linearisation requests (``python -m benchmarks.streaming``,
+``requests_*`` rows, four runs): block lateness p99 1.0-2.8 ms as a thread, 0.05-0.09 ms in its own
+process (the largest lateness, 20-124 ms and 0.6-32 ms, is the machine's). :class:`RigProcess` runs the
+rig (:func:`backend.rigs.build.build_rig`) in a child process, where its loop thread is the only thread
 with steady work, and gives the service the rig's interface (:class:`backend.rigs.live.LiveRig`); the
 service's event loop reads the child's messages.
 
