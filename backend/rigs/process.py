@@ -47,7 +47,16 @@ from backend.rigs import wire
 from backend.rigs.build import build_rig
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import SWITCH_INTERVAL
-from backend.rigs.rig import CAPTURES_KEPT, COMMAND_TIMEOUT, BlockData, Capture, CommandError, Reply, Rig
+from backend.rigs.rig import (
+    CAPTURES_KEPT,
+    COMMAND_TIMEOUT,
+    BlockData,
+    Capture,
+    CommandError,
+    Reply,
+    Rig,
+    Subscribers,
+)
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
 
@@ -107,7 +116,7 @@ class RigProcess:
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._parser = wire.Parser()
-        self._subscribers: list[Callable[[BlockData], None]] = []
+        self._subscribers = Subscribers(config.id)
         self._replies: dict[int, Reply] = {}
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
@@ -216,15 +225,7 @@ class RigProcess:
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
         """Call ``callback`` with every block, in the event loop (so it must neither block nor wait for
         a command of this rig: the reply comes through the event loop); returns the unsubscribe."""
-        with self._lock:
-            self._subscribers.append(callback)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if callback in self._subscribers:
-                    self._subscribers.remove(callback)
-
-        return unsubscribe
+        return self._subscribers.add(callback)
 
     # ---- messages from the loop process ----------------------------------------------------------------
 
@@ -256,7 +257,9 @@ class RigProcess:
             self.samples = first + rows
             self.captures.extend(captures)
             data = np.frombuffer(raw, dtype=np.float64).reshape(rows, len(self.channels))
-            self._publish(BlockData(self.id, first, self.rate, data, self.channels, events, armed, tripped))
+            self._subscribers.publish(
+                BlockData(self.id, first, self.rate, data, self.channels, events, armed, tripped)
+            )
         elif message[0] == "reply":
             _, ident, value, error, samples, state = message
             self.samples = samples
@@ -281,19 +284,12 @@ class RigProcess:
         if state["ready"]:
             self.ready.set()
 
-    def _publish(self, block: BlockData) -> None:
-        with self._lock:
-            subscribers = list(self._subscribers)
-        for callback in subscribers:
-            try:
-                callback(block)
-            except Exception:
-                log.exception("rig %s: a subscriber failed on the block at sample %d", self.id, block.first)
-
     def _publish_events(self, events: list[dict[str, Any]]) -> None:
         """Publish ``events`` in a block without samples (the loop process is gone)."""
         none = np.zeros((0, len(self.channels)))
-        self._publish(BlockData(self.id, self.samples, self.rate, none, self.channels, events, False, True))
+        self._subscribers.publish(
+            BlockData(self.id, self.samples, self.rate, none, self.channels, events, False, True)
+        )
 
     def _end(self) -> None:
         """The loop process's end of the socket closed: it stopped, or it died."""

@@ -197,7 +197,7 @@ class Rig:
         self._commands: queue.SimpleQueue[tuple[Callable[[], dict[str, Any]], Reply]] = queue.SimpleQueue()
         self._events: list[dict[str, Any]] = []
         self._announced: list[dict[str, Any]] = []
-        self._subscribers: list[Callable[[BlockData], None]] = []
+        self._subscribers = Subscribers(config.id)
         self._thread: threading.Thread | None = None
         self._warmed: threading.Barrier | None = None
         self._priority = 0
@@ -314,15 +314,7 @@ class Rig:
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
         """Call ``callback`` with every block, from the loop thread; returns the unsubscribe function."""
-        with self._lock:
-            self._subscribers.append(callback)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if callback in self._subscribers:
-                    self._subscribers.remove(callback)
-
-        return unsubscribe
+        return self._subscribers.add(callback)
 
     # ---- the loop ----------------------------------------------------------------------------------
 
@@ -413,13 +405,7 @@ class Rig:
         )
         if not data.shape[0] and not events:
             return out  # nothing arrived (a target's telemetry): nothing to publish
-        with self._lock:
-            subscribers = list(self._subscribers)
-        for callback in subscribers:
-            try:
-                callback(out)
-            except Exception:  # a subscriber's bug must not end the loop thread
-                log.exception("rig %s: a subscriber failed on the block at sample %d", self.id, first)
+        self._subscribers.publish(out)
         return out
 
     def _apply_estop_quietly(self) -> None:
@@ -691,6 +677,37 @@ class Rig:
             "pacing": self.pacing,
             "controllers": sorted(CONTROLLERS[self.plant.name]),
         }
+
+
+class Subscribers:
+    """The callbacks a rig's blocks go to (added and removed from any thread)."""
+
+    def __init__(self, rig: str) -> None:
+        self.rig = rig
+        self._callbacks: list[Callable[[BlockData], None]] = []
+        self._lock = threading.Lock()
+
+    def add(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
+        """Add ``callback``; returns the function that removes it."""
+        with self._lock:
+            self._callbacks.append(callback)
+
+        def remove() -> None:
+            with self._lock:
+                if callback in self._callbacks:
+                    self._callbacks.remove(callback)
+
+        return remove
+
+    def publish(self, block: BlockData) -> None:
+        """Call every callback with ``block``; one that raises is logged, the others still run."""
+        with self._lock:
+            callbacks = list(self._callbacks)
+        for callback in callbacks:
+            try:
+                callback(block)
+            except Exception:  # a subscriber's bug must not end the thread that publishes
+                log.exception("rig %s: a subscriber failed on the block at sample %d", self.rig, block.first)
 
 
 class Reply:
