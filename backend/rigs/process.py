@@ -187,10 +187,7 @@ class RigProcess:
         no thread in between. RigStartError if the process did not build its rig."""
         assert self._sock is not None and self._process is not None, "spawn first"
         self._sock.settimeout(START_TIMEOUT)
-        try:
-            first = wire.receive(self._sock)
-        except TimeoutError:
-            first = None
+        first = wire.receive(self._sock)  # None on a timeout too
         self._sock.settimeout(None)
         if first is None or first[0] != "hello":
             self._process.kill()
