@@ -289,8 +289,8 @@ class RigProcess:
         )
 
     def _end(self) -> None:
-        """The loop process's end of the socket closed: it stopped, or it died."""
-        self._ended.set()
+        """The loop process's end of the socket closed (``_readable`` has set ``_ended``): it stopped, or
+        it died."""
         with self._lock:
             replies, self._replies = list(self._replies.values()), {}
         for reply in replies:
