@@ -267,22 +267,28 @@ class StagelabClient:
         """One rig's status: armed, tripped, controller, ``setpoint``/``position`` (m), loop timing (s)."""
         return cast(dict[str, Any], self._call("GET", f"/api/rigs/{rig_id}"))
 
-    def set_controller(self, rig_id: str, name: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Switch to controller ``name`` (missing ``params``: defaults), bumpless, at the next sample."""
-        return cast(
-            dict[str, Any],
-            self._call("PUT", f"/api/rigs/{rig_id}/controller", {"name": name, "params": params or {}}),
-        )
+    def set_controller(
+        self, rig_id: str, name: str, params: dict[str, Any] | None = None, *, force: bool = False
+    ) -> dict[str, Any]:
+        """Switch to controller ``name`` (missing ``params``: defaults), bumpless, at the next sample;
+        ApiError(409) while tripped, or when the armed loop would be unstable at the rig's rate (unless
+        ``force``)."""
+        body = {"name": name, "params": params or {}, "force": force}
+        return cast(dict[str, Any], self._call("PUT", f"/api/rigs/{rig_id}/controller", body))
 
-    def patch_params(self, rig_id: str, params: dict[str, Any]) -> dict[str, Any]:
-        """Retune the active controller; invalid values raise ApiError(422) and leave the old ones."""
-        return cast(
-            dict[str, Any], self._call("PATCH", f"/api/rigs/{rig_id}/controller/params", {"params": params})
-        )
+    def patch_params(self, rig_id: str, params: dict[str, Any], *, force: bool = False) -> dict[str, Any]:
+        """Retune the active controller; invalid values raise ApiError(422) and leave the old ones, a retune
+        that would make the armed loop unstable at the rig's rate ApiError(409) (unless ``force``)."""
+        body = {"params": params, "force": force}
+        return cast(dict[str, Any], self._call("PATCH", f"/api/rigs/{rig_id}/controller/params", body))
 
     def undo_params(self, rig_id: str) -> dict[str, Any]:
-        """Return to the controller parameters before the last change."""
+        """Return to the controller before the last change (multi-level); ApiError(409) when none."""
         return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/controller/undo"))
+
+    def redo_params(self, rig_id: str) -> dict[str, Any]:
+        """Re-apply the change the last undo took back; ApiError(409) when none."""
+        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/controller/redo"))
 
     def setpoint(self, rig_id: str, position: float) -> dict[str, Any]:
         """Move the set point to ``position`` metres (within the rig's travel); starts a capture."""
@@ -294,9 +300,12 @@ class StagelabClient:
         """Trigger a capture now."""
         return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/trigger"))
 
-    def arm(self, rig_id: str) -> dict[str, Any]:
-        """Arm: the controller takes over bumplessly; clears a latched trip."""
-        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/arm"))
+    def arm(self, rig_id: str, *, force: bool = False) -> dict[str, Any]:
+        """Arm without moving the stage (the set point is reset to the measured position); clears a latched
+        trip. ApiError(409) while the trip's cause persists, or when the design is unstable at the rig's
+        rate (unless ``force``)."""
+        body = {"force": True} if force else None
+        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/arm", body))
 
     def disarm(self, rig_id: str) -> dict[str, Any]:
         """Disarm: safe outputs from the next sample on."""

@@ -369,7 +369,7 @@ class ExperimentManager:
                 rig.set_controller(spec.controller.name, dict(spec.controller.params), tag)
             except CommandError as e:
                 self.store.delete_experiment(experiment.id)
-                raise CommandError(f"controller.{e.field}", e.detail) from None
+                raise CommandError(f"controller.{e.field}", e.detail, kind=e.kind, cause=e.cause) from None
             runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial)
             self._runners = {k: r for k, r in self._runners.items() if r.alive}
             self._runners[experiment.id] = runner

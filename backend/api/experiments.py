@@ -14,7 +14,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response,
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, unprocessable
+from backend.api.deps import RecordId, RigDep, refused
 from backend.auth import Operator, Reader
 from backend.experiments import ExperimentConflictError, ExperimentManager, ExperimentSpec, summary_table
 from backend.records.export import table_csv, trace_csv, trace_mat
@@ -336,9 +336,7 @@ async def start_experiment(
     try:
         experiment_id = await run_in_threadpool(lab.start, rig, spec, who)
     except CommandError as e:
-        if e.field in ("rig", "controller.rig"):  # the loop did not take the command in time
-            raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, f"rig {rig.id!r}: {e.detail}") from None
-        raise unprocessable(e.field, e.detail) from None
+        raise refused(e) from None
     except ExperimentConflictError as e:
         raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from None
     response.headers["Location"] = f"/api/experiments/{experiment_id}"

@@ -1,4 +1,7 @@
-"""Rig routes: status, controller switch and retune, set point, arm/disarm/e-stop, faults, captures."""
+"""Rig routes: status, controller switch, retune, undo and redo, set point, arm/disarm/e-stop, faults,
+captures. A refused command is a 422 (bad input), 409 (a valid input the rig's state refuses: naming
+``trip``, ``controller`` or ``history``) or 503 (the rig cannot take commands now), in FastAPI's error
+shape naming the field (:func:`backend.api.deps.refused`)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ from fastapi import APIRouter, HTTPException, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import Field
 
-from backend.api.deps import RecordId, RigDep, RigsDep, unprocessable
+from backend.api.deps import RecordId, RigDep, RigsDep, refused
 from backend.auth import Operator, Reader
 from backend.rigs.rig import Capture, CommandError
 from simulation.controllers import CONTROLLERS
@@ -20,17 +23,28 @@ from simulation.plants.base import PlantModel
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
 
 
+FORCE_DESCRIPTION = "Run a design unstable at the rig's sample rate anyway (audited as forced)"
+
+
 class ControllerBody(Params):
     """Which controller, with which parameters (missing ones take their defaults)."""
 
     name: str = quantity(..., "", "Controller name from the catalog of the rig's plant")
     params: dict[str, Any] = Field(default_factory=dict, description="Controller parameters")
+    force: bool = Field(False, description=FORCE_DESCRIPTION)
 
 
 class ParamsBody(Params):
     """Parameters to change on the active controller; the others keep their values."""
 
     params: dict[str, Any] = Field(..., description="Controller parameters to change")
+    force: bool = Field(False, description=FORCE_DESCRIPTION)
+
+
+class ArmBody(Params):
+    """Options of an arm (the body is optional)."""
+
+    force: bool = Field(False, description=FORCE_DESCRIPTION)
 
 
 class SetpointBody(Params):
@@ -52,7 +66,9 @@ class DisturbanceBody(Params):
     plant: dict[str, Any] = Field(
         default_factory=dict, description="Plant parameters to change, e.g. coulomb"
     )
-    noise_std: float | None = quantity(None, "m", "Sensor noise, rms", ge=0.0)
+    noise_std: float | None = quantity(
+        None, "m", "Sensor noise, rms (at most the rig's travel span)", ge=0.0, le=1.0
+    )
 
 
 class TimeScaleBody(Params):
@@ -61,14 +77,11 @@ class TimeScaleBody(Params):
     time_scale: float = quantity(..., "1", "Wall seconds per simulated second", ge=1.0, le=1000.0)
 
 
-async def _command(call: Any, *args: Any) -> dict[str, Any]:
+async def _command(call: Any, *args: Any, **kwargs: Any) -> dict[str, Any]:
     try:
-        result: dict[str, Any] = await run_in_threadpool(call, *args)
+        result: dict[str, Any] = await run_in_threadpool(call, *args, **kwargs)
     except CommandError as e:
-        error = unprocessable(e.field, e.detail)
-        if e.conflict:  # a valid request the rig's state or kind refuses
-            error.status_code = status.HTTP_409_CONFLICT
-        raise error from None
+        raise refused(e) from None
     return result
 
 
@@ -86,40 +99,52 @@ def rig_status(rig: RigDep, who: Reader) -> dict[str, Any]:
 
 @router.put("/{rig_id}/controller")
 async def set_controller(rig: RigDep, body: ControllerBody, who: Operator) -> dict[str, Any]:
-    """Switch the controller at the next sample (bumpless); 422 names an invalid parameter."""
-    return await _command(rig.set_controller, body.name, body.params, who)
+    """Switch the controller at the next sample (bumpless); 422 names an invalid parameter, 409 names
+    ``trip`` while tripped and ``controller`` when the armed loop would be unstable at the rig's rate
+    (unless ``force``)."""
+    return await _command(rig.set_controller, body.name, body.params, who, force=body.force)
 
 
 @router.patch("/{rig_id}/controller/params")
 async def patch_params(rig: RigDep, body: ParamsBody, who: Operator) -> dict[str, Any]:
-    """Retune the active controller at the next sample; invalid values are refused and the old ones stay."""
-    return await _command(rig.patch_params, body.params, who)
+    """Retune the active controller at the next sample; invalid values are refused (422 naming the field
+    changed) and the old ones stay; 409 names ``controller`` when the armed loop would be unstable at the
+    rig's rate (unless ``force``)."""
+    return await _command(rig.patch_params, body.params, who, force=body.force)
 
 
 @router.post("/{rig_id}/controller/undo")
 async def undo_params(rig: RigDep, who: Operator) -> dict[str, Any]:
-    """Go back to the parameters before the last change."""
-    if rig.previous_params is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, "no earlier parameters to return to")
-    return await _command(rig.patch_params, rig.previous_params, who)
+    """Return to the controller before the last change (multi-level); 409 names ``history`` when there is
+    nothing to undo (the status's ``param_history`` counts what can be undone and redone)."""
+    return await _command(rig.undo_params, who)
+
+
+@router.post("/{rig_id}/controller/redo")
+async def redo_params(rig: RigDep, who: Operator) -> dict[str, Any]:
+    """Re-apply the change the last undo took back; 409 names ``history`` when there is nothing to redo."""
+    return await _command(rig.redo_params, who)
 
 
 @router.post("/{rig_id}/setpoint")
 async def set_setpoint(rig: RigDep, body: SetpointBody, who: Operator) -> dict[str, Any]:
-    """Move the set point at the next sample (shaped by the controller's shaper); starts a capture."""
+    """Move the set point at the next sample (shaped by the controller's shaper); starts a capture. 409
+    names ``trip`` while tripped or e-stopped."""
     return await _command(rig.set_setpoint, body.position, who)
 
 
 @router.post("/{rig_id}/trigger")
 async def trigger(rig: RigDep, who: Operator) -> dict[str, Any]:
-    """Trigger a capture now, like an oscilloscope's single shot."""
+    """Trigger a capture now, like an oscilloscope's single shot; 409 names ``trip`` while tripped."""
     return await _command(rig.trigger, who)
 
 
 @router.post("/{rig_id}/arm")
-async def arm(rig: RigDep, who: Operator) -> dict[str, Any]:
-    """Arm the rig: its controller takes over bumplessly; clears a latched trip."""
-    return await _command(rig.arm, who)
+async def arm(rig: RigDep, who: Operator, body: ArmBody | None = None) -> dict[str, Any]:
+    """Arm the rig without moving it: the set point is reset to the measured position and the controller
+    takes over from there; clears a latched trip. 409 names ``trip`` (with the cause) while the trip's
+    cause persists, and ``controller`` when the design is unstable at the rig's rate (unless ``force``)."""
+    return await _command(rig.arm, who, force=body is not None and body.force)
 
 
 @router.post("/{rig_id}/disarm")

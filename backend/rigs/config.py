@@ -58,12 +58,24 @@ class LiveRigConfig(Params):
         return self
 
 
+class StuckCheck(Params):
+    """The stuck-sensor check of a simulated rig (backend/rigs/simulated.py says how it decides)."""
+
+    window: float = quantity(
+        0.02, "s", "A reading unchanged this long while armed trips sensor_stuck (0: off)", ge=0.0, le=10.0
+    )
+    motion: float = quantity(
+        1.0, "", "Output change (summed, plant input units) within the window that counts as driven", gt=0.0
+    )
+
+
 class RigConfig(LiveRigConfig):
     """A rig of the simulation library: a plant behind a sensor, its controller, sample rate and limits."""
 
     plant: PlantSpec
     controller: ControllerChoice
     sensor: SensorSpec = Field(default_factory=SensorSpec)
+    stuck: StuckCheck = Field(default_factory=StuckCheck)
     sample_rate: float = quantity(..., "Hz", "Controller sample rate", gt=0.0, le=1e6)
     time_scale: float = quantity(
         1.0, "1", "Wall seconds per simulated second (10: ten times slower)", ge=1.0, le=1000.0

@@ -32,8 +32,9 @@ class HardwareRig(Rig):
 
     @staticmethod
     def _refused(e: ArmRefusedError) -> CommandError:
+        cause = e.cause.name.lower()
         return CommandError(
-            "trip", f"arm refused while a cause persists: {e.cause.name.lower()}: {e.detail}", conflict=True
+            "trip", f"arm refused while the cause persists: {cause}: {e.detail}", kind="conflict", cause=cause
         )
 
     def estop(self, who: str) -> dict[str, Any]:
@@ -51,7 +52,7 @@ class HardwareRig(Rig):
             field,
             f"{what} only on rigs of the simulation library; {self.id} runs the rig file "
             f"{self.config.file} of the hardware layer on {io}",
-            conflict=True,
+            kind="conflict",
         )
 
     def inject_fault(self, kind: str, duration: float, who: str) -> dict[str, Any]:

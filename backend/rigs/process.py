@@ -68,6 +68,8 @@ REQUESTS = frozenset(
         "trigger",
         "set_controller",
         "patch_params",
+        "undo_params",
+        "redo_params",
         "arm",
         "disarm",
         "estop",
@@ -268,7 +270,7 @@ class RigProcess:
             if error is None:
                 reply.set(value)
             else:
-                reply.fail(CommandError(error[0], error[1], conflict=error[2]))
+                reply.fail(CommandError(error[0], error[1], kind=error[2], cause=error[3]))
 
     def _update(self, state: dict[str, Any]) -> None:
         self.setpoint = state["setpoint"]
@@ -294,7 +296,7 @@ class RigProcess:
         with self._lock:
             replies, self._replies = list(self._replies.values()), {}
         for reply in replies:
-            reply.fail(CommandError("rig", "the rig's loop process ended", conflict=True))
+            reply.fail(CommandError("rig", "the rig's loop process ended", kind="unavailable"))
         if self._stopping:
             return
         assert self._process is not None
@@ -320,7 +322,7 @@ class RigProcess:
         """Call ``method`` in the loop process and (``wait``) return its answer; from any thread but the
         event loop's, which carries the answers."""
         if not self.running:
-            raise CommandError("rig", "the rig's loop process is not running", conflict=True)
+            raise CommandError("rig", "the rig's loop process is not running", kind="unavailable")
         assert self._sock is not None and self._loop is not None
         if wait and _running_loop() is self._loop:
             raise RuntimeError(f"rig {self.id}: {method} would wait for the event loop it blocks")
@@ -335,7 +337,7 @@ class RigProcess:
         except OSError:
             with self._lock:
                 self._replies.pop(ident, None)
-            raise CommandError("rig", "the rig's loop process is not running", conflict=True) from None
+            raise CommandError("rig", "the rig's loop process is not running", kind="unavailable") from None
         return reply.wait(COMMAND_TIMEOUT + 2.0) if wait else None
 
     def status(self) -> dict[str, Any]:
@@ -376,17 +378,27 @@ class RigProcess:
         """See :meth:`Rig.trigger`."""
         return dict(self._request("trigger", who))
 
-    def set_controller(self, name: str, params: dict[str, Any], who: str) -> dict[str, Any]:
+    def set_controller(
+        self, name: str, params: dict[str, Any], who: str, force: bool = False
+    ) -> dict[str, Any]:
         """See :meth:`Rig.set_controller`."""
-        return dict(self._request("set_controller", name, params, who))
+        return dict(self._request("set_controller", name, params, who, force=force))
 
-    def patch_params(self, params: dict[str, Any], who: str) -> dict[str, Any]:
+    def patch_params(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
         """See :meth:`Rig.patch_params`."""
-        return dict(self._request("patch_params", params, who))
+        return dict(self._request("patch_params", params, who, force=force))
 
-    def arm(self, who: str) -> dict[str, Any]:
+    def undo_params(self, who: str) -> dict[str, Any]:
+        """See :meth:`Rig.undo_params`."""
+        return dict(self._request("undo_params", who))
+
+    def redo_params(self, who: str) -> dict[str, Any]:
+        """See :meth:`Rig.redo_params`."""
+        return dict(self._request("redo_params", who))
+
+    def arm(self, who: str, force: bool = False) -> dict[str, Any]:
         """See :meth:`Rig.arm`."""
-        return dict(self._request("arm", who))
+        return dict(self._request("arm", who, force=force))
 
     def disarm(self, who: str) -> dict[str, Any]:
         """See :meth:`Rig.disarm`."""
@@ -457,16 +469,16 @@ def _serve(config: LiveRigConfig, epoch: float, phase: float, priority: int, *, 
 
 
 def _answer(rig: Rig, method: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> tuple[Any, Any]:
-    """``(value, None)`` or ``(None, (field, detail, conflict))``: the loop never dies of a request."""
+    """``(value, None)`` or ``(None, (field, detail, kind, cause))``: the loop never dies of a request."""
     if method not in REQUESTS:
-        return None, ("rig", f"unknown request {method!r}", True)
+        return None, ("rig", f"unknown request {method!r}", "conflict", None)
     try:
         return getattr(rig, method)(*args, **kwargs), None
     except CommandError as e:
-        return None, (e.field, e.detail, e.conflict)
+        return None, (e.field, e.detail, e.kind, e.cause)
     except Exception as e:
         log.exception("a %s request failed", method)
-        return None, ("rig", f"the command failed: {e}", True)
+        return None, ("rig", f"the command failed: {e}", "conflict", None)
 
 
 def _state(rig: Rig) -> dict[str, Any]:

@@ -28,12 +28,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from backend.rigs.config import LiveRigConfig
+from backend.rigs.history import Direction, ParamHistory
 from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
@@ -53,15 +54,23 @@ WARM_UP_TIMEOUT = 120.0
 log = logging.getLogger(__name__)
 
 
-class CommandError(ValueError):
-    """A command the rig refuses; ``field`` names the offending input. ``conflict`` is True when the
-    input is valid but the rig's state or kind refuses it (HTTP 409 rather than 422)."""
+CommandKind = Literal["invalid", "conflict", "unavailable"]
+"""Why a command is refused: its input is invalid (HTTP 422), the rig's state refuses a valid input
+(409), or the rig cannot take commands now (503)."""
 
-    def __init__(self, field: str, message: str, *, conflict: bool = False) -> None:
+
+class CommandError(ValueError):
+    """A command the rig refuses; ``field`` names the offending input, ``kind`` says why
+    (:data:`CommandKind`), ``cause`` names the trip cause that refuses it, if one does."""
+
+    def __init__(
+        self, field: str, message: str, *, kind: CommandKind = "invalid", cause: str | None = None
+    ) -> None:
         super().__init__(f"{field}: {message}")
         self.field = field
         self.detail = message
-        self.conflict = conflict
+        self.kind: CommandKind = kind
+        self.cause = cause
 
 
 @dataclass(frozen=True)
@@ -180,7 +189,8 @@ class Rig:
         self.design = design
         self.stability = self._sampled_check(design, plant)
         self.controller_params: dict[str, Any] = design.params.model_dump(mode="json")
-        self.previous_params: dict[str, Any] | None = None
+        self.history = ParamHistory()
+        self._tuning = threading.Lock()  # one controller change at a time, from its merge to its reply
         self.time_scale = 1.0
         self.armed = False
         self.trip: dict[str, Any] | None = None
@@ -381,7 +391,7 @@ class Rig:
                 reply.fail(e)
             except Exception as e:  # never let a request end the loop thread
                 log.exception("rig %s: a command failed", self.id)
-                reply.fail(CommandError("rig", f"the command failed: {e}", conflict=True))
+                reply.fail(CommandError("rig", f"the command failed: {e}", kind="conflict"))
 
     def step_block(self) -> BlockData:
         """Apply queued commands, run one block of samples and publish it (the loop thread calls this)."""
@@ -502,13 +512,40 @@ class Rig:
         self._event("command", **record)
         return record
 
+    def _refuse_while_tripped(self, command: str) -> None:
+        """Loop thread: a motion command is refused while a trip (or e-stop) is latched."""
+        if self.trip is not None:
+            cause = str(self.trip.get("cause") or "trip")
+            raise CommandError(
+                "trip",
+                f"{command} refused: the rig is tripped ({cause}: {self.trip['reason']}); re-arm it first",
+                kind="conflict",
+                cause=cause,
+            )
+
+    def _refuse_unstable(self, design: ControllerDesign, check: dict[str, Any] | None, force: bool) -> bool:
+        """Refuse ``design`` when its loop is unstable at the rig's rate, unless ``force``; returns
+        whether ``force`` overrode a refusal (the audit's ``forced``)."""
+        if check is None or check["sampled_stable"]:
+            return False
+        if force:
+            return True
+        raise CommandError(
+            "controller",
+            f"{design.name} is unstable at the rig's {self.rate:.6g} Hz: its sampled loop's largest |z| is "
+            f"{check['max_pole_magnitude']:.6g} (stable needs < 1); send force: true to run it anyway",
+            kind="conflict",
+        )
+
     def set_setpoint(self, position: float, who: str) -> dict[str, Any]:
-        """Move the set point (shaped by the active controller's shaper); starts a capture."""
+        """Move the set point (shaped by the active controller's shaper); starts a capture. Refused
+        while tripped."""
         lo, hi = self.config.travel
         if not (math.isfinite(position) and lo <= position <= hi):
             raise CommandError("position", f"must lie within the travel [{lo}, {hi}] m")
 
         def apply() -> dict[str, Any]:
+            self._refuse_while_tripped("a set point")
             old = self.setpoint
             self._apply_setpoint(float(position))
             self.setpoint = float(position)
@@ -519,20 +556,26 @@ class Rig:
         return self._submit(apply)
 
     def trigger(self, who: str) -> dict[str, Any]:
-        """A manual capture trigger at the next sample."""
+        """A manual capture trigger at the next sample; refused while tripped."""
 
         def apply() -> dict[str, Any]:
+            self._refuse_while_tripped("a capture trigger")
             self._start_capture(self.setpoint)
             return self._accepted("trigger", who, None, None)
 
         return self._submit(apply)
 
     def _design(self, name: str, params: dict[str, Any]) -> ControllerDesign:
-        """``name`` with ``params`` designed for the rig's plant; CommandError names a bad parameter."""
+        """``name`` with ``params`` designed for the rig's plant; CommandError names a bad parameter
+        (a design's refusal that names its parameter, ``"k: ..."``, names ``params.k``)."""
         try:
             _, design = resolve(self._plant_spec, ControllerChoice(name=name, params=params))
         except ScenarioError as e:
-            raise CommandError(e.field.removeprefix("controller."), e.detail) from None
+            field, detail = e.field.removeprefix("controller."), e.detail
+            inner, sep, rest = detail.partition(": ")
+            if field == "params" and sep and inner in CONTROLLERS[self.plant.name][name].params.model_fields:
+                field, detail = f"params.{inner}", rest
+            raise CommandError(field, detail) from None
         return design
 
     def _sampled_check(
@@ -546,53 +589,129 @@ class Rig:
             return None
         return {**stability(loop), "sample_rate": self.rate}
 
-    def set_controller(self, name: str, params: dict[str, Any], who: str) -> dict[str, Any]:
-        """Switch controller (bumpless) at the next sample; parameters are validated first."""
-        design = self._design(name, params)
+    @property
+    def previous_params(self) -> dict[str, Any] | None:
+        """The parameters an undo returns to (None when there is nothing to undo)."""
+        entry = self.history.peek("undo")
+        return None if entry is None else entry["params"]
+
+    def _controller(self) -> dict[str, Any]:
+        return {"name": self.design.name, "params": self.controller_params}
+
+    def _change_controller(
+        self,
+        command: str,
+        design: ControllerDesign,
+        who: str,
+        force: bool,
+        *,
+        retune: bool,
+        undo: Direction | None,
+    ) -> dict[str, Any]:
+        """Caller's thread, holding ``_tuning``: check and prepare ``design``, then (loop thread) refuse
+        it while tripped (a switch) or when it would make the armed loop unstable, apply it, keep the
+        history and audit it."""
         check = self._sampled_check(design)
         prepared = self._prepare_controller(design)
 
         def apply() -> dict[str, Any]:
-            old = {"name": self.design.name, "params": self.controller_params}
-            self._apply_controller(design, prepared, retune=False)
-            self.previous_params = self.controller_params
+            if not retune:
+                self._refuse_while_tripped("a controller switch")
+            forced = self._refuse_unstable(design, check, force) if self.armed else False
+            old = self._controller()
+            self._apply_controller(design, prepared, retune=retune)
             self.design, self.controller_params = design, design.params.model_dump(mode="json")
             self.stability = check
-            new = {"name": design.name, "params": self.controller_params}
-            self._event("controller_switched", name=design.name, params=self.controller_params)
-            return self._accepted("controller", who, old, new)
+            if undo is None:
+                self.history.changed(old)
+            else:
+                self.history.moved(undo, old)
+            new = self._controller()
+            event = "parameters_changed" if retune else "controller_switched"
+            self._event(event, name=design.name, params=self.controller_params)
+            return self._accepted(command, who, old, new, forced=forced, history=self.history.counts())
 
         return self._submit(apply)
 
-    def patch_params(self, params: dict[str, Any], who: str) -> dict[str, Any]:
-        """Retune the active controller at the next sample; invalid values leave the old ones in place."""
-        merged = {**self.controller_params, **params}
-        design = self._design(self.design.name, merged)
-        check = self._sampled_check(design)
-        prepared = self._prepare_controller(design)
+    def set_controller(
+        self, name: str, params: dict[str, Any], who: str, force: bool = False
+    ) -> dict[str, Any]:
+        """Switch controller (bumpless) at the next sample; parameters are validated first. Refused
+        while tripped, and (unless ``force``) when the armed loop would be unstable at the rig's rate."""
+        with self._tuning:
+            design = self._design(name, params)
+            return self._change_controller("controller", design, who, force, retune=False, undo=None)
+
+    def patch_params(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
+        """Retune the active controller at the next sample; invalid values leave the old ones in place
+        (the refusal names the field changed), and so does (unless ``force``) a retune that would make
+        the armed loop unstable at the rig's rate. Concurrent retunes apply one after the other."""
+        with self._tuning:
+            name = self.design.name
+            try:
+                design = self._design(name, {**self.controller_params, **params})
+            except CommandError as e:
+                changed = [f"params.{key}" for key in params]
+                if e.field in changed or not changed:
+                    raise
+                values = ", ".join(f"{key} = {value}" for key, value in params.items())
+                reason = e.detail if e.field == "params" else f"{e.field.removeprefix('params.')}: {e.detail}"
+                raise CommandError(changed[0], f"{values} refused: {reason}") from None
+            return self._change_controller("parameters", design, who, force, retune=True, undo=None)
+
+    def step_history(self, direction: Direction, who: str) -> dict[str, Any]:
+        """Undo (or redo) the last controller change: 409 naming ``history`` when there is none; like a
+        retune (or a switch, to another controller) it is refused when it would make the armed loop
+        unstable at the rig's rate."""
+        with self._tuning:
+            entry = self.history.peek(direction)
+            if entry is None:
+                raise CommandError("history", f"there is nothing to {direction}", kind="conflict")
+            design = self._design(entry["name"], entry["params"])
+            retune = entry["name"] == self.design.name
+            return self._change_controller(direction, design, who, False, retune=retune, undo=direction)
+
+    def undo_params(self, who: str) -> dict[str, Any]:
+        """Return to the controller before the last change (multi-level; see :meth:`step_history`)."""
+        return self.step_history("undo", who)
+
+    def redo_params(self, who: str) -> dict[str, Any]:
+        """Re-apply the change the last undo took back (see :meth:`step_history`)."""
+        return self.step_history("redo", who)
+
+    def _persisting(self) -> tuple[str, str] | None:
+        """Loop thread: the cause (and why) that refuses an arm now, None when arming is allowed (a rig
+        whose interlocks refuse in ``_apply_arm`` needs none)."""
+        return None
+
+    def arm(self, who: str, force: bool = False) -> dict[str, Any]:
+        """Arm without moving the stage: the set point is reset to the measured position and the
+        controller takes over from the measured state (clears a latched trip). Refused (``trip``, naming
+        the cause) while a trip's cause persists, and (``controller``) unless ``force`` when the design
+        is unstable at the rig's rate."""
 
         def apply() -> dict[str, Any]:
-            old = self.controller_params
-            self._apply_controller(design, prepared, retune=True)
-            self.previous_params = old
-            self.design, self.controller_params = design, design.params.model_dump(mode="json")
-            self.stability = check
-            self._event("parameters_changed", name=design.name, params=self.controller_params)
-            return self._accepted("parameters", who, old, self.controller_params)
-
-        return self._submit(apply)
-
-    def arm(self, who: str) -> dict[str, Any]:
-        """Arm: the controller takes over from the measured state (clears a latched trip, unless its
-        cause persists)."""
-
-        def apply() -> dict[str, Any]:
-            old = {"armed": self.armed, "trip": self.trip}
+            persisting = self._persisting()
+            if persisting is not None:
+                cause, why = persisting
+                raise CommandError(
+                    "trip",
+                    f"arm refused while the cause persists: {cause}: {why}",
+                    kind="conflict",
+                    cause=cause,
+                )
+            forced = self._refuse_unstable(self.design, self.stability, force)
+            measured = self._position()
+            if not math.isfinite(measured):
+                raise CommandError("trip", "arm refused: the position is not measured", kind="conflict")
+            old = {"armed": self.armed, "trip": self.trip, "setpoint": self.setpoint}
+            self._apply_setpoint(measured)
+            self.setpoint = measured
             self._apply_arm()
             self.trip = None
             self.armed = True
             self._event("armed")
-            return self._accepted("arm", who, old, {"armed": True})
+            return self._accepted("arm", who, old, {"armed": True, "setpoint": measured}, forced=forced)
 
         return self._submit(apply)
 
@@ -660,6 +779,7 @@ class Rig:
             "controller": {"name": self.design.name, "params": self.controller_params},
             "stability": self.stability,
             "previous_params": self.previous_params,
+            "param_history": self.history.counts(),
             "setpoint": self.setpoint,
             "position": finite(self._position()),
             "samples": samples,
@@ -729,7 +849,7 @@ class Reply:
     def wait(self, timeout: float) -> Any:
         """The value, or the CommandError raised (one naming ``rig`` after ``timeout`` s)."""
         if not self._event.wait(timeout):
-            raise CommandError("rig", "the loop did not take the command in time", conflict=True)
+            raise CommandError("rig", "the loop did not take the command in time", kind="unavailable")
         if self._error is not None:
             raise self._error
         return self._value

@@ -1,6 +1,17 @@
 """A rig of the simulation library: the plant and controller run block by block by
 :class:`simulation.loop.Loop`, behind a position-referred sensor model. Faults (sensor NaN, stuck
 sensor, converter timeout), disturbances (plant parameters, sensor noise) and slow motion are its own.
+
+A trip's ``cause`` is the fault behind it (``sensor_nan``, ``sensor_stuck``, ``converter_timeout``),
+``diverging_state`` or ``estop``; an arm is refused while an observable cause persists: a NaN reading,
+a converter that times out, or a reading stuck where the sensor's noise should move it.
+
+The stuck-sensor check (``stuck`` of the configuration) trips an armed rig whose reading stayed
+bit-identical for ``window`` s while either the sensor's noise should have moved it (noise at least
+half the quantisation step: a healthy reading then never repeats that long) or the outputs moved by
+``motion`` in total during that time (summed |change|, plant input units). A noiseless sensor on a
+stage held by friction at rest reads exactly constant too, but its outputs rest: it does not trip. The
+check runs per block, so the outputs go safe at the block boundary after the window ends.
 """
 
 from __future__ import annotations
@@ -40,6 +51,11 @@ class SimulatedRig(Rig):
         self.loop.hold(self.safe)
         self.time_scale = config.time_scale
         self._faults: dict[str, int] = {}
+        self._stuck_window = round(config.stuck.window * self.rate)
+        # the stuck check: the last reading, how long it has not changed, the output motion since
+        self._reading = math.nan
+        self._unchanged = 0
+        self._still_motion = 0.0
 
     @property
     def plant(self) -> PlantModel:
@@ -66,20 +82,70 @@ class SimulatedRig(Rig):
         n = self.block_samples
         first = self.loop.samples
         noise = np.full(n, np.nan) if "sensor_nan" in self._faults else None
+        u_before = self.loop.outputs
         block = self.loop.run(np.full(n, self.setpoint), noise)
         done = len(block.t)
         if block.tripped:
             self.loop.hold(self.safe)
-            self._trip("non-finite or diverging state" if done < n else "diverging state", first + done)
+            cause = "sensor_nan" if "sensor_nan" in self._faults else "diverging_state"
+            reason = "non-finite or diverging state" if done < n else "diverging state"
+            self._trip(reason, first + done, cause=cause)
             self.loop.tripped = False
             if not np.all(np.isfinite(self.loop.x)) or abs(self.loop.position) > self.loop.limit:
                 self.loop.x = self.plant.rest_state(self.config.initial_position, self.safe)
             rest = self.loop.run(np.full(n - done, self.setpoint))
             block = _concat(block, rest)
+        else:
+            self._check_stuck(first, block.measured, np.vstack([u_before, block.control]))
         model = block.model_position if block.model_position is not None else block.command
         data = channel_block(block.measured, block.command, model, block.control)
         self._tick_faults(n)
         return first, data
+
+    @property
+    def _noise_samples(self) -> int | None:
+        """How long a healthy reading may repeat: until the chance of that is below 1e-12 (the sensor's
+        noise at least half its quantisation step), at least the window; None when the noise does not
+        move the reading reliably."""
+        m = self.loop.measurement
+        if not (m.noise_std > 0 and m.noise_std >= 0.5 * m.resolution):
+            return None
+        repeat = _repeat_chance(m.noise_std, m.resolution)
+        samples = 2 if repeat == 0.0 else 1 + math.ceil(math.log(1e-12) / math.log(repeat))
+        return max(self._stuck_window, samples)
+
+    def _check_stuck(self, first: int, reading: FloatArray, outputs: FloatArray) -> None:
+        """Follow how long the reading has not changed (and how far the outputs moved meanwhile); trip
+        an armed rig once that is stuck by the module docstring's criterion."""
+        n = reading.shape[0]
+        motion = np.abs(np.diff(outputs, axis=0)).sum(axis=1)
+        changed = np.flatnonzero(reading != np.concatenate([[self._reading], reading[:-1]]))
+        if changed.size:
+            last = int(changed[-1])
+            self._unchanged = n - last
+            self._still_motion = float(motion[last + 1 :].sum())
+        else:
+            self._unchanged += n
+            self._still_motion += float(motion.sum())
+        if n:
+            self._reading = float(reading[-1])
+        window, quiet = self._stuck_window, self._noise_samples
+        if not (window and self.armed):
+            return
+        if self._unchanged >= window and self._still_motion >= self.config.stuck.motion:
+            why, reached = f"the outputs moved {self._still_motion:.3g} in total", window
+        elif quiet is not None and self._unchanged >= quiet:
+            why, reached = "its noise should have moved it", quiet
+        else:
+            return
+        late = self._unchanged - reached  # samples since the criterion held (this block's, at most)
+        self.loop.hold(self.safe)
+        self._trip(
+            f"sensor stuck: the reading stayed at {self._reading:.6g} m for {self._unchanged} samples "
+            f"while {why}",
+            first + n - 1 - (late if late < n else 0),
+            cause="sensor_stuck",
+        )
 
     def _tick_faults(self, n: int) -> None:
         for kind in list(self._faults):
@@ -96,7 +162,21 @@ class SimulatedRig(Rig):
         if self.armed:
             (self.loop.retune if retune else self.loop.switch)(design)
 
+    def _persisting(self) -> tuple[str, str] | None:
+        """An active NaN or converter fault, or a reading stuck where the noise should move it."""
+        for kind, why in (
+            ("sensor_nan", "the sensor reads NaN"),
+            ("converter_timeout", "the converter does not answer"),
+        ):
+            if kind in self._faults:
+                return kind, f"{why} ({self._faults[kind] / self.rate:.3g} s more)"
+        quiet = self._noise_samples
+        if self._stuck_window and quiet is not None and self._unchanged >= quiet:
+            return "sensor_stuck", f"the reading has not changed for {self._unchanged} samples"
+        return None
+
     def _apply_arm(self) -> None:
+        self.loop.setpoint = self.setpoint  # the measured position: the shaper starts there
         self.loop.switch(self.design)
 
     def _apply_disarm(self) -> None:
@@ -120,7 +200,7 @@ class SimulatedRig(Rig):
                 self.loop.set_sensor_stuck(True)
             elif kind == "converter_timeout":
                 self.loop.hold(self.safe)
-                self._trip("converter timeout", self.loop.samples)
+                self._trip("converter timeout", self.loop.samples, cause="converter_timeout")
             self._event("fault", kind=kind, duration=duration)
             return self._accepted("fault", who, None, {"kind": kind, "duration": duration})
 
@@ -182,6 +262,17 @@ class SimulatedRig(Rig):
 def _measurement(config: RigConfig) -> Measurement:
     s = config.sensor
     return Measurement(s.bandwidth, s.noise_std, s.resolution, s.seed)
+
+
+def _repeat_chance(noise_std: float, resolution: float) -> float:
+    """The largest chance that two readings of a resting position repeat: the sum of the squared
+    probabilities of the quantisation steps under Gaussian noise (``noise_std`` m rms, ``resolution`` m;
+    0 without quantisation), the position centred in a step."""
+    if resolution <= 0:
+        return 0.0
+    half = 0.5 * resolution / (noise_std * math.sqrt(2.0))
+    steps = range(-math.ceil(8 * noise_std / resolution) - 1, math.ceil(8 * noise_std / resolution) + 2)
+    return sum((0.5 * (math.erf((2 * k + 1) * half) - math.erf((2 * k - 1) * half))) ** 2 for k in steps)
 
 
 def _concat(a: Any, b: Any) -> Any:

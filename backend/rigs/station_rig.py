@@ -103,6 +103,11 @@ class StationRig(HardwareRig):
     def _apply_controller(self, design: ControllerDesign, prepared: Any, *, retune: bool) -> None:
         self.station.load(prepared)
 
+    def _persisting(self) -> tuple[str, str] | None:
+        """What the interlocks would refuse an arm for now (its cause and why)."""
+        blocking = self.station.interlocks.persisting()
+        return None if blocking is None else (blocking[0].name.lower(), blocking[1])
+
     def _apply_arm(self) -> None:
         try:
             self.station.arm()

@@ -135,7 +135,7 @@ class TargetRig(HardwareRig):
         except RefusedError as e:
             raise CommandError(field, f"the target refused: {e.cause.name.lower()}: {e.detail}") from None
         except LinkError as e:
-            raise CommandError("link", f"the target link is down: {e}", conflict=True) from None
+            raise CommandError("link", f"the target link is down: {e}", kind="unavailable") from None
 
     def _mark(self) -> None:
         """Flags of the records received so far predate this command."""

@@ -259,7 +259,7 @@ def test_arm_and_setpoint_move_the_stage_with_contiguous_frames_and_a_capture(
     rig_id = "solenoid-daq"
     with _client(daq_server) as lab, lab.stream(rig_id) as stream:
         assert stream.channels == [*CHANNELS, "control_u1", "control_u2"] and stream.sample_rate == 500.0
-        lab.arm(rig_id)
+        lab.arm(rig_id, force=True)  # the thesis's 500 Hz: MRZVB's sampled loop is unstable (|z| 1.0086)
         record = lab.setpoint(rig_id, 0.3e-3)
         assert record["command"] == "setpoint" and record["new"] == 0.3e-3
         frames: list[Frame] = []
@@ -289,7 +289,7 @@ def test_arm_and_setpoint_move_the_stage_with_contiguous_frames_and_a_capture(
 
 
 def test_an_experiment_runs_on_a_hardware_rig(daq_server: RunningServer) -> None:
-    controller = {"name": "mrzv", "params": {"k_mp": 20.0}}  # the file's default controller
+    controller = {"name": "mrzv", "params": {"k_mp": 2.0}}  # the file's default controller
     spec = {"controller": controller, "setpoints": [0.3e-3], "repeats": 2, "settle_time": 0.3}
     started = _post(daq_server, "/api/rigs/example-stage/experiments", {**spec, "initial_position": 0.0})
     assert started.status_code == 202, started.text
@@ -331,7 +331,7 @@ def test_an_invalid_retune_is_refused_and_a_valid_one_applies(daq_server: Runnin
 def test_a_sensor_out_of_range_trips_latches_and_refuses_a_rearm(daq_server: RunningServer) -> None:
     rig_id = "narrow-sensor"
     with _client(daq_server) as lab, lab.stream(rig_id) as stream:
-        lab.arm(rig_id)
+        lab.arm(rig_id, force=True)  # the thesis's 500 Hz: unstable when sampled
         lab.setpoint(rig_id, 1.2e-3)  # within the travel, beyond where the narrowed sensor is valid
         trip = wait_for(lambda: lab.rig(rig_id)["trip"], 10.0, "a trip")
         assert (
@@ -357,13 +357,13 @@ def test_a_sensor_out_of_range_trips_latches_and_refuses_a_rearm(daq_server: Run
 def test_an_estop_trips_at_once_and_an_explicit_arm_clears_it(daq_server: RunningServer) -> None:
     rig_id = "solenoid-daq"
     with _client(daq_server) as lab:
-        lab.arm(rig_id)
+        lab.arm(rig_id, force=True)  # the thesis's 500 Hz: unstable when sampled
         record = lab.estop(rig_id)
         assert record["command"] == "estop"
         status = lab.rig(rig_id)
         assert status["trip"]["cause"] == "estop" and not status["armed"]
         assert status["interlocks"]["trip"]["cause"] == "estop"
-        lab.arm(rig_id)
+        lab.arm(rig_id, force=True)
         assert lab.rig(rig_id)["trip"] is None
         lab.disarm(rig_id)
     log = daq_server.log()
