@@ -7,9 +7,10 @@ A trip's ``cause`` is the fault behind it (``sensor_nan``, ``sensor_stuck``, ``c
 a converter that times out, or a reading stuck where the sensor's noise should move it.
 
 The stuck-sensor check (``stuck`` of the configuration) trips an armed rig whose reading stayed
-bit-identical for ``window`` s while either the sensor's noise should have moved it (noise at least
-half the quantisation step: a healthy reading then never repeats that long) or the outputs moved by
-``motion`` in total during that time (summed |change|, plant input units). A noiseless sensor on a
+bit-identical for ``window`` s while the outputs moved by ``motion`` in total (summed |change|, plant
+input units) in the older half of that window (the newer half gives the stage time to answer), or for
+as long as the sensor's noise makes a healthy reading's repeat unlikely (below 1e-12; noise at least
+half the quantisation step; at least the window). A noiseless sensor on a
 stage held by friction at rest reads exactly constant too, but its outputs rest: it does not trip. The
 check runs per block, so the outputs go safe at the block boundary after the window ends.
 """
@@ -52,10 +53,10 @@ class SimulatedRig(Rig):
         self.time_scale = config.time_scale
         self._faults: dict[str, int] = {}
         self._stuck_window = round(config.stuck.window * self.rate)
-        # the stuck check: the last reading, how long it has not changed, the output motion since
+        # the stuck check: the last reading, how long it has not changed, the outputs' recent motion
         self._reading = math.nan
         self._unchanged = 0
-        self._still_motion = 0.0
+        self._motion = np.zeros(self._stuck_window)  # the outputs' motion in the window's last samples
 
     @property
     def plant(self) -> PlantModel:
@@ -82,21 +83,26 @@ class SimulatedRig(Rig):
         n = self.block_samples
         first = self.loop.samples
         noise = np.full(n, np.nan) if "sensor_nan" in self._faults else None
-        u_before = self.loop.outputs
+        before = self.loop.outputs
         block = self.loop.run(np.full(n, self.setpoint), noise)
         done = len(block.t)
         if block.tripped:
             self.loop.hold(self.safe)
-            cause = "sensor_nan" if "sensor_nan" in self._faults else "diverging_state"
-            reason = "non-finite or diverging state" if done < n else "diverging state"
-            self._trip(reason, first + done, cause=cause)
             self.loop.tripped = False
             if not np.all(np.isfinite(self.loop.x)) or abs(self.loop.position) > self.loop.limit:
                 self.loop.x = self.plant.rest_state(self.config.initial_position, self.safe)
-            rest = self.loop.run(np.full(n - done, self.setpoint))
-            block = _concat(block, rest)
-        else:
-            self._check_stuck(first, block.measured, np.vstack([u_before, block.control]))
+            block = _concat(block, self.loop.run(np.full(n - done, self.setpoint)))
+        stuck = self._follow_reading(
+            block.measured, np.vstack([before, block.control]), done if self.armed else 0
+        )
+        if stuck is not None:  # the first cause: a stuck sensor also makes the state diverge, later
+            self.loop.hold(self.safe)
+            self._trip(stuck[1], first + stuck[0], cause="sensor_stuck")
+        elif block.tripped:
+            cause = "sensor_nan" if "sensor_nan" in self._faults else "diverging_state"
+            self._trip(
+                "non-finite or diverging state" if done < n else "diverging state", first + done, cause=cause
+            )
         model = block.model_position if block.model_position is not None else block.command
         data = channel_block(block.measured, block.command, model, block.control)
         self._tick_faults(n)
@@ -114,38 +120,35 @@ class SimulatedRig(Rig):
         samples = 2 if repeat == 0.0 else 1 + math.ceil(math.log(1e-12) / math.log(repeat))
         return max(self._stuck_window, samples)
 
-    def _check_stuck(self, first: int, reading: FloatArray, outputs: FloatArray) -> None:
-        """Follow how long the reading has not changed (and how far the outputs moved meanwhile); trip
-        an armed rig once that is stuck by the module docstring's criterion."""
-        n = reading.shape[0]
-        motion = np.abs(np.diff(outputs, axis=0)).sum(axis=1)
-        changed = np.flatnonzero(reading != np.concatenate([[self._reading], reading[:-1]]))
-        if changed.size:
-            last = int(changed[-1])
-            self._unchanged = n - last
-            self._still_motion = float(motion[last + 1 :].sum())
-        else:
-            self._unchanged += n
-            self._still_motion += float(motion.sum())
-        if n:
-            self._reading = float(reading[-1])
-        window, quiet = self._stuck_window, self._noise_samples
-        if not (window and self.armed):
-            return
-        if self._unchanged >= window and self._still_motion >= self.config.stuck.motion:
-            why, reached = f"the outputs moved {self._still_motion:.3g} in total", window
-        elif quiet is not None and self._unchanged >= quiet:
-            why, reached = "its noise should have moved it", quiet
-        else:
-            return
-        late = self._unchanged - reached  # samples since the criterion held (this block's, at most)
-        self.loop.hold(self.safe)
-        self._trip(
-            f"sensor stuck: the reading stayed at {self._reading:.6g} m for {self._unchanged} samples "
-            f"while {why}",
-            first + n - 1 - (late if late < n else 0),
-            cause="sensor_stuck",
-        )
+    def _follow_reading(self, reading: FloatArray, outputs: FloatArray, armed: int) -> tuple[int, str] | None:
+        """Follow how long the reading has not changed and how the outputs (one row before the block's,
+        then one per sample) moved; the first of the ``armed`` samples at which the reading counts as
+        stuck (the module docstring's criterion), with why, or None."""
+        n, window = reading.shape[0], self._stuck_window
+        if n == 0:
+            return None
+        index = np.arange(n)
+        same = reading == np.concatenate([[self._reading], reading[:-1]])
+        start = np.maximum.accumulate(np.where(same, -1, index))  # where each value began (-1: before)
+        run = np.where(start < 0, self._unchanged + index + 1, index - start + 1)
+        motion = np.concatenate([self._motion, np.abs(np.diff(outputs, axis=0)).sum(axis=1)])
+        self._reading, self._unchanged = float(reading[-1]), int(run[-1])
+        self._motion = motion[len(motion) - window :]
+        if not window or not armed:
+            return None
+        # the output motion in the older half of the window ending at each sample (the newer half gives
+        # the stage time to answer)
+        total = np.concatenate([[0.0], np.cumsum(motion)])
+        end = index + window  # each sample's place in ``motion``
+        older = total[end - window + max(1, window // 2) + 1] - total[end - window + 1]
+        driven = (run >= window) & (older >= self.config.stuck.motion)
+        quiet = self._noise_samples
+        hits = np.flatnonzero((driven | (run >= quiet if quiet is not None else False))[:armed])
+        if not hits.size:
+            return None
+        k = int(hits[0])
+        why = f"the outputs moved {older[k]:.3g} before" if driven[k] else "its noise should have moved it"
+        return k, f"sensor stuck: the reading stayed at {reading[k]:.6g} m for {run[k]} samples while {why}"
 
     def _tick_faults(self, n: int) -> None:
         for kind in list(self._faults):
