@@ -171,7 +171,12 @@ async def set_disturbance(rig: RigDep, body: DisturbanceBody, who: Operator) -> 
     changes = dict(body.plant)
     if body.noise_std is not None:
         changes["noise_std"] = body.noise_std
-    return await _command(rig.set_disturbance, changes, who)
+    try:
+        result: dict[str, Any] = await run_in_threadpool(rig.set_disturbance, changes, who)
+    except CommandError as e:  # a plant parameter is a field of the body's ``plant``
+        field = f"plant.{e.field}" if e.field.split(".")[0] in body.plant else e.field
+        raise refused(CommandError(field, e.detail, kind=e.kind, cause=e.cause)) from None
+    return result
 
 
 @router.put("/{rig_id}/time_scale")

@@ -33,6 +33,8 @@ from simulation.plants.base import PlantModel
 from simulation.scenario import resolve
 
 FAULTS = ("sensor_nan", "sensor_stuck", "converter_timeout")
+DISTURBANCE_SPAN = 1000.0
+"""A disturbance moves a plant parameter at most this factor from the rig's configured value."""
 
 
 class SimulatedRig(Rig):
@@ -43,7 +45,7 @@ class SimulatedRig(Rig):
     def __init__(self, config: RigConfig) -> None:
         plant, design = resolve(config.plant, config.controller)
         super().__init__(config, plant, config.plant, design, config.sample_rate)
-        self._plant_params = plant.params
+        self._plant_params = self._configured = plant.params
         self.safe = np.array(config.safe_outputs, dtype=float)
         travel = max(abs(config.travel[0]), abs(config.travel[1]))
         self.loop = Loop(
@@ -210,12 +212,17 @@ class SimulatedRig(Rig):
         return self._submit(apply)
 
     def set_disturbance(self, changes: dict[str, Any], who: str) -> dict[str, Any]:
-        """Change the simulated plant's parameters (friction, drift) or the sensor noise; state is kept."""
+        """Change the simulated plant's parameters (friction, drift) or the sensor noise; state is kept.
+        The noise lies between 0 and the travel span; a plant parameter within :data:`DISTURBANCE_SPAN`
+        of its configured value, with its sign."""
         noise = changes.pop("noise_std", None)
+        span = self.config.travel[1] - self.config.travel[0]
         if noise is not None and not (
-            isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0
+            isinstance(noise, (int, float)) and math.isfinite(noise) and 0 <= noise <= span
         ):
-            raise CommandError("noise_std", "must be a non-negative number of metres")
+            raise CommandError("noise_std", f"must lie between 0 and the travel span, {span:.6g} m")
+        for key, value in changes.items():
+            self._check_disturbance(key, value)
         model = PLANTS[self.plant.name][0]
         try:
             params = model.model_validate({**self._plant_params.model_dump(), **changes})
@@ -240,6 +247,24 @@ class SimulatedRig(Rig):
 
         return self._submit(apply)
 
+    def _check_disturbance(self, key: str, value: Any) -> None:
+        """A number for a numeric plant parameter lies between 0 and :data:`DISTURBANCE_SPAN` times its
+        configured value (a physical quantity keeps its sign; the model's own bounds still apply)."""
+        configured = getattr(self._configured, key, None)
+        if isinstance(configured, bool) or not isinstance(configured, (int, float)):
+            return  # a switch (hysteresis, creep), an unknown key (the model refuses it) or None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return  # the model's own validation names a wrong type
+        low, high = sorted((0.0, configured * DISTURBANCE_SPAN))
+        if not (math.isfinite(value) and low <= value <= high):
+            extra = type(self._configured).model_fields[key].json_schema_extra
+            unit = extra.get("unit", "") if isinstance(extra, dict) else ""
+            raise CommandError(
+                key,
+                f"must lie between {low:.6g} and {high:.6g} {unit} ({DISTURBANCE_SPAN:g} times this "
+                f"rig's configured {configured:.6g} {unit})",
+            )
+
     def set_time_scale(self, scale: float, who: str) -> dict[str, Any]:
         """Run slower than real time (``scale`` wall seconds per simulated second, 1 to 1000)."""
         if not (math.isfinite(scale) and 1.0 <= scale <= 1000.0):
@@ -259,6 +284,17 @@ class SimulatedRig(Rig):
             **super().status(),
             "faults": sorted(self._faults),
             "noise_std": self.loop.measurement.noise_std,
+            "stuck_check": self._stuck_status(),
+        }
+
+    def _stuck_status(self) -> dict[str, Any]:
+        """The stuck-sensor check: window (s, 0: off), the output motion that counts as driven (plant
+        input units), and how long a noisy reading may repeat (s; None: the noise does not tell)."""
+        quiet = self._noise_samples
+        return {
+            "window": self._stuck_window / self.rate,
+            "motion": self.config.stuck.motion,
+            "quiet": None if quiet is None else quiet / self.rate,
         }
 
 

@@ -19,15 +19,15 @@ MODE_3 = Mode(omega_n=10264.0, zeta=0.0046)
 class PParams(Params):
     """The identification loop u = r - kp y of (5.4)/(5.12)."""
 
-    kp: float = quantity(0.3, "1", "Proportional feedback gain")
+    kp: float = quantity(0.3, "1", "Proportional feedback gain (a negative one is positive feedback)", ge=0.0)
 
 
 class PiParams(Params):
     """PI control (5.6): u = kp (r - y) + ki integral(r - y), the gains of Table 7.7."""
 
-    kp: float = quantity(0.3, "1", "Proportional gain K_p")
+    kp: float = quantity(0.3, "1", "Proportional gain K_p", ge=0.0)
     ki: float = quantity(
-        333.0, "1/s", "Integral gain K_i (the simulated optimum of 5.2.1; 1000 is unstable on (5.4))"
+        333.0, "1/s", "Integral gain K_i (the simulated optimum of 5.2.1; 1000 is unstable on (5.4))", ge=0.0
     )
 
 
@@ -46,9 +46,9 @@ class ZvpParams(Zv1Params):
 class MrzvParams(ZvpParams):
     """MRZV (5.12)/(5.13): the identification loop plus model-reference P and I on y_m - y."""
 
-    k_mp: float = quantity(0.3, "1", "Model-reference proportional gain K_mp, (5.12)")
+    k_mp: float = quantity(0.3, "1", "Model-reference proportional gain K_mp, (5.12)", ge=0.0)
     k_mi: float = quantity(
-        333.0, "1/s", "Model-reference integral gain K_mi ((5.12)'s 1000 is unstable on (5.4))"
+        333.0, "1/s", "Model-reference integral gain K_mi ((5.12)'s 1000 is unstable on (5.4))", ge=0.0
     )
 
 

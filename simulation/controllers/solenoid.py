@@ -42,9 +42,11 @@ class ZvooParams(OnOffParams):
 class BalanceParams(Params):
     """Balance control (4.27)/(4.28) with the parameters (7.3)."""
 
-    bal: float = quantity(4.0, "V", "Balance level Bal", ge=0.0)
-    k: float = quantity(7500.0, "V/m", "Balance gain K")
-    k_mo: float = quantity(0.8615, "1", "Modify gain K_MO")
+    bal: float = quantity(4.0, "V", "Balance level Bal", gt=0.0)
+    k: float = quantity(
+        7500.0, "V/m", "Balance gain K (a negative one pushes away from the set point)", gt=0.0
+    )
+    k_mo: float = quantity(0.8615, "1", "Modify gain K_MO", gt=0.0)
 
 
 class ZvbParams(ShaperFields, BalanceParams):
@@ -54,16 +56,16 @@ class ZvbParams(ShaperFields, BalanceParams):
 class MrzvbParams(ZvbParams):
     """MRZVB (4.50)-(4.53): balance control following the reference model (4.39)."""
 
-    k_mp: float = quantity(0.2, "1", "Model-reference gain k_mp, (4.50) and Section 7.1.5")
+    k_mp: float = quantity(0.2, "1", "Model-reference gain k_mp, (4.50) and Section 7.1.5", ge=0.0)
 
 
 class VmrzvbParams(MrzvbParams):
     """VMRZVB: the reference model (4.39) and its shaper from a separately chosen balance gain."""
 
     k_m: float = quantity(
-        9000.0, "V/m", "Balance gain of the reference model (Table 4.3: 6000 slow, 9000 fast)"
+        9000.0, "V/m", "Balance gain of the reference model (Table 4.3: 6000 slow, 9000 fast)", gt=0.0
     )
-    k_mo_m: float | None = quantity(None, "1", "K_MO of the reference model (default: unit DC gain)")
+    k_mo_m: float | None = quantity(None, "1", "K_MO of the reference model (default: unit DC gain)", gt=0.0)
 
 
 def balance_model(plant: DualSolenoidParams, bal: float, k: float, k_mo: float) -> LinearModel:
@@ -77,6 +79,45 @@ def balance_model(plant: DualSolenoidParams, bal: float, k: float, k_mo: float) 
         ]
     )
     return LinearModel(a, np.array([0.0, 0.0, 2 * k * k_mo * d / b0]), np.array([1.0, 0.0, 0.0]))
+
+
+def _shapeable(plant: DualSolenoidParams, bal: float, k: float) -> bool:
+    """Whether (4.39) at ``bal`` and ``k`` has a damped vibration mode (0 <= zeta < 1) to shape."""
+    pairs = [p for p in np.linalg.eigvals(balance_model(plant, bal, k, 1.0).a) if p.imag > 0]
+    return bool(pairs) and all(p.real <= 0 for p in pairs)
+
+
+def shapeable_gains(plant: DualSolenoidParams, bal: float) -> tuple[float, float] | None:
+    """The balance gains K (V/m) between which (4.39) at ``bal`` (V) has a damped vibration mode to
+    shape, to four digits; None when no K has one."""
+    grid = np.geomspace(1.0, 1e9, 181)
+    inside = [k for k in grid if _shapeable(plant, bal, float(k))]
+    if not inside:
+        return None
+
+    def edge(good: float, bad: float) -> float:
+        while abs(bad - good) > 1e-5 * good:
+            mid = 0.5 * (good + bad)
+            good, bad = (mid, bad) if _shapeable(plant, bal, mid) else (good, mid)
+        return good
+
+    low, high = float(inside[0]), float(inside[-1])
+    return edge(low, low / grid[1] * grid[0]), edge(high, high * grid[1] / grid[0])
+
+
+def _shaper(
+    params: ZvbParams, plant: DualSolenoidParams, model: LinearModel, gain: str, k: float
+) -> Impulses:
+    """The shaper of (4.39)'s dominant mode; a ``k`` without a damped mode to shape is refused naming
+    the gain (``gain``) and the range that has one at this balance level."""
+    if _shapeable(plant, params.bal, k):
+        return params.impulses([dominant_pair(model)])
+    gains = shapeable_gains(plant, params.bal)
+    where = "no K has one" if gains is None else f"only K from {gains[0]:.4g} to {gains[1]:.4g} V/m has one"
+    raise ValueError(
+        f"{gain}: with bal = {params.bal:g} V the balance model (4.39) at K = {k:g} V/m has no damped "
+        f"vibration mode for the shaper: {where}"
+    )
 
 
 def _solenoid(plant: PlantModel) -> DualSolenoidParams:
@@ -109,25 +150,27 @@ def build_balance(params: BalanceParams, plant: PlantModel) -> ControllerDesign:
 
 def build_zvb(params: ZvbParams, plant: PlantModel) -> ControllerDesign:
     """Balance control with the ZV shaper of (4.39)'s dominant mode."""
-    model = balance_model(_solenoid(plant), params.bal, params.k, params.k_mo)
+    solenoid = _solenoid(plant)
+    model = balance_model(solenoid, params.bal, params.k, params.k_mo)
     return ControllerDesign(
         "zvb",
         kernel.CTRL_BALANCE,
         _balance_vector(params),
         params,
-        shaper=params.impulses([dominant_pair(model)]),
+        shaper=_shaper(params, solenoid, model, "k", params.k),
     )
 
 
 def build_mrzvb(params: MrzvbParams, plant: PlantModel) -> ControllerDesign:
     """(4.50)-(4.53) with the reference model (4.39) at the loop's own balance parameters."""
-    model = balance_model(_solenoid(plant), params.bal, params.k, params.k_mo)
+    solenoid = _solenoid(plant)
+    model = balance_model(solenoid, params.bal, params.k, params.k_mo)
     return ControllerDesign(
         "mrzvb",
         kernel.CTRL_BALANCE,
         _balance_vector(params, params.k_mp),
         params,
-        shaper=params.impulses([dominant_pair(model)]),
+        shaper=_shaper(params, solenoid, model, "k", params.k),
         reference=model,
     )
 
@@ -145,7 +188,7 @@ def build_vmrzvb(params: VmrzvbParams, plant: PlantModel) -> ControllerDesign:
         kernel.CTRL_BALANCE,
         _balance_vector(params, params.k_mp),
         params,
-        shaper=params.impulses([dominant_pair(model)]),
+        shaper=_shaper(params, solenoid, model, "k_m", params.k_m),
         reference=model,
     )
 

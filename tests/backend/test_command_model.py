@@ -1,0 +1,319 @@
+"""The command model of a live rig, against a real server (README, "Command model"): motion is refused
+while tripped, a re-arm never moves the stage and is refused while its cause persists, a stuck sensor
+trips, designs unstable at the rig's rate need ``force``, refusals name the field in the operator's
+terms, retunes are serialized, the parameter history undoes and redoes, disturbances are bounded."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from backend.client import StagelabClient
+from backend.rigs.config import RigConfig, load_rigs
+from backend.rigs.simulated import SimulatedRig
+from tests.backend.conftest import RunningServer
+from tests.backend.helpers import wait_for
+
+SOLENOID, PIEZO = "solenoid-x", "piezo-x"
+REST = {SOLENOID: -0.65e-3, PIEZO: 0.0}
+
+
+@pytest.fixture(scope="module")
+def server(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+    """A server of this module's own: its tests trip, fault and retune the rigs."""
+    return stagelab_server_factory()
+
+
+@pytest.fixture
+def lab(server: RunningServer) -> Iterator[StagelabClient]:
+    with StagelabClient(server.base_url, server.token) as client:
+        yield client
+
+
+def _call(server: RunningServer, method: str, path: str, body: Any = None) -> httpx.Response:
+    headers = {"Authorization": f"Bearer {server.token}"}
+    return httpx.request(method, f"{server.base_url}{path}", json=body, headers=headers, timeout=30.0)
+
+
+def _error(response: httpx.Response, code: int) -> dict[str, Any]:
+    assert response.status_code == code, response.text
+    error: dict[str, Any] = response.json()["detail"][0]
+    return error
+
+
+def _restore(lab: StagelabClient, rig_id: str, controller: str) -> None:
+    """Back to the rig's start: the fault over, disarmed with its default controller at rest."""
+    wait_for(lambda: not lab.rig(rig_id)["faults"], 10.0, "the faults to clear")
+    if lab.rig(rig_id)["trip"] is not None:
+        lab.arm(rig_id, force=True)
+    lab.set_controller(rig_id, controller, force=True)
+    lab.setpoint(rig_id, REST[rig_id])
+    lab.disarm(rig_id)
+
+
+def _positions(lab: StagelabClient, rig_id: str, seconds: float) -> np.ndarray:
+    with lab.stream(rig_id) as stream:
+        frames = [stream.next_frame(10.0)]
+        while frames[-1].times()[-1] - frames[0].times()[0] < seconds:
+            frames.append(stream.next_frame(10.0))
+    return np.concatenate([f.column(0) for f in frames])
+
+
+def test_motion_commands_are_refused_while_tripped(server: RunningServer, lab: StagelabClient) -> None:
+    lab.arm(PIEZO)
+    lab.estop(PIEZO)
+    before = lab.rig(PIEZO)
+    captures = len(lab.captures(PIEZO))
+    for method, path, body in (
+        ("POST", "setpoint", {"position": 2e-6}),
+        ("POST", "trigger", None),
+        ("PUT", "controller", {"name": "pi", "params": {}}),
+    ):
+        error = _error(_call(server, method, f"/api/rigs/{PIEZO}/{path}", body), 409)
+        assert error["loc"] == ["body", "trip"] and error["ctx"] == {"cause": "estop"}
+        assert "tripped (estop: e-stop)" in error["msg"]
+    after = lab.rig(PIEZO)
+    assert after["setpoint"] == before["setpoint"] and after["controller"] == before["controller"]
+    assert len(lab.captures(PIEZO)) == captures
+    _restore(lab, PIEZO, "mrzv")
+
+
+def test_a_rearm_never_moves_the_stage(lab: StagelabClient) -> None:
+    rig_id, target = PIEZO, 3e-6
+    lab.arm(rig_id)
+    lab.setpoint(rig_id, target)
+    wait_for(lambda: abs(lab.rig(rig_id)["position"] - target) < 0.05 * abs(target - REST[rig_id]), 10.0)
+    lab.estop(rig_id)  # the safe output: the piezo relaxes to 0
+    away = abs(target - REST[rig_id])
+    wait_for(lambda: np.ptp(_positions(lab, rig_id, 0.1)) < 0.01 * away, 20.0, "the stage to rest")
+    record = lab.arm(rig_id)
+    held = record["new"]["setpoint"]
+    assert record["old"]["setpoint"] == target and abs(held - target) > 0.8 * away
+    assert lab.rig(rig_id)["setpoint"] == held
+    moved = _positions(lab, rig_id, 0.5)
+    noise = lab.rig(rig_id)["noise_std"]
+    assert np.max(np.abs(moved - held)) < 0.01 * away + 10 * noise, (held, moved.min(), moved.max())
+    _restore(lab, rig_id, "mrzv")
+
+
+@pytest.mark.parametrize(("rig_id", "kind"), [(SOLENOID, "converter_timeout"), (PIEZO, "sensor_nan")])
+def test_a_rearm_is_refused_while_the_cause_persists(
+    server: RunningServer, lab: StagelabClient, rig_id: str, kind: str
+) -> None:
+    lab.arm(rig_id)
+    lab.fault(rig_id, kind, 1.5)
+    trip = wait_for(lambda: lab.rig(rig_id)["trip"], 10.0, "the trip")
+    assert trip["cause"] == kind
+    error = _error(_call(server, "POST", f"/api/rigs/{rig_id}/arm"), 409)
+    assert error["loc"] == ["body", "trip"] and error["ctx"] == {"cause": kind}
+    assert error["msg"].startswith(f"arm refused while the cause persists: {kind}: ")
+    status = lab.rig(rig_id)
+    assert not status["armed"] and status["trip"]["cause"] == kind
+    assert status["outputs"] == [0.0] * len(status["outputs"])
+    wait_for(lambda: not lab.rig(rig_id)["faults"], 10.0, "the fault to end")
+    assert lab.arm(rig_id)["new"]["armed"] is True
+    _restore(lab, rig_id, "mrzv" if rig_id == PIEZO else "mrzvb")
+
+
+@pytest.mark.parametrize("rig_id", [SOLENOID, PIEZO])
+@pytest.mark.parametrize("step", [False, True])
+def test_a_stuck_sensor_trips_within_its_window(lab: StagelabClient, rig_id: str, step: bool) -> None:
+    lab.arm(rig_id)
+    status = lab.rig(rig_id)
+    check, rate = status["stuck_check"], status["sample_rate"]
+    # slow motion (a block of 10 ms takes 1 s), so that the step and the fault take effect together
+    lab.time_scale(rig_id, 100.0 if step else 1.0)
+    try:
+        if step:
+            lab.setpoint(rig_id, REST[rig_id] + 0.5 * (status["travel"][1] - REST[rig_id]))
+        since = lab.fault(rig_id, "sensor_stuck", 1.5)["sample"]
+        trip = wait_for(lambda: lab.rig(rig_id)["trip"], 60.0, "the trip")
+    finally:
+        lab.time_scale(rig_id, 1.0)
+    assert trip["cause"] == "sensor_stuck", trip
+    # a step drives the outputs: the window; at rest the sensor's noise tells, once a repeat is unlikely
+    window = check["window"] if step else check["quiet"]
+    assert 0 <= trip["sample"] - since <= round(window * rate), (trip, since, check)
+    _restore(lab, rig_id, "mrzv" if rig_id == PIEZO else "mrzvb")
+
+
+def test_a_healthy_noiseless_solenoid_held_by_friction_does_not_trip(lab: StagelabClient) -> None:
+    lab.disturbance(SOLENOID, noise_std=0.0)
+    try:
+        lab.arm(SOLENOID)
+        for target in (0.3e-3, -0.2e-3):
+            lab.setpoint(SOLENOID, target)
+            positions = _positions(lab, SOLENOID, 1.0)
+            # held by Coulomb friction the noiseless reading is exactly constant for far longer than
+            # the window while the rig stays armed
+            still = np.flatnonzero(np.diff(positions) != 0)
+            assert positions.size - 1 - still[-1] > 2 * lab.rig(SOLENOID)["stuck_check"]["window"] * 1e4
+            assert lab.rig(SOLENOID)["armed"], lab.rig(SOLENOID)["trip"]
+    finally:
+        lab.disturbance(SOLENOID, noise_std=0.5e-6)
+        _restore(lab, SOLENOID, "mrzvb")
+
+
+def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(
+    server: RunningServer, lab: StagelabClient
+) -> None:
+    unstable = {"k": 11250.0}  # zvb: stable on (4.39) in continuous time, |z| = 1.00002 at 10 kHz
+    lab.set_controller(SOLENOID, "zvb", unstable)  # disarmed: accepted, as the status shows
+    assert lab.rig(SOLENOID)["stability"]["sampled_stable"] is False
+    error = _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/arm"), 409)
+    assert error["loc"] == ["body", "controller"]
+    assert "zvb is unstable at the rig's 10000 Hz" in error["msg"] and "1.00002" in error["msg"]
+    assert not lab.rig(SOLENOID)["armed"]
+    forced = _call(server, "POST", f"/api/rigs/{SOLENOID}/arm", {"force": True}).json()
+    assert forced["forced"] is True and lab.rig(SOLENOID)["armed"]
+    assert lab.patch_params(SOLENOID, {"k": 7500.0})["forced"] is False
+    error = _error(
+        _call(server, "PATCH", f"/api/rigs/{SOLENOID}/controller/params", {"params": unstable}), 409
+    )
+    assert error["loc"] == ["body", "controller"] and lab.rig(SOLENOID)["controller"]["params"]["k"] == 7500.0
+    switch = {"name": "zvb", "params": unstable}
+    assert _error(_call(server, "PUT", f"/api/rigs/{SOLENOID}/controller", switch), 409)["loc"] == [
+        "body",
+        "controller",
+    ]
+    assert lab.patch_params(SOLENOID, unstable, force=True)["forced"] is True
+    assert lab.rig(SOLENOID)["controller"]["params"]["k"] == 11250.0
+    _restore(lab, SOLENOID, "mrzvb")
+
+
+def test_a_refused_retune_names_the_field_changed_in_its_terms(
+    server: RunningServer, lab: StagelabClient
+) -> None:
+    lab.set_controller(SOLENOID, "zvb", {})
+    path = f"/api/rigs/{SOLENOID}/controller/params"
+    error = _error(_call(server, "PATCH", path, {"params": {"k": 19350.0}}), 422)
+    assert error["loc"] == ["body", "params", "k"] and "zeta" not in error["msg"]
+    assert "with bal = 4 V" in error["msg"] and "only K from 1092 to 1.148e+04 V/m" in error["msg"]
+    error = _error(_call(server, "PATCH", path, {"params": {"bal": 9.0}}), 422)
+    assert error["loc"] == ["body", "params", "bal"] and "with bal = 9 V" in error["msg"]
+    assert _error(_call(server, "PATCH", path, {"params": {"k": -19350.0}}), 422)["loc"] == [
+        "body",
+        "params",
+        "k",
+    ]
+    assert lab.rig(SOLENOID)["controller"]["params"]["k"] == 7500.0
+    # the catalog's JSON Schema tells the truth about the sign
+    schema = lab.catalog()["plants"]["dual_solenoid"]["controllers"]["zvb"]["schema"]["properties"]
+    assert schema["k"]["exclusiveMinimum"] == 0.0 and schema["bal"]["exclusiveMinimum"] == 0.0
+    _restore(lab, SOLENOID, "mrzvb")
+
+
+def test_concurrent_retunes_of_different_parameters_are_all_applied(server: RunningServer) -> None:
+    values = {"bal": 4.1, "k": 7400.0, "k_mo": 0.85, "k_mp": 0.25}
+    for round_ in range(3):
+        wanted = {key: value * (1 + 0.01 * round_) for key, value in values.items()}
+        barrier = threading.Barrier(len(wanted))
+        codes: list[int] = []
+
+        def retune(
+            key: str, value: float, barrier: threading.Barrier = barrier, codes: list[int] = codes
+        ) -> None:
+            barrier.wait()
+            codes.append(
+                _call(
+                    server, "PATCH", f"/api/rigs/{SOLENOID}/controller/params", {"params": {key: value}}
+                ).status_code
+            )
+
+        threads = [threading.Thread(target=retune, args=item) for item in wanted.items()]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert codes == [200] * len(wanted)
+        with StagelabClient(server.base_url, server.token) as lab:
+            params = lab.rig(SOLENOID)["controller"]["params"]
+        assert {key: params[key] for key in wanted} == wanted
+
+
+def test_concurrent_retunes_on_a_rig_in_its_own_thread_are_all_applied() -> None:
+    config = next(c for c in load_rigs() if c.id == SOLENOID)
+    assert isinstance(config, RigConfig)
+    rig = SimulatedRig(config)
+    rig.start()
+    try:
+        wait_for(rig.ready.is_set, 60.0, "the loop")
+        for round_ in range(3):
+            wanted = {
+                "bal": 4.1 + 0.01 * round_,
+                "k": 7400.0 + round_,
+                "k_mo": 0.85,
+                "k_mp": 0.25 + 0.01 * round_,
+            }
+            barrier = threading.Barrier(len(wanted))
+
+            def retune(key: str, value: float, barrier: threading.Barrier = barrier) -> None:
+                barrier.wait()
+                rig.patch_params({key: value}, "test")
+
+            threads = [threading.Thread(target=retune, args=item) for item in wanted.items()]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            assert {key: rig.controller_params[key] for key in wanted} == wanted
+    finally:
+        rig.stop()
+
+
+def test_undo_and_redo_walk_the_parameter_history(server: RunningServer, lab: StagelabClient) -> None:
+    lab.set_controller(SOLENOID, "mrzvb", {})
+    start = lab.rig(SOLENOID)["param_history"]
+    for k_mp in (0.1, 0.2, 0.3):
+        lab.patch_params(SOLENOID, {"k_mp": k_mp})
+
+    def k_mp_now() -> float:
+        return float(lab.rig(SOLENOID)["controller"]["params"]["k_mp"])
+
+    assert lab.rig(SOLENOID)["param_history"] == {"undo": start["undo"] + 3, "redo": 0}
+    lab.undo_params(SOLENOID)
+    assert k_mp_now() == 0.2 and lab.rig(SOLENOID)["previous_params"]["k_mp"] == 0.1
+    lab.undo_params(SOLENOID)
+    assert k_mp_now() == 0.1 and lab.rig(SOLENOID)["param_history"]["redo"] == 2
+    assert lab.redo_params(SOLENOID)["new"]["params"]["k_mp"] == 0.2
+    lab.redo_params(SOLENOID)
+    assert k_mp_now() == 0.3
+    error = _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/controller/redo"), 409)
+    assert error["loc"] == ["body", "history"] and error["msg"] == "there is nothing to redo"
+    lab.undo_params(SOLENOID)
+    lab.patch_params(SOLENOID, {"k_mp": 0.15})  # a new change drops what could be redone
+    assert lab.rig(SOLENOID)["param_history"]["redo"] == 0
+    _restore(lab, SOLENOID, "mrzvb")
+
+
+@pytest.mark.parametrize(
+    ("body", "loc"),
+    [
+        ({"noise_std": 1e300}, ["body", "noise_std"]),
+        ({"noise_std": 0.01}, ["body", "noise_std"]),  # beyond the 3 mm travel span
+        ({"plant": {"coulomb": 1e300}}, ["body", "plant", "coulomb"]),
+        ({"plant": {"viscous": -1.0}}, ["body", "plant", "viscous"]),
+    ],
+)
+def test_disturbances_have_physical_bounds(
+    server: RunningServer, lab: StagelabClient, body: dict[str, Any], loc: list[str]
+) -> None:
+    before = lab.rig(SOLENOID)
+    assert _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/disturbances", body), 422)["loc"] == loc
+    after = lab.rig(SOLENOID)
+    assert after["noise_std"] == before["noise_std"] and after["plant_params"] == before["plant_params"]
+
+
+def test_a_refusal_by_the_rig_state_is_a_409_on_the_experiment_route_too(
+    server: RunningServer, lab: StagelabClient
+) -> None:
+    lab.arm(SOLENOID)
+    spec = {"controller": {"name": "zvb", "params": {"k": 11250.0}}, "setpoints": [0.3e-3], "repeats": 1}
+    error = _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/experiments", spec), 409)
+    assert error["loc"] == ["body", "controller", "controller"] and "unstable" in error["msg"]
+    _restore(lab, SOLENOID, "mrzvb")
