@@ -12,10 +12,11 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend import stream
-from backend.api import experiments, offline, rigs, scene, session, shapers
+from backend.api import estop, experiments, offline, rigs, scene, session, shapers
 from backend.auth import load_token
 from backend.experiments import ExperimentManager
 from backend.outbox import ExposeTransport
+from backend.ratelimit import RateLimiter
 from backend.records import Recorder, Store
 from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
@@ -29,7 +30,12 @@ PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A new service instance; its rigs start with the app's lifespan and stop with it."""
     settings = settings or Settings()
-    manager = RigManager(load_rigs(settings.config), settings.loop_priority, settings.loop_process)
+    manager = RigManager(
+        load_rigs(settings.config),
+        settings.loop_priority,
+        settings.loop_process,
+        settings.loop_watchdog_blocks,
+    )
     store = Store(settings.db_url)
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)
@@ -60,6 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.token = load_token(settings)
+    app.state.anonymous_reads = RateLimiter(settings.anonymous_read_rate)
     app.state.rigs = manager
     app.state.store = store
     app.state.recorder = recorder
@@ -83,18 +90,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/api/health", tags=["service"])
     def health() -> dict[str, Any]:
-        """Liveness: the service and its rigs' loops."""
-        return {
-            "status": "ok",
-            "version": VERSION,
-            "rigs": {
-                r.id: {"running": r.running, "ready": r.ready.is_set(), "tripped": r.trip is not None}
-                for r in manager.rigs.values()
-            },
+        """Liveness: the service and its rigs' loops. A rig is ``ready`` while its loop runs paced and
+        answers; ``answering`` is false while the watchdog finds it silent; ``trip_cause`` names a latched
+        trip (``loop_stalled``, ``process_exit``, ``estop``, ...); ``restarts`` counts its loop process's
+        restarts. The service is ``ready`` when every rig is."""
+        rigs = {
+            r.id: {
+                "running": r.running,
+                "ready": r.running and r.answering and r.ready.is_set(),
+                "answering": r.answering,
+                "tripped": r.trip is not None,
+                "trip_cause": r.trip.get("cause") if r.trip is not None else None,
+                "restarts": r.restarts,
+            }
+            for r in manager.rigs.values()
         }
+        ready = all(r["ready"] for r in rigs.values())
+        return {"status": "ok", "ready": ready, "version": VERSION, "rigs": rigs}
 
     app.include_router(session.router)
     app.include_router(rigs.router)
+    app.include_router(estop.router)
     app.include_router(offline.router)
     app.include_router(shapers.router)
     app.include_router(experiments.router)

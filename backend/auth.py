@@ -19,6 +19,7 @@ from fastapi.responses import JSONResponse
 from starlette.types import Message
 from starlette.websockets import WebSocketDisconnect
 
+from backend.ratelimit import RateLimiter, retry_after
 from backend.settings import Settings
 
 COOKIE = "stagelab_token"
@@ -58,7 +59,8 @@ def _token(request: Request) -> str:
 
 
 def identity(request: Request) -> str:
-    """``operator`` with the token, ``anonymous`` otherwise (refused when anonymous access is 'none')."""
+    """``operator`` with the token, ``anonymous`` otherwise (refused when anonymous access is 'none', and
+    429 past ``anonymous_read_rate`` requests per second per client address)."""
     if is_operator(_token(request), request.headers, request.cookies):
         return "operator"
     if request.app.state.settings.anonymous == "none":
@@ -66,6 +68,14 @@ def identity(request: Request) -> str:
             status.HTTP_401_UNAUTHORIZED,
             "an operator token is required",
             headers={"WWW-Authenticate": "Bearer"},
+        )
+    limiter: RateLimiter = request.app.state.anonymous_reads
+    wait = limiter.take(request.client.host if request.client else "unknown")
+    if wait is not None:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            f"at most {limiter.rate:g} requests per second without a token",
+            headers={"Retry-After": retry_after(wait)},
         )
     return "anonymous"
 

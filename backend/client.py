@@ -306,6 +306,11 @@ class StagelabClient:
         """Emergency stop: safe outputs, latched until ``arm``."""
         return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/estop"))
 
+    def estop_all(self) -> dict[str, Any]:
+        """Emergency stop of every rig: ``{"stopped": all done, "rigs": {id: {"status": "done" | "pending"
+        | "refused", "sample", "tripped", ...}}}``."""
+        return cast(dict[str, Any], self._call("POST", "/api/estop"))
+
     def fault(self, rig_id: str, kind: str, duration: float) -> dict[str, Any]:
         """Inject a fault (``sensor_nan``, ``sensor_stuck``, ``converter_timeout``) for ``duration`` s."""
         return cast(

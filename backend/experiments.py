@@ -8,8 +8,12 @@ thread. The result is every run's metrics and a table of means and population st
 per set point (:func:`simulation.metrics.summarize`).
 
 A cancel takes effect at the next motion: a run whose step was already commanded is completed first. A
-rig trip, a disarm, a refused command or a set point moved by someone else fails the experiment; the
-runs completed so far are kept. Nothing locks the rig against other operators' commands. An experiment
+rig trip (an e-stop too), a refused command or a stalled loop fails the experiment; the runs completed
+so far are kept. While it runs, the experiment holds its rig (:class:`backend.rigs.commands.Exclusive`):
+every other command to it (set point, trigger, controller, retune, undo, arm, disarm, faults,
+disturbances, time scale; on REST and on the stream) gets a 409 naming ``experiment`` and its id;
+e-stop and cancel stay allowed. When it ends (completed, failed, cancelled or interrupted) the rig's
+controller and parameters from before are switched back (bumpless), then the hold ends. An experiment
 arms a disarmed rig but does not start on a tripped one (a latched trip or e-stop needs an explicit arm).
 """
 
@@ -27,9 +31,10 @@ from pydantic import Field
 
 from backend.records.recorder import rig_units
 from backend.records.store import Store
+from backend.rigs.commands import CommandError, acting_for
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import BlockData, Capture, CommandError
+from backend.rigs.rig import BlockData, Capture
 from simulation.metrics import StepMetrics, step_metrics, summarize
 from simulation.params import Params, quantity
 
@@ -114,10 +119,19 @@ class ExperimentRunner:
     """One experiment on one rig, in its own thread."""
 
     def __init__(
-        self, store: Store, rig: LiveRig, spec: ExperimentSpec, experiment_id: int, who: str, initial: float
+        self,
+        store: Store,
+        rig: LiveRig,
+        spec: ExperimentSpec,
+        experiment_id: int,
+        who: str,
+        initial: float,
+        before: dict[str, Any],
     ) -> None:
         self.store, self.rig, self.spec, self.id, self.who = store, rig, spec, experiment_id, who
         self.initial = initial
+        self.before = before
+        """The rig's controller before the experiment (``name``, ``params``), restored after it."""
         self.total = len(plan(spec))
         self.completed = 0
         self.current: dict[str, Any] | None = None
@@ -194,6 +208,10 @@ class ExperimentRunner:
     # ---- the experiment's thread -------------------------------------------------------------------
 
     def _main(self) -> None:
+        with acting_for(self.id):
+            self._run()
+
+    def _run(self) -> None:
         status, message = "completed", None
         try:
             self._command(self.rig.arm)
@@ -212,12 +230,24 @@ class ExperimentRunner:
             status, message = "failed", f"internal error: {e!r}"
         finally:
             self._unsubscribe()
+            self._restore()
+            self.rig.exclusive.release(self.id)
             self.status, self.message, self.current = status, message, None
             self.rig.announce("experiment_finished", experiment=self.id, status=status, message=message)
             try:
                 self.store.finish_experiment(self.id, status, message)
             except Exception:
                 log.exception("experiment %d: cannot record its end (%s)", self.id, status)
+
+    def _restore(self) -> None:
+        """Switch the rig back to its controller and parameters from before (bumpless); a rig that
+        refuses (its loop process is down) is logged and announced."""
+        name, params = self.before["name"], self.before["params"]
+        try:
+            self.rig.set_controller(name, params, self.who)
+        except CommandError as e:
+            log.warning("experiment %d: the rig's controller %s was not restored: %s", self.id, name, e)
+            self.rig.announce("experiment_restore_failed", experiment=self.id, controller=name, reason=str(e))
 
     def _one_run(self, index: int, setpoint: float, repeat: int) -> bool:
         """One run; False if cancelled before its step (the run is then marked 'interrupted')."""
@@ -363,14 +393,22 @@ class ExperimentManager:
             if busy:
                 raise ExperimentConflictError(f"rig {rig.id!r} is running experiment {busy[0]}")
             stored = {**spec.model_dump(mode="json"), "initial_position": initial}
+            before = dict(rig.status()["controller"])
             experiment = self.store.create_experiment(rig.id, who, stored, len(plan(spec)))
             tag = f"{who} (experiment {experiment.id})"
             try:
-                rig.set_controller(spec.controller.name, dict(spec.controller.params), tag)
+                rig.exclusive.hold(experiment.id)
             except CommandError as e:
                 self.store.delete_experiment(experiment.id)
+                raise ExperimentConflictError(e.detail) from None
+            try:
+                with acting_for(experiment.id):
+                    rig.set_controller(spec.controller.name, dict(spec.controller.params), tag)
+            except CommandError as e:
+                rig.exclusive.release(experiment.id)
+                self.store.delete_experiment(experiment.id)
                 raise CommandError(f"controller.{e.field}", e.detail) from None
-            runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial)
+            runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial, before)
             self._runners = {k: r for k, r in self._runners.items() if r.alive}
             self._runners[experiment.id] = runner
             runner.start()

@@ -52,6 +52,19 @@ class Settings(BaseSettings):
         description="Run each rig's loop in a process of its own (false: a thread of the service's process, "
         "sharing its interpreter lock with the event loop and the request handlers)",
     )
+    loop_watchdog_blocks: int = Field(
+        50,
+        ge=0,
+        le=100_000,
+        description="Block periods without a block from a rig's loop process after which the service trips "
+        "the rig (cause loop_stalled, latched until an explicit arm); 0: no watchdog",
+    )
+    anonymous_read_rate: float = Field(
+        100.0,
+        gt=0.0,
+        description="Requests per second a client address may make without a token (a burst of twice "
+        "as many); beyond it, 429 with Retry-After",
+    )
     scene: bool = Field(True, description="Serve the 3D view of the stages (a viser server on loopback)")
     scene_port: int = Field(
         0, ge=0, le=65535, description="Loopback port of the 3D view's viser server (0: any free port)"

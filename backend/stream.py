@@ -85,11 +85,11 @@ def reply_ok(request_id: Any, result: Any) -> str:
     return dumps({"type": "reply", "id": request_id, "ok": True, "result": result})
 
 
-def reply_error(request_id: Any, field: str, message: str) -> str:
-    """A refused command or message: ``error.field`` names the offending input."""
-    return dumps(
-        {"type": "reply", "id": request_id, "ok": False, "error": {"field": field, "message": message}}
-    )
+def reply_error(request_id: Any, field: str, message: str, details: Mapping[str, Any] | None = None) -> str:
+    """A refused command or message: ``error.field`` names the offending input; ``details`` join it
+    (``experiment``; ``command`` and ``status`` for a command the loop did not carry out)."""
+    error = {"field": field, "message": message, **(details or {})}
+    return dumps({"type": "reply", "id": request_id, "ok": False, "error": error})
 
 
 def channel_units(rig: LiveRig) -> dict[str, str]:
@@ -298,7 +298,7 @@ async def _handle(text: str, client: StreamClient, rig: LiveRig) -> str:
             return reply_ok(request_id, result)
         raise CommandError("type", f"unknown message type {kind!r}; known: command, config")
     except CommandError as e:
-        return reply_error(request_id, e.field, e.detail)
+        return reply_error(request_id, e.field, e.detail, e.details)
     except Exception as e:  # a bug below must not kill the stream; the client gets an answer
         log.exception("stream command failed")
         return reply_error(request_id, "rig", f"internal error: {type(e).__name__}")

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, status
 
+from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.settings import Settings
@@ -38,7 +39,13 @@ RecordId = Annotated[int, Path(ge=1, le=2**63 - 1, description="Record id")]
 
 def unprocessable(field: str, message: str) -> HTTPException:
     """A 422 in FastAPI's own error shape, naming the dotted ``field`` of the body (list indices as ints)."""
-    loc = ["body", *(int(part) if part.isdigit() else part for part in field.split("."))]
-    return HTTPException(
-        status.HTTP_422_UNPROCESSABLE_CONTENT, [{"loc": loc, "msg": message, "type": "value_error"}]
-    )
+    return command_refused(CommandError(field, message))
+
+
+def command_refused(e: CommandError) -> HTTPException:
+    """A refused rig command as HTTP: 422 naming the field, or 409 when the rig's state refuses a valid
+    request; the error carries the command's ``details`` (``experiment``; ``command`` and ``status``
+    'cancelled' or 'pending' for a command the loop did not carry out)."""
+    loc = ["body", *(int(part) if part.isdigit() else part for part in e.field.split("."))]
+    code = status.HTTP_409_CONFLICT if e.conflict else status.HTTP_422_UNPROCESSABLE_CONTENT
+    return HTTPException(code, [{"loc": loc, "msg": e.detail, "type": "value_error", **e.details}])

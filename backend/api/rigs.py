@@ -9,7 +9,7 @@ from fastapi import APIRouter, HTTPException, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import Field
 
-from backend.api.deps import RecordId, RigDep, RigsDep, unprocessable
+from backend.api.deps import RecordId, RigDep, RigsDep, command_refused
 from backend.auth import Operator, Reader
 from backend.rigs.rig import Capture, CommandError
 from simulation.controllers import CONTROLLERS
@@ -65,10 +65,7 @@ async def _command(call: Any, *args: Any) -> dict[str, Any]:
     try:
         result: dict[str, Any] = await run_in_threadpool(call, *args)
     except CommandError as e:
-        error = unprocessable(e.field, e.detail)
-        if e.conflict:  # a valid request the rig's state or kind refuses
-            error.status_code = status.HTTP_409_CONFLICT
-        raise error from None
+        raise command_refused(e) from None
     return result
 
 

@@ -10,6 +10,7 @@ import threading
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
+from backend.rigs.commands import Exclusive
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.rig import BlockData, Capture
 from simulation.plants.base import PlantModel
@@ -58,6 +59,17 @@ class LiveRig(Protocol):
 
     @property
     def running(self) -> bool: ...
+    @property
+    def answering(self) -> bool:
+        """False while the loop does not answer (a loop process the watchdog found silent)."""
+
+    @property
+    def restarts(self) -> int:
+        """Times the loop was restarted after its process died."""
+
+    @property
+    def exclusive(self) -> Exclusive:
+        """Which experiment holds the rig (every command is checked against it)."""
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]: ...
     def announce(self, event_type: str, **fields: Any) -> None: ...

@@ -19,11 +19,18 @@ class RigManager:
     """Owns the rigs: builds them from configuration, starts and stops their loops.
 
     With ``processes`` (the default) every rig runs in a loop process of its own
-    (:class:`backend.rigs.process.RigProcess`); otherwise its loop is a thread of this process.
+    (:class:`backend.rigs.process.RigProcess`), which trips after ``watchdog_blocks`` block periods
+    without a block (0: never); otherwise its loop is a thread of this process.
     """
 
-    def __init__(self, configs: list[LiveRigConfig], loop_priority: int = 0, processes: bool = True) -> None:
-        self._processes = [RigProcess(c) for c in configs] if processes else []
+    def __init__(
+        self,
+        configs: list[LiveRigConfig],
+        loop_priority: int = 0,
+        processes: bool = True,
+        watchdog_blocks: int = 0,
+    ) -> None:
+        self._processes = [RigProcess(c, watchdog_blocks) for c in configs] if processes else []
         self._threads = [] if processes else [build_rig(c) for c in configs]
         rigs: list[LiveRig] = [*self._processes, *self._threads]
         self.rigs = {r.id: r for r in rigs}

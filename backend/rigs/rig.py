@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket
+from backend.rigs.commands import CommandError as CommandError  # where the rigs' callers import it
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 from backend.rigs.ring import SampleRing
@@ -44,24 +46,12 @@ from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, reso
 
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")
-COMMAND_TIMEOUT = 5.0
 CAPTURES_KEPT = 20
 """Captures a rig keeps (the oldest goes first)."""
 WARM_UP_TIMEOUT = 120.0
 """s a rig waits for the others sharing its start barrier to compile their kernels."""
 
 log = logging.getLogger(__name__)
-
-
-class CommandError(ValueError):
-    """A command the rig refuses; ``field`` names the offending input. ``conflict`` is True when the
-    input is valid but the rig's state or kind refuses it (HTTP 409 rather than 422)."""
-
-    def __init__(self, field: str, message: str, *, conflict: bool = False) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.detail = message
-        self.conflict = conflict
 
 
 @dataclass(frozen=True)
@@ -195,6 +185,9 @@ class Rig:
         self._pre, self._post = pre, post
         self._ring = SampleRing(pre + post + 2 * self.block_samples, len(self.channels))
         self._commands: queue.SimpleQueue[tuple[Callable[[], dict[str, Any]], Reply]] = queue.SimpleQueue()
+        self._command_ids = itertools.count(1)
+        self.exclusive = Exclusive(config.id)
+        """Which experiment holds the rig (its loop thread's commands are checked against it)."""
         self._events: list[dict[str, Any]] = []
         self._announced: list[dict[str, Any]] = []
         self._subscribers = Subscribers(config.id)
@@ -281,6 +274,14 @@ class Rig:
     def running(self) -> bool:
         """True while the loop thread runs."""
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def answering(self) -> bool:
+        """True while the loop thread runs (a loop process's service side also watches its blocks)."""
+        return self.running
+
+    restarts = 0
+    """Times the loop was restarted (a loop thread never is)."""
 
     def start(
         self,
@@ -370,11 +371,15 @@ class Rig:
         }
 
     def _apply_commands(self) -> None:
+        """Carry out the queued commands in order, each only if its reply may still be taken (its caller
+        still waits and its deadline has not passed): a command answered as cancelled never acts."""
         while True:
             try:
                 apply, reply = self._commands.get_nowait()
             except queue.Empty:
                 return
+            if not reply.take():
+                continue
             try:
                 reply.set(apply())
             except CommandError as e:
@@ -403,9 +408,7 @@ class Rig:
         out = BlockData(
             self.id, first, self.rate, data, self.channels, events, self.armed, self.trip is not None
         )
-        if not data.shape[0] and not events:
-            return out  # nothing arrived (a target's telemetry): nothing to publish
-        self._subscribers.publish(out)
+        self._subscribers.publish(out)  # an empty block too (a target's silent link): the loop's heartbeat
         return out
 
     def _apply_estop_quietly(self) -> None:
@@ -483,11 +486,34 @@ class Rig:
     # ---- commands (any thread) -----------------------------------------------------------------------
 
     def _submit(self, apply: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        """Queue ``apply`` for the loop thread (or run it now when no loop runs) and wait for its record.
+
+        The command is the rig method ``apply`` was defined in: the experiment holding the rig may refuse
+        it (:class:`backend.rigs.commands.Exclusive`). Its ticket is the context's (a loop process's
+        request carries the service's) or a new one: an e-stop (or a latch) never expires, any other
+        command does after :data:`COMMAND_TIMEOUT` s (see :mod:`backend.rigs.commands` for the answers)."""
+        command = apply.__qualname__.split(".<locals>", 1)[0].rsplit(".", 1)[-1]
+        self.exclusive.check(command)
         if self._thread is None or not self._thread.is_alive():
             return apply()
-        reply = Reply()
+        ticket = TICKET.get()
+        if ticket is None:
+            deadline = None if command in NO_DEADLINE else time.monotonic() + COMMAND_TIMEOUT
+            ticket = Ticket(next(self._command_ids), deadline)
+        reply = Reply(ticket)
         self._commands.put((apply, reply))
         return dict(reply.wait(COMMAND_TIMEOUT))
+
+    def latch(self, reason: str, cause: str) -> dict[str, Any]:
+        """Trip to the safe outputs from the service's side (a loop that stalled, a loop process that was
+        restarted), latched until an explicit arm: ``{"trip": ...}``."""
+
+        def apply() -> dict[str, Any]:
+            self._apply_estop_quietly()
+            self._trip(reason, self.samples, cause=cause)
+            return {"trip": self.trip}
+
+        return self._submit(apply)
 
     def _accepted(self, command: str, who: str, old: Any, new: Any, **extra: Any) -> dict[str, Any]:
         record = {
@@ -708,31 +734,6 @@ class Subscribers:
                 callback(block)
             except Exception:  # a subscriber's bug must not end the thread that publishes
                 log.exception("rig %s: a subscriber failed on the block at sample %d", self.rig, block.first)
-
-
-class Reply:
-    """The answer to a queued command, handed from the thread that carried it out to the caller."""
-
-    def __init__(self) -> None:
-        self._event = threading.Event()
-        self._value: Any = None
-        self._error: CommandError | None = None
-
-    def set(self, value: Any) -> None:
-        self._value = value
-        self._event.set()
-
-    def fail(self, error: CommandError) -> None:
-        self._error = error
-        self._event.set()
-
-    def wait(self, timeout: float) -> Any:
-        """The value, or the CommandError raised (one naming ``rig`` after ``timeout`` s)."""
-        if not self._event.wait(timeout):
-            raise CommandError("rig", "the loop did not take the command in time", conflict=True)
-        if self._error is not None:
-            raise self._error
-        return self._value
 
 
 def finite(value: float) -> float | None:

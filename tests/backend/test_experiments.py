@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import scipy.io
 
+from backend.client import StagelabClient
 from simulation.metrics import mean_std
 from tests.backend.conftest import RunningServer, start_server
 
@@ -247,28 +248,77 @@ def test_refusals_name_the_field_or_the_missing_thing(server: Server) -> None:
     assert c.get("/api/audit", params={"limit": 0}).json()["detail"][0]["loc"] == ["query", "limit"]
 
 
+def _controller(server: Server) -> dict[str, Any]:
+    controller: dict[str, Any] = server.client.get(f"/api/rigs/{RIG}").json()["controller"]
+    return controller
+
+
+def test_while_an_experiment_runs_other_commands_are_refused_and_its_controller_is_restored_after(
+    server: Server,
+) -> None:
+    r = server.client.put(
+        f"/api/rigs/{RIG}/controller", json={"name": "zvb", "params": {"k": 20000.0}}, headers=AUTH
+    )
+    assert r.status_code == 200, r.text
+    before = _controller(server)
+    experiment_id = start(server, setpoints=[0.2e-3], repeats=30)
+    wait_for(lambda: experiment(server, experiment_id)["progress"]["completed_runs"] >= 1, what="a run")
+    for method, path, body in [
+        ("POST", "setpoint", {"position": 2e-6}),
+        ("POST", "trigger", None),
+        ("PUT", "controller", {"name": "zvb", "params": {}}),
+        ("PATCH", "controller/params", {"params": {"k_mp": 0.3}}),
+        ("POST", "controller/undo", None),
+        ("POST", "arm", None),
+        ("POST", "disarm", None),
+        ("POST", "faults", {"kind": "sensor_nan", "duration": 0.01}),
+        ("POST", "disturbances", {"noise_std": 1e-9}),
+        ("PUT", "time_scale", {"time_scale": 2.0}),
+    ]:
+        r = server.client.request(method, f"/api/rigs/{RIG}/{path}", json=body, headers=AUTH)
+        assert r.status_code == 409, (path, r.text)
+        error = r.json()["detail"][0]
+        assert error["loc"] == ["body", "experiment"] and error["experiment"] == experiment_id, path
+        assert f"experiment {experiment_id}" in error["msg"]
+    lab = StagelabClient(server.running.base_url, TOKEN)
+    with lab.stream(RIG, decimation=100) as stream:
+        reply = stream.send_command("setpoint", position=2e-6)
+        assert reply["ok"] is False and reply["error"]["field"] == "experiment"
+        assert reply["error"]["experiment"] == experiment_id
+    lab.close()
+    assert experiment(server, experiment_id)["status"] == "running"  # nothing aborted it
+    assert server.client.post(f"/api/experiments/{experiment_id}/cancel", headers=AUTH).status_code == 202
+    e = finished(server, experiment_id)
+    assert e["status"] == "cancelled" and not [r for r in e["runs"] if r["status"] == "failed"]
+    assert _controller(server) == before  # switched back, bumpless, parameters and all
+    r = server.client.post(f"/api/rigs/{RIG}/setpoint", json={"position": INITIAL}, headers=AUTH)
+    assert r.status_code == 200, r.text  # the hold ended with the experiment
+
+
 def test_a_trip_fails_the_experiment_and_keeps_its_runs(server: Server) -> None:
     where = server.client.get(f"/api/rigs/{RIG}").json()["setpoint"]
+    before = _controller(server)
     experiment_id = start(server, setpoints=[0.25e-3], repeats=30, initial_position=None)
     assert (
         experiment(server, experiment_id)["spec"]["initial_position"] == where
     )  # default: the rig's set point
     wait_for(lambda: experiment(server, experiment_id)["progress"]["completed_runs"] >= 1, what="a run")
-    r = server.client.post(
-        f"/api/rigs/{RIG}/faults", json={"kind": "converter_timeout", "duration": 0.05}, headers=AUTH
-    )
+    r = server.client.post(f"/api/rigs/{RIG}/estop", headers=AUTH)  # e-stop stays allowed
     assert r.status_code == 200, r.text
     e = finished(server, experiment_id)
-    assert e["status"] == "failed" and e["message"] == "the rig tripped: converter timeout"
+    assert e["status"] == "failed" and e["message"] == "the rig tripped: e-stop"
+    listed = next(x for x in server.client.get("/api/experiments").json() if x["id"] == experiment_id)
+    assert (listed["status"], listed["message"]) == ("failed", e["message"])
     statuses = [run["status"] for run in e["runs"]]
     assert statuses[-1] == "interrupted" and set(statuses[:-1]) == {"completed"}
     assert e["table"][0]["n"] == len(statuses) - 1
+    assert _controller(server) == before
     again = server.client.post(
         f"/api/rigs/{RIG}/experiments",
         headers=AUTH,
         json={"controller": {"name": "mrzvb"}, "setpoints": [0.1e-3]},
     )
-    assert again.status_code == 409 and "tripped (converter timeout)" in again.json()["detail"]
+    assert again.status_code == 409 and "tripped (e-stop)" in again.json()["detail"]
 
 
 def test_kill_9_mid_experiment_keeps_completed_runs_and_marks_the_rest_interrupted(tmp_path: Path) -> None:

@@ -10,7 +10,10 @@ export interface paths {
         };
         /**
          * Health
-         * @description Liveness: the service and its rigs' loops.
+         * @description Liveness: the service and its rigs' loops. A rig is ``ready`` while its loop runs paced and
+         *     answers; ``answering`` is false while the watchdog finds it silent; ``trip_cause`` names a latched
+         *     trip (``loop_stalled``, ``process_exit``, ``estop``, ...); ``restarts`` counts its loop process's
+         *     restarts. The service is ``ready`` when every rig is.
          */
         get: operations["health_api_health_get"];
         put?: never;
@@ -396,6 +399,28 @@ export interface paths {
         get: operations["get_capture_api_rigs__rig_id__captures__capture_id__get"];
         put?: never;
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/estop": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Estop All
+         * @description E-stop every rig: each gets its e-stop at once (all are sent before any answer is awaited) and
+         *     takes it at its next block, safe outputs latched until an explicit arm. A rig whose loop does not
+         *     answer within 1 s is reported ``pending`` and reads tripped.
+         */
+        post: operations["estop_all_api_estop_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -979,6 +1004,21 @@ export interface components {
             noise_std?: number | null;
         };
         /**
+         * EstopResult
+         * @description Every rig's e-stop.
+         */
+        EstopResult: {
+            /**
+             * Stopped
+             * @description True when every rig's loop carried the e-stop out
+             */
+            stopped: boolean;
+            /** Rigs */
+            rigs: {
+                [key: string]: components["schemas"]["RigStop"];
+            };
+        };
+        /**
          * ExperimentController
          * @description The controller every run uses.
          */
@@ -1271,6 +1311,39 @@ export interface components {
              * @default false
              */
             cancelling: boolean;
+        };
+        /**
+         * RigStop
+         * @description What became of one rig's e-stop.
+         */
+        RigStop: {
+            /**
+             * Status
+             * @description done (safe outputs from ``sample`` on, latched), pending (the loop has not answered: the rig reads tripped and takes the e-stop as soon as its loop runs) or refused (``field`` says why, e.g. its loop process is down: its outputs are not driven)
+             */
+            status: string;
+            /**
+             * Sample
+             * @description Sample index at which the e-stop took effect
+             */
+            sample?: number | null;
+            /**
+             * Tripped
+             * @description Whether the rig reads tripped now
+             */
+            tripped: boolean;
+            /**
+             * Command
+             * @description The command's id (its command_outcome event names it)
+             */
+            command?: number | null;
+            /**
+             * Field
+             * @description What refused it
+             */
+            field?: string | null;
+            /** Message */
+            message?: string | null;
         };
         /**
          * RunOut
@@ -2228,6 +2301,26 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    estop_all_api_estop_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["EstopResult"];
                 };
             };
         };
