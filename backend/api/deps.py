@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Request, status
 
+from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import CommandError
 from backend.settings import Settings
 
 
@@ -38,12 +38,17 @@ RecordId = Annotated[int, Path(ge=1, le=2**63 - 1, description="Record id")]
 
 
 def unprocessable(
-    field: str, message: str, code: int = status.HTTP_422_UNPROCESSABLE_CONTENT, cause: str | None = None
+    field: str,
+    message: str,
+    code: int = status.HTTP_422_UNPROCESSABLE_CONTENT,
+    cause: str | None = None,
+    details: dict[str, Any] | None = None,
 ) -> HTTPException:
     """A 422 (or ``code``) in FastAPI's own error shape, naming the dotted ``field`` of the body (list
-    indices as ints); ``cause`` (a trip's) goes to the error's ``ctx``."""
+    indices as ints); ``cause`` (a trip's) goes to the error's ``ctx``, ``details`` (an experiment's
+    id, a command's id and status) into the error as they are."""
     loc = ["body", *(int(part) if part.isdigit() else part for part in field.split("."))]
-    error: dict[str, object] = {"loc": loc, "msg": message, "type": "value_error"}
+    error: dict[str, object] = {"loc": loc, "msg": message, "type": "value_error", **(details or {})}
     if cause is not None:
         error["ctx"] = {"cause": cause}
     return HTTPException(code, [error])
@@ -59,4 +64,4 @@ COMMAND_STATUS = {
 
 def refused(e: CommandError) -> HTTPException:
     """A refused command as an HTTP error: 422, 409 or 503 by its kind, naming its field (and cause)."""
-    return unprocessable(e.field, e.detail, COMMAND_STATUS[e.kind], e.cause)
+    return unprocessable(e.field, e.detail, COMMAND_STATUS[e.kind], e.cause, e.details)
