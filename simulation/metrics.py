@@ -39,7 +39,8 @@ class StepMetrics:
     Attributes
     ----------
     overshoot_percent : float
-        Largest excursion beyond the set point in the step's direction, % of ``|setpoint - initial|``, >= 0.
+        Largest excursion beyond the final value in the step's direction before the final-value window,
+        % of ``|setpoint - initial|``, >= 0 (0 for a monotone step, wherever it settles).
     settling_time : float or None
         Time after ``t_step`` when the trace last leaves the band ``+-band |step|`` around the final value,
         s; None if it is outside the band at the end of the record.
@@ -48,7 +49,7 @@ class StepMetrics:
     rmse : float
         Root mean square error (5.7) against the set point over the evaluation window, m.
     peak_time : float or None
-        Time after ``t_step`` of the extreme value in the step's direction, s; None without overshoot.
+        Time after ``t_step`` of that excursion's peak, s; None without overshoot.
     final_value : float
         Mean of the last ``final_window`` fraction of the evaluated record, m.
     rise_time : float or None
@@ -106,9 +107,11 @@ def step_metrics(
 ) -> StepMetrics:
     """Measure a step response; correct for steps away from zero and for negative steps.
 
-    Only samples with ``t >= t_step`` are evaluated. Settling is judged on the raw trace: measurement noise
-    larger than the band keeps it leaving the band to the end of the record, so ``settling_time`` is None
-    (or, if the last sample happens to fall inside, close to the record length).
+    Only samples with ``t >= t_step`` are evaluated. The final value is the mean of the trailing
+    ``final_window``; the overshoot is the peak beyond it before that window, so that where the step
+    settles is ``steady_state_error`` alone and never counts as overshoot. Settling is judged on the raw
+    trace: measurement noise larger than the band keeps it leaving the band to the end of the record, so
+    ``settling_time`` is None (or, if the last sample happens to fall inside, close to the record length).
 
     Parameters
     ----------
@@ -150,8 +153,10 @@ def step_metrics(
     times, trace = t_arr[evaluated] - t_step, y_arr[evaluated]
     direction, size = math.copysign(1.0, step), abs(step)
 
-    final_value = float(np.mean(trace[times >= (1.0 - final_window) * times[-1]]))
-    beyond = direction * (trace - setpoint)
+    settled = times >= (1.0 - final_window) * times[-1]
+    final_value = float(np.mean(trace[settled]))
+    before = ~settled if np.any(~settled) else settled
+    beyond = direction * (trace[before] - final_value)
     peak = int(np.argmax(beyond))
     overshoot = max(float(beyond[peak]), 0.0) / size * 100.0
     progress = direction * (trace - start) / size
@@ -162,7 +167,7 @@ def step_metrics(
         settling_time=_settling_time(times, trace - final_value, band * size),
         steady_state_error=setpoint - final_value,
         rmse=rmse(trace[in_window], setpoint),
-        peak_time=float(times[peak]) if overshoot > 0.0 else None,
+        peak_time=float(times[before][peak]) if overshoot > 0.0 else None,
         final_value=final_value,
         rise_time=None if t10 is None or t90 is None else t90 - t10,
     )

@@ -50,7 +50,9 @@ ExperimentsDep = Annotated[ExperimentManager, Depends(get_experiments)]
 class Metrics(BaseModel):
     """Step-response metrics (:class:`simulation.metrics.StepMetrics`); None where not defined."""
 
-    overshoot_percent: float | None = Field(None, description="Overshoot beyond the set point, % of the step")
+    overshoot_percent: float | None = Field(
+        None, description="Peak beyond the final value in the step's direction, % of the step"
+    )
     settling_time: float | None = Field(
         None,
         description="Time after the step until it stays in the band, s (None: not settled within the record)",

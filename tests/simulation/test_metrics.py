@@ -108,6 +108,38 @@ def test_monotone_response_has_no_peak_time_and_no_overshoot() -> None:
     assert m.rise_time == pytest.approx(math.log(9.0) / 10.0, abs=1e-8)
 
 
+@pytest.mark.parametrize(("initial", "setpoint"), [(0.85e-3, 1.8e-3), (1.8e-3, 0.85e-3)])
+def test_a_monotone_step_that_settles_past_the_set_point_has_no_overshoot(
+    initial: float, setpoint: float
+) -> None:
+    # The defect of issue 10: a step rising without a peak that settles 21 um past its set point read 2.41 %
+    past = math.copysign(21e-6, setpoint - initial)
+    y = initial + (setpoint + past - initial) * (1.0 - np.exp(-10.0 * T))
+    m = step_metrics(T, y, setpoint)
+    assert m.overshoot_percent == 0.0
+    assert m.peak_time is None
+    assert m.steady_state_error == pytest.approx(-past, rel=1e-3)
+
+
+@pytest.mark.parametrize("final", [0.9, 1.0, 1.1])
+def test_overshoot_is_the_peak_beyond_the_final_value(final: float) -> None:
+    # Table 7.4's ZVB run 2 reads 0 % with a final value 69 um (7 % of the step) past the set point: the
+    # overshoot is taken about the final value, in % of the commanded step; the offset is the error
+    m = step_metrics(T, final * unit_step(T), 1.0, 0.0)
+    peak = float(np.max(final * unit_step(T)))
+    assert m.final_value == pytest.approx(final, abs=1e-5)
+    assert m.overshoot_percent == pytest.approx((peak - final) * 100.0, abs=2e-3)
+    assert m.steady_state_error == pytest.approx(1.0 - final, abs=1e-5)
+    assert m.peak_time == pytest.approx(math.pi / WD, abs=1e-4)
+
+
+def test_a_negative_step_overshoots_downwards_about_its_final_value() -> None:
+    y = 1.0 - 1.05 * unit_step(T)  # from 1 to -0.05: settles 0.05 past a set point of 0
+    m = step_metrics(T, y, 0.0, 1.0)
+    assert m.overshoot_percent == pytest.approx(1.05 * (float(np.max(unit_step(T))) - 1.0) * 100.0, abs=2e-3)
+    assert m.steady_state_error == pytest.approx(0.05, abs=1e-5)
+
+
 def test_rise_time_is_none_below_ninety_percent() -> None:
     assert step_metrics(T, 0.5 * (1.0 - np.exp(-10.0 * T)), 1.0).rise_time is None
 
