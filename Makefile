@@ -4,12 +4,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint typecheck unit reproduce frontend frontend-test e2e chromium bench clean
+.PHONY: install run test lint typecheck unit reproduce frontend frontend-test e2e chromium postgresql bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/pip install -q -e '.[dev,postgres]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -32,6 +32,10 @@ frontend-test: install frontend/node_modules/.installed
 chromium:
 	command -v chromium >/dev/null 2>&1 || (apt-get update && apt-get install -y --no-install-recommends chromium)
 
+# Debian's PostgreSQL server: the records tests start a temporary cluster of it (tests/backend/postgres.py)
+postgresql:
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || (apt-get update && apt-get install -y --no-install-recommends postgresql)
+
 # end-to-end tests of the panel in headless Chromium against a real backend
 e2e: install frontend chromium
 	cd frontend && npm run e2e
@@ -44,7 +48,7 @@ lint: install
 typecheck: install
 	$(BIN)/mypy simulation hardware backend
 
-unit: install
+unit: install postgresql
 	$(BIN)/pytest
 
 reproduce: install

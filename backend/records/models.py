@@ -44,9 +44,25 @@ class UTCDateTime(TypeDecorator[datetime]):
         return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
 
     def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
-        if value is not None and value.tzinfo is None:
-            value = value.replace(tzinfo=UTC)
-        return value
+        if value is None:
+            return None
+        # PostgreSQL answers in its session's TimeZone
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+class ClippedString(TypeDecorator[str]):
+    """A ``VARCHAR(length)`` that clips a longer value to its length (SQLite keeps any length; PostgreSQL
+    refuses the whole transaction, so one overlong name would lose every row written with it)."""
+
+    impl = String
+    cache_ok = True
+
+    def __init__(self, length: int) -> None:
+        super().__init__(length)
+        self.length = length
+
+    def process_bind_param(self, value: str | None, dialect: Dialect) -> str | None:
+        return value[: self.length] if value is not None else value
 
 
 def utcnow() -> datetime:
@@ -65,7 +81,7 @@ class AuditRow(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     rig: Mapped[str] = mapped_column(String(64), index=True)
-    who: Mapped[str] = mapped_column(String(200))
+    who: Mapped[str] = mapped_column(ClippedString(200))
     command: Mapped[str] = mapped_column(String(32), index=True)
     old_value: Mapped[Any] = mapped_column(JSON, nullable=True)
     new_value: Mapped[Any] = mapped_column(JSON, nullable=True)
@@ -107,7 +123,7 @@ class ExperimentRow(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     rig: Mapped[str] = mapped_column(String(64), index=True)
-    who: Mapped[str] = mapped_column(String(200))
+    who: Mapped[str] = mapped_column(ClippedString(200))
     spec: Mapped[dict[str, Any]] = mapped_column(JSON)
     status: Mapped[str] = mapped_column(String(16), index=True)
     message: Mapped[str | None] = mapped_column(Text, nullable=True, doc="Why it ended other than completed")

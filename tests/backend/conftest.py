@@ -34,6 +34,8 @@ from typing import IO, Any
 import httpx
 import pytest
 
+from tests.backend.postgres import postgres_cluster, postgres_url  # noqa: F401 (fixtures)
+
 REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT = 90.0
 STOP_TIMEOUT = 15.0

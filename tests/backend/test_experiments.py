@@ -1,5 +1,6 @@
 """Experiments against a real uvicorn server (a subprocess on loopback) with a SQLite file: runs, tables,
-exports, the audit log, cancel, and kill -9 mid-experiment followed by a restart on the same database."""
+exports, the audit log, cancel, and kill -9 mid-experiment followed by a restart on the same database
+(SQLite, and a real PostgreSQL server)."""
 
 from __future__ import annotations
 
@@ -54,9 +55,11 @@ class Server:
         self.running.stop()
 
 
-def launch(directory: Path) -> Server:
-    """A server with its data (so its database) in ``directory``: the same folder restarts on the same DB."""
-    running = start_server(directory, {"STAGELAB_TOKEN": TOKEN})
+def launch(directory: Path, database_url: str | None = None) -> Server:
+    """A server with its data (so its SQLite database, unless ``database_url`` names another) in
+    ``directory``: the same folder restarts on the same DB."""
+    env = {"STAGELAB_TOKEN": TOKEN, **({"STAGELAB_DATABASE_URL": database_url} if database_url else {})}
+    running = start_server(directory, env)
     return Server(running, httpx.Client(base_url=running.base_url, timeout=15))
 
 
@@ -271,8 +274,12 @@ def test_a_trip_fails_the_experiment_and_keeps_its_runs(server: Server) -> None:
     assert again.status_code == 409 and "tripped (converter timeout)" in again.json()["detail"]
 
 
-def test_kill_9_mid_experiment_keeps_completed_runs_and_marks_the_rest_interrupted(tmp_path: Path) -> None:
-    first = launch(tmp_path)
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_kill_9_mid_experiment_keeps_completed_runs_and_marks_the_rest_interrupted(
+    tmp_path: Path, backend: str, request: pytest.FixtureRequest
+) -> None:
+    url = request.getfixturevalue("postgres_url") if backend == "postgresql" else None
+    first = launch(tmp_path, url)
     try:
         experiment_id = start(first, setpoints=[0.3e-3], repeats=30, settle_time=0.3)
 
@@ -287,9 +294,8 @@ def test_kill_9_mid_experiment_keeps_completed_runs_and_marks_the_rest_interrupt
         first.kill()
     assert first.running.process.returncode == -signal.SIGKILL
     completed_before = {r["id"]: r["metrics"] for r in seen["runs"] if r["status"] == "completed"}
-    second = launch(tmp_path)
+    second = launch(tmp_path, url)
     try:
-        assert second.db == first.db
         e = experiment(second, experiment_id)
         assert e["status"] == "interrupted" and "found running at startup" in e["message"]
         statuses = [r["status"] for r in e["runs"]]
@@ -308,6 +314,9 @@ def test_kill_9_mid_experiment_keeps_completed_runs_and_marks_the_rest_interrupt
         assert second.client.get("/api/audit", params={"rig": RIG}).json()  # audit rows survived too
     finally:
         second.stop()
+    if url is not None:
+        assert not second.db.exists()  # the records were on the PostgreSQL server
+        return
     plain = sqlite3.connect(second.db)
     try:
         assert plain.execute("PRAGMA integrity_check").fetchone()[0] == "ok"

@@ -1,4 +1,5 @@
-"""The records store against a SQLite file: WAL, durability, recovery, traces, exports and the recorder."""
+"""The records store against a SQLite file and a real PostgreSQL server (``tests.backend.postgres``): WAL,
+durability, recovery, traces, exports and the recorder."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import textwrap
 import threading
 import time
 from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,7 @@ from sqlalchemy.schema import CreateIndex, CreateTable
 from backend.experiments import summary_table
 from backend.records import Recorder, Store
 from backend.records.export import table_csv, trace_csv, trace_mat
-from backend.records.models import Base
+from backend.records.models import AuditRow, Base
 from backend.records.traces import decode_trace, encode_trace
 from backend.rigs.config import load_rigs
 from backend.rigs.simulated import SimulatedRig
@@ -45,9 +47,18 @@ CHANNELS = ["position", "command", "model_position", "error", "control_u1", "con
 UNITS = ["m", "m", "m", "m", "V", "V"]
 
 
+@pytest.fixture(params=["sqlite", "postgresql"])
+def url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A new database: a SQLite file, or a database on the session's PostgreSQL server."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'records.db'}"
+    postgres: str = request.getfixturevalue("postgres_url")
+    return postgres
+
+
 @pytest.fixture
-def store(tmp_path: Path) -> Iterator[Store]:
-    s = Store(f"sqlite:///{tmp_path / 'records.db'}")
+def store(url: str) -> Iterator[Store]:
+    s = Store(url)
     yield s
     s.close()
 
@@ -88,6 +99,7 @@ def _experiment_with_runs(store: Store, completed: int, total: int) -> tuple[int
     return exp.id, ids
 
 
+@pytest.mark.parametrize("url", ["sqlite"], indirect=True)
 def test_sqlite_is_opened_in_wal_mode_with_normal_sync(store: Store, tmp_path: Path) -> None:
     with store.engine.connect() as conn:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
@@ -108,6 +120,35 @@ def test_schema_is_portable_to_postgresql() -> None:
         for index in table.indexes:
             str(CreateIndex(index).compile(dialect=dialect))
     assert set(Base.metadata.tables) == {"audit", "captures", "experiments", "runs"}
+
+
+def test_timestamps_read_back_as_utc(store: Store) -> None:
+    # the test server's TimeZone is America/New_York: an aware datetime must still come back in UTC
+    before = datetime.now(UTC)
+    exp = store.create_experiment("solenoid-x", "tester", {}, 1)
+    store.finish_experiment(exp.id, "completed")
+    row = store.experiment(exp.id)
+    assert row is not None and row.finished is not None
+    for stamp in (row.created, row.finished):
+        assert stamp.utcoffset() == timedelta(0) and stamp.isoformat().endswith("+00:00")
+        assert abs(stamp - before) < timedelta(seconds=30)
+
+
+def test_a_value_longer_than_its_column_is_clipped_not_lost(store: Store) -> None:
+    # SQLite keeps any length; PostgreSQL refuses the whole transaction ("value too long"), which lost
+    # every audit row of the recorder's batch and failed the experiment's creation
+    who = "operator@" + "x" * 300  # e.g. a forwarded client address
+    rows = [
+        AuditRow(rig="solenoid-x", who=w, command="arm", old_value=None, new_value=None, sample=i,
+                 rig_time=0.0, wall_time=datetime.now(UTC))
+        for i, w in enumerate((who, "bob"))
+    ]  # fmt: skip
+    store.add_all(rows)
+    stored = {row.sample: row.who for row in store.audit("solenoid-x")}
+    assert stored[1] == "bob" and len(stored[0]) == 200 and stored[0].startswith("operator@xxx")
+    exp = store.create_experiment("solenoid-x", who, {}, 1)
+    row = store.experiment(exp.id)
+    assert row is not None and row.who == stored[0]
 
 
 def test_trace_codec_round_trips_float32_and_compresses() -> None:
@@ -136,13 +177,13 @@ def test_completed_runs_update_progress_and_read_back(store: Store) -> None:
     assert store.run_trace(999) is None and store.run(999) is None
 
 
-def test_recover_marks_running_experiments_and_runs_interrupted(store: Store, tmp_path: Path) -> None:
+def test_recover_marks_running_experiments_and_runs_interrupted(store: Store, url: str) -> None:
     exp_id, ids = _experiment_with_runs(store, completed=2, total=5)
     unfinished = store.start_run(exp_id, 2, 0.3e-3, 2, -0.65e-3)
     done_id, _ = _experiment_with_runs(store, completed=1, total=1)
     store.finish_experiment(done_id, "completed")
     store.close()
-    reopened = Store(f"sqlite:///{tmp_path / 'records.db'}")  # as after a restart
+    reopened = Store(url)  # as after a restart
     try:
         assert reopened.recover() == (1, 1)
         exp = reopened.experiment(exp_id)
@@ -156,12 +197,11 @@ def test_recover_marks_running_experiments_and_runs_interrupted(store: Store, tm
         reopened.close()
 
 
-def test_a_committed_run_survives_kill_9_of_the_writer(tmp_path: Path) -> None:
-    db = tmp_path / "killed.db"
+def test_a_committed_run_survives_kill_9_of_the_writer(url: str) -> None:
     script = textwrap.dedent(f"""
         import os, signal, numpy as np
         from backend.records import Store
-        store = Store("sqlite:///{db}")
+        store = Store("{url}")
         exp = store.create_experiment("solenoid-x", "tester", {{}}, 2)
         run = store.start_run(exp.id, 0, 1e-3, 0, 0.0)
         store.complete_run(run.id, data=np.ones((100, 2)), channels=["position", "command"], units=["m", "m"],
@@ -177,15 +217,16 @@ def test_a_committed_run_survives_kill_9_of_the_writer(tmp_path: Path) -> None:
         check=False,
     )
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
-    store = Store(f"sqlite:///{db}")
+    store = Store(url)
     try:
         assert store.recover() == (1, 1)
         runs = store.runs(1)
         assert [r.status for r in runs] == ["completed", "interrupted"]
         trace = store.run_trace(runs[0].id)
         assert trace is not None and trace.data.shape == (100, 2)
-        with store.engine.connect() as conn:
-            assert conn.execute(text("PRAGMA integrity_check")).scalar() == "ok"
+        if store.engine.dialect.name == "sqlite":
+            with store.engine.connect() as conn:
+                assert conn.execute(text("PRAGMA integrity_check")).scalar() == "ok"
     finally:
         store.close()
 
