@@ -6,12 +6,14 @@ The thesis bounds the error in closed form only for MRC (3.42) on the friction o
 sampled linear closed loop (:func:`simulation.analysis.closed_loop`: Coulomb friction ignored, ZOH at the
 rig's rate): ``e[k] = y_m[k] - y[k]`` for the shaped step, and ``e_max[k] = max_{j >= k} |e[j]|``, the
 smallest non-increasing bound on that prediction. Where Theorem 3.3 applies, (3.70) is added to it: the
-theorem covers the friction, the linear loop the sampling that the theorem ignores.
+theorem covers the friction, the linear loop the sampling that the theorem ignores. Neither covers sensor
+noise: :func:`check_envelope` says whether (and by how much, and first when) a measured error left it.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -25,6 +27,9 @@ from simulation.plants.friction_oscillator import FrictionOscillatorParams
 from simulation.shapers import digitize
 
 GAIN_TOLERANCE = 1e-3  # relative: a k_mp this close to a (3.63) gain counts as one (typed to 4 digits)
+TOLERANCE = 1e-4
+"""How far a measured error may pass the envelope before it counts, relative to the step: a simulated
+plant's RK4 sub-steps and the prediction's exact zero-order hold differ by about 5e-6 of the step."""
 _BLOCK = 256  # samples per block of the step-response recursion
 
 
@@ -85,8 +90,25 @@ def linear_error(
     return e
 
 
+def unit_envelope(
+    plant: PlantModel, design: ControllerDesign, sample_rate: float, n: int
+) -> FloatArray | None:
+    """``max_{k <= j < n} |e[j]|`` of :func:`linear_error` for ``k = 0 .. n-1``: the linear loop's envelope
+    per m of step (without (3.70), which is not proportional to the step); None like :func:`linear_error`.
+
+    The costly part of :func:`error_envelope` (about 1.3 ms for 2000 samples): compute it once per design.
+    """
+    unit = linear_error(plant, design, sample_rate, max(n, 1))
+    return None if unit is None else np.maximum.accumulate(np.abs(unit)[::-1])[::-1]
+
+
 def error_envelope(
-    plant: PlantModel, design: ControllerDesign, sample_rate: float, step: float, t: FloatArray
+    plant: PlantModel,
+    design: ControllerDesign,
+    sample_rate: float,
+    step: float,
+    t: FloatArray,
+    unit: FloatArray | None = None,
 ) -> FloatArray | None:
     """Predicted bound ``e_max(t)`` (m) on ``|y_m - y|`` after a step of ``step`` m at ``t = 0``, or None.
 
@@ -99,6 +121,9 @@ def error_envelope(
     t : FloatArray
         Sample times relative to the step, s, on the controller's grid (``k / sample_rate``), increasing;
         the envelope is 0 before the step.
+    unit : FloatArray, optional
+        :func:`unit_envelope` of this loop for ``rint(t[-1] * sample_rate) + 1`` samples, if already
+        computed.
 
     Returns
     -------
@@ -110,10 +135,56 @@ def error_envelope(
     if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise ValueError("t must be a finite, strictly increasing 1-D array")
     k = np.rint(t * sample_rate).astype(np.int64)
-    n = int(k[-1]) + 1 if k.size else 0
-    unit = linear_error(plant, design, sample_rate, max(n, 1))
+    n = max(int(k[-1]) + 1 if k.size else 0, 1)
+    if unit is None or unit.shape != (n,):
+        unit = unit_envelope(plant, design, sample_rate, n)
     if unit is None:
         return None
-    predicted = np.maximum.accumulate(np.abs(step * unit)[::-1])[::-1]
-    predicted += theorem_bound(plant, design, step) or 0.0
+    predicted = abs(step) * unit + (theorem_bound(plant, design, step) or 0.0)
     return np.where(k >= 0, predicted[np.clip(k, 0, None)], 0.0)
+
+
+@dataclass(frozen=True)
+class EnvelopeCheck:
+    """How a measured model error ``e = y_m - y`` compares with its predicted envelope ``e_max``.
+
+    Attributes
+    ----------
+    exceeded : bool
+        Whether ``|e| > e_max + tolerance`` at some sample.
+    excess : float
+        Largest ``|e| - e_max``, m (negative: the smallest margin left).
+    first_exceeded : float or None
+        First time ``|e| > e_max + tolerance``, s (on the caller's time axis); None if never.
+    bound_max, error_max : float
+        Largest ``e_max`` and largest ``|e|``, m.
+    tolerance : float
+        How far ``|e|`` may pass ``e_max`` before it counts, m.
+    """
+
+    exceeded: bool
+    excess: float
+    first_exceeded: float | None
+    bound_max: float
+    error_max: float
+    tolerance: float
+
+    def as_dict(self) -> dict[str, float | bool | None]:
+        """Field names mapped to values, for JSON."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def check_envelope(t: FloatArray, error: FloatArray, bound: FloatArray, step: float) -> EnvelopeCheck:
+    """Compare a measured model error ``error`` (m, at times ``t``, s) with its predicted envelope ``bound``
+    (m, :func:`error_envelope`) after a step of ``step`` m, with a tolerance of ``TOLERANCE * |step|``."""
+    over = np.abs(error) - bound
+    tolerance = TOLERANCE * abs(step)
+    beyond = np.flatnonzero(over > tolerance)
+    return EnvelopeCheck(
+        exceeded=bool(beyond.size),
+        excess=float(over.max()),
+        first_exceeded=float(t[beyond[0]]) if beyond.size else None,
+        bound_max=float(bound.max()),
+        error_max=float(np.abs(error).max()),
+        tolerance=tolerance,
+    )

@@ -163,14 +163,18 @@ async def reset_loop_stats(rig: RigDep, who: Operator) -> dict[str, Any]:
 
 @router.get("/{rig_id}/captures")
 def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
-    """The latest captures (without samples), oldest first."""
+    """The latest captures (without samples), oldest first. ``envelope`` says whether ``model_position -
+    position`` left the predicted envelope (null without one): ``exceeded``, ``excess`` (m, the largest
+    ``|e| - e_max``), ``first_exceeded`` (s after the trigger, null if never), ``bound_max`` and
+    ``error_max`` (m), ``tolerance`` (m)."""
     return [c.summary() for c in rig.captures]
 
 
 @router.get("/{rig_id}/captures/{capture_id}")
 def get_capture(rig: RigDep, capture_id: RecordId, who: Reader) -> dict[str, Any]:
-    """One capture with its full-rate samples (channels x samples lists, SI units) and ``error_bound``: the
-    predicted envelope of ``model_position - position`` per sample (m), null without a reference model."""
+    """One capture with its full-rate samples (channels x samples lists, SI units), its ``envelope`` check
+    (as in the list) and ``error_bound``: the predicted envelope of ``model_position - position`` per sample
+    (m), null without a reference model."""
     try:
         c = rig.capture(capture_id)
     except KeyError:

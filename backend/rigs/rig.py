@@ -38,6 +38,7 @@ from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
+from simulation.envelope import check_envelope, error_envelope, unit_envelope
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
@@ -93,6 +94,9 @@ class Capture:
     initial: float
     metrics: dict[str, float | None]
     controller: dict[str, Any]
+    envelope: dict[str, Any] | None = None
+    """:class:`simulation.envelope.EnvelopeCheck` of ``model_position - position`` (m, s after the
+    trigger) against the predicted envelope; None without one (no reference model, no step)."""
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description without the samples."""
@@ -108,6 +112,7 @@ class Capture:
             "initial": self.initial,
             "metrics": self.metrics,
             "controller": self.controller,
+            "envelope": self.envelope,
         }
 
 
@@ -191,6 +196,9 @@ class Rig:
         self.captures: collections.deque[Capture] = collections.deque(maxlen=CAPTURES_KEPT)
         self._capture_ids = itertools.count(1)
         self._pending_captures: list[tuple[int, float, float]] = []
+        self._capture_jobs: queue.SimpleQueue[tuple[Any, ...] | None] | None = None
+        self._capture_worker = threading.Thread()
+        self._unit_envelope: tuple[ControllerDesign, PlantModel, int, FloatArray | None] | None = None
         pre, post = round(config.capture_pre * self.rate), round(config.capture_post * self.rate)
         self._pre, self._post = pre, post
         self._ring = SampleRing(pre + post + 2 * self.block_samples, len(self.channels))
@@ -310,6 +318,9 @@ class Rig:
             self._warmed.abort()  # rigs still waiting for the others to warm up go on, and stop
         if self._thread is not None:
             self._thread.join(timeout=5)
+        if self._capture_jobs is not None:
+            self._capture_jobs.put(None)  # the captures thread ends after the captures queued
+            self._capture_jobs = None
         self._close()
 
     def subscribe(self, callback: Callable[[BlockData], None]) -> Callable[[], None]:
@@ -440,6 +451,8 @@ class Rig:
         self._pending_captures.append((self.samples, initial, self.setpoint))
 
     def _finish_captures(self) -> None:
+        """Loop thread: measure each capture whose window is complete (:meth:`_add_capture`), in the rig's
+        captures thread while the loop runs: a new design's envelope takes 1-25 ms (a block is 10 ms)."""
         end = self._ring.end
         for pending in list(self._pending_captures):
             trigger, initial, setpoint = pending
@@ -447,31 +460,80 @@ class Rig:
                 continue
             self._pending_captures.remove(pending)
             start, data = self._ring.window(trigger - self._pre, trigger + self._post)
-            t = (np.arange(data.shape[0]) + start - trigger) / self.rate
-            metrics: dict[str, float | None] = dict.fromkeys(
-                ("overshoot_percent", "settling_time", "steady_state_error", "rmse")
-            )
-            if setpoint != initial and start <= trigger < start + data.shape[0] - 1:
-                m = step_metrics(t, data[:, 0], setpoint, initial, band=self.config.settling_band)
-                metrics = {
-                    k: (None if v is None or not math.isfinite(v) else float(v))
-                    for k, v in m.as_dict().items()
-                }
-            capture = Capture(
-                next(self._capture_ids),
-                self.id,
-                trigger,
-                start,
-                self.rate,
-                self.channels,
-                data,
-                setpoint,
-                initial,
-                metrics,
-                {"name": self.design.name, "params": self.controller_params},
-            )
-            self.captures.append(capture)
-            self._event("capture", **capture.summary())
+            job = (trigger, start, data, setpoint, initial, self.design, self.controller_params, self.samples)
+            if self._thread is None or threading.current_thread() is not self._thread:
+                self._event("capture", **self._add_capture(*job[:-1]).summary())
+                continue
+            if self._capture_jobs is None or not self._capture_worker.is_alive():
+                self._capture_jobs = queue.SimpleQueue()
+                self._capture_worker = threading.Thread(
+                    target=self._capture_thread,
+                    args=(self._capture_jobs,),
+                    name=f"captures-{self.id}",
+                    daemon=True,
+                )
+                self._capture_worker.start()
+            self._capture_jobs.put(job)
+
+    def _capture_thread(self, jobs: queue.SimpleQueue[tuple[Any, ...] | None]) -> None:
+        while (job := jobs.get()) is not None:
+            try:
+                capture = self._add_capture(*job[:-1])
+            except Exception:  # one capture's failure must not end the others'
+                log.exception("rig %s: the capture at sample %d failed", self.id, job[0])
+                continue
+            self.announce("capture", sample=job[-1], **capture.summary())
+
+    def _add_capture(
+        self,
+        trigger: int,
+        start: int,
+        data: FloatArray,
+        setpoint: float,
+        initial: float,
+        design: ControllerDesign,
+        params: dict[str, Any],
+    ) -> Capture:
+        """Measure a capture and keep it (its event is the caller's to publish)."""
+        capture = Capture(
+            next(self._capture_ids),
+            self.id,
+            trigger,
+            start,
+            self.rate,
+            self.channels,
+            data,
+            setpoint,
+            initial,
+            dict.fromkeys(("overshoot_percent", "settling_time", "steady_state_error", "rmse")),
+            {"name": design.name, "params": params},
+        )
+        t = (np.arange(data.shape[0]) + start - trigger) / self.rate
+        if setpoint != initial and start <= trigger < start + data.shape[0] - 1:
+            m = step_metrics(t, data[:, 0], setpoint, initial, band=self.config.settling_band)
+            capture.metrics = {
+                k: (None if v is None or not math.isfinite(v) else float(v)) for k, v in m.as_dict().items()
+            }
+            after = start + data.shape[0] - trigger  # samples from the trigger on
+            capture.envelope = self._envelope_check(design, t, data, setpoint - initial, after)
+        self.captures.append(capture)
+        return capture
+
+    def _envelope_check(
+        self, design: ControllerDesign, t: FloatArray, data: FloatArray, step: float, n: int
+    ) -> dict[str, Any] | None:
+        """:func:`simulation.envelope.check_envelope` of a capture (``n`` samples from the trigger on); the
+        loop's envelope per m of step is computed once per design, plant and ``n`` (about 1.3 ms), then
+        reused (30 us)."""
+        plant, cached = self.plant, self._unit_envelope
+        if cached is None or cached[0] is not design or cached[1] is not plant or cached[2] != n:
+            cached = self._unit_envelope = (design, plant, n, unit_envelope(plant, design, self.rate, n))
+        if cached[3] is None:  # no reference model, or no stable linear loop to predict it
+            return None
+        bound = error_envelope(plant, design, self.rate, step, t, cached[3])
+        assert bound is not None
+        model = data[:, self.channels.index("model_position")]
+        return check_envelope(t, model - data[:, 0], bound, step).as_dict()
 
     def capture(self, capture_id: int) -> Capture:
         """A stored capture by id."""

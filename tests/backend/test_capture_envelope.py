@@ -12,6 +12,7 @@ import httpx
 import numpy as np
 import pytest
 
+from backend.client import Event, StagelabClient
 from tests.backend.conftest import RunningServer
 
 RIGS = """
@@ -80,4 +81,60 @@ def test_error_bound_contains_the_measured_model_error(lab: httpx.Client) -> Non
         assert without["controller"]["name"] == "p"
         assert without["error_bound"] is None
     finally:
+        lab.post("/disarm")
+
+
+def _measured_excess(c: dict[str, Any]) -> tuple[float, float | None]:
+    """From the capture's own samples and ``error_bound``: the largest ``|e| - e_max`` (m) and the first time
+    (s after the trigger) ``|e|`` passes ``e_max`` by more than the tolerance."""
+    error = np.abs(np.array(c["data"]["model_position"]) - np.array(c["data"]["position"]))
+    over = error - np.array(c["error_bound"])
+    t = np.arange(c["samples"]) / 1e4 - c["pre_trigger"]
+    beyond = np.flatnonzero(over > TOLERANCE)
+    return float(over.max()), (float(t[beyond[0]]) if beyond.size else None)
+
+
+def test_a_model_error_beyond_the_envelope_is_flagged_on_the_capture(lab: httpx.Client) -> None:
+    # Issue 10: a 140 um model error beside a printed "bound at most 3.624 um" was not flagged. Sensor noise
+    # (not in the linear prediction) takes the measured error out of the envelope; without it, it stays in
+    token = lab.headers["Authorization"].removeprefix("Bearer ")
+    base = f"{lab.base_url.scheme}://{lab.base_url.host}:{lab.base_url.port}"
+    assert lab.put("/controller", json={"name": "mrzv", "params": {}}).status_code == 200
+    assert lab.post("/arm").status_code == 200
+    try:
+        inside = step_capture(lab, STEP)
+        flag = inside["envelope"]
+        assert flag["exceeded"] is False and flag["first_exceeded"] is None
+        assert flag["excess"] == pytest.approx(_measured_excess(inside)[0], abs=1e-15)
+        assert flag["excess"] < TOLERANCE
+        assert flag["bound_max"] == pytest.approx(max(inside["error_bound"]), rel=1e-12)
+        assert flag["tolerance"] == pytest.approx(TOLERANCE)
+
+        assert lab.post("/disturbances", json={"noise_std": 20e-9}).status_code == 200
+        with StagelabClient(base, token) as api, api.stream("piezo-linear", decimation=100) as stream:
+            step = api.setpoint("piezo-linear", 0.0)
+            deadline = time.monotonic() + 30
+            for item in stream:  # frames arrive every block: the deadline is checked often
+                assert time.monotonic() < deadline, "no capture event of the step on the stream"
+                ours = isinstance(item, Event) and item.get("trigger") == step["sample"]
+                if ours and item["event"] == "capture":
+                    event = item
+                    break
+        c = lab.get(f"/captures/{event['id']}").json()
+        excess, first = _measured_excess(c)
+        assert excess > 20e-9 and first is not None
+        assert c["envelope"]["exceeded"] is True
+        assert c["envelope"]["excess"] == pytest.approx(excess, rel=1e-9)
+        assert c["envelope"]["first_exceeded"] == pytest.approx(first, abs=1e-9)
+        assert event["envelope"] == c["envelope"]  # the stream's event carries it
+        listed = [s for s in lab.get("/captures").json() if s["id"] == c["id"]]
+        assert listed[0]["envelope"] == c["envelope"]  # and so does the list
+
+        assert lab.put("/controller", json={"name": "p", "params": {}}).status_code == 200
+        without = step_capture(lab, STEP)
+        assert without["error_bound"] is None and without["envelope"] is None
+    finally:
+        lab.post("/disturbances", json={"noise_std": 0.0})
+        lab.put("/controller", json={"name": "mrzv", "params": {}})
+        lab.post("/setpoint", json={"position": 0.0})
         lab.post("/disarm")

@@ -9,7 +9,14 @@ import pytest
 
 from simulation.analytic import error_bound, kmp_for_n
 from simulation.controllers.base import ControllerDesign
-from simulation.envelope import error_envelope, linear_error, theorem_bound
+from simulation.envelope import (
+    TOLERANCE,
+    check_envelope,
+    error_envelope,
+    linear_error,
+    theorem_bound,
+    unit_envelope,
+)
 from simulation.loop import Loop
 from simulation.plants.base import PlantModel
 from simulation.scenario import ControllerChoice, PlantSpec, resolve
@@ -92,3 +99,26 @@ def test_unstable_loop_and_bad_times() -> None:
     assert error_envelope(*mrc, 1e4, 1e-3, np.arange(10) / 1e4) is None  # |z| = 1.0022 at 10 kHz
     with pytest.raises(ValueError, match="t must be"):
         error_envelope(*loop_of("piezo_cruciform", "mrzv"), 1e4, 1e-6, np.array([0.0, 0.0]))
+
+
+def test_check_envelope_reports_whether_by_how_much_and_first_when() -> None:
+    t = np.arange(-2, 6) * 1e-3
+    bound = np.array([0, 0, 5, 4, 3, 2, 1, 0.5]) * 1e-6
+    error = np.array([0, 0, -4, 3, 3.5, -2, 0.5, 0]) * 1e-6
+    flag = check_envelope(t, error, bound, 1e-3)
+    assert flag.exceeded and flag.first_exceeded == pytest.approx(2e-3)  # 3.5 um past 3 um
+    assert flag.excess == pytest.approx(0.5e-6) and flag.tolerance == pytest.approx(TOLERANCE * 1e-3)
+    assert (flag.bound_max, flag.error_max) == pytest.approx((5e-6, 4e-6))
+    inside = check_envelope(t, np.minimum(np.abs(error), bound) + 0.9 * TOLERANCE * 1e-3, bound, 1e-3)
+    assert not inside.exceeded and inside.first_exceeded is None
+    assert inside.as_dict()["excess"] == pytest.approx(0.9 * TOLERANCE * 1e-3)
+
+
+def test_error_envelope_reuses_a_unit_envelope() -> None:
+    plant, design = loop_of("piezo_cruciform", "mrzv", PIEZO_RIG)
+    t = np.arange(-20, 500) / 1e4
+    unit = unit_envelope(plant, design, 1e4, 500)
+    assert unit is not None
+    fresh = error_envelope(plant, design, 1e4, -2e-6, t)
+    assert fresh is not None
+    assert np.array_equal(error_envelope(plant, design, 1e4, -2e-6, t, unit), fresh)
