@@ -108,6 +108,17 @@ export interface CaptureSummary {
   initial: number;
   metrics: StepMetricsJson;
   controller: ControllerState;
+  /** Did the model error y_m - y leave the predicted envelope (m, s after the trigger)? null: no envelope. */
+  envelope: EnvelopeCheck | null;
+}
+
+export interface EnvelopeCheck {
+  exceeded: boolean;
+  excess: number;
+  first_exceeded: number | null;
+  bound_max: number;
+  error_max: number;
+  tolerance: number;
 }
 
 export interface CaptureFull extends CaptureSummary {

@@ -370,7 +370,10 @@ export interface paths {
         };
         /**
          * List Captures
-         * @description The latest captures (without samples), oldest first.
+         * @description The latest captures (without samples), oldest first. ``envelope`` says whether ``model_position -
+         *     position`` left the predicted envelope (null without one): ``exceeded``, ``excess`` (m, the largest
+         *     ``|e| - e_max``), ``first_exceeded`` (s after the trigger, null if never), ``bound_max`` and
+         *     ``error_max`` (m), ``tolerance`` (m).
          */
         get: operations["list_captures_api_rigs__rig_id__captures_get"];
         put?: never;
@@ -390,8 +393,9 @@ export interface paths {
         };
         /**
          * Get Capture
-         * @description One capture with its full-rate samples (channels x samples lists, SI units) and ``error_bound``: the
-         *     predicted envelope of ``model_position - position`` per sample (m), null without a reference model.
+         * @description One capture with its full-rate samples (channels x samples lists, SI units), its ``envelope`` check
+         *     (as in the list) and ``error_bound``: the predicted envelope of ``model_position - position`` per sample
+         *     (m), null without a reference model.
          */
         get: operations["get_capture_api_rigs__rig_id__captures__capture_id__get"];
         put?: never;
@@ -1170,7 +1174,7 @@ export interface components {
         Metrics: {
             /**
              * Overshoot Percent
-             * @description Overshoot beyond the set point, % of the step
+             * @description Peak beyond the final value in the step's direction, % of the step
              */
             overshoot_percent?: number | null;
             /**

@@ -169,7 +169,11 @@ export class CapturePanel {
     this.note.textContent =
       bound === null
         ? `Capture #${c.id} (${c.controller.name}): ${fmt(c.initial * f)} → ${fmt(c.setpoint * f)} ${lengthLabel(unit)}. The service gives no predicted error envelope for this controller (no reference model).`
-        : `Capture #${c.id} (${c.controller.name}): shaded band = ± predicted bound on the model error (at most ${fmt(peak * ff)} ${lengthLabel(fine)}), from the sampled linear loop, plus (3.70) where Theorem 3.3 holds.`;
+        : `Capture #${c.id} (${c.controller.name}): shaded band = ± predicted bound on the model error (at most ${fmt(peak * ff)} ${lengthLabel(fine)}), from the sampled linear loop, plus (3.70) where Theorem 3.3 holds.` +
+          (c.envelope?.exceeded
+            ? ` OUTSIDE THE PREDICTION: the measured model error passes it by up to ${fmt(c.envelope.excess * ff)} ${lengthLabel(fine)} (at most ${fmt(c.envelope.error_max * ff)} ${lengthLabel(fine)}), first at ${fmt((c.envelope.first_exceeded ?? 0) * 1e3)} ms.`
+            : "");
+    this.note.dataset.level = c.envelope?.exceeded ? "warn" : "";
     this.renderTable();
   }
 
