@@ -1,6 +1,6 @@
-"""The ``stagelab`` command line: ``simulate``, ``linearize``, ``reproduce`` and ``serve``.
+"""The ``stagelab`` command line: ``simulate``, ``linearize``, ``identify``, ``reproduce`` and ``serve``.
 
-``simulate`` and ``linearize`` read JSON from a file or ``-`` (stdin) and print JSON; bad input
+``simulate``, ``linearize`` and ``identify`` read JSON from a file or ``-`` (stdin) and print JSON; bad input
 prints ``error: <field>: <message>`` on stderr and exits with status 2, never a traceback.
 """
 
@@ -53,6 +53,12 @@ def _linearize(args: argparse.Namespace) -> int:
     from simulation.analysis import linearize
 
     return _json_verb(linearize, args.file)
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from simulation.identify.request import identify
+
+    return _json_verb(identify, args.file)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -125,6 +131,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     lin = verbs.add_parser("linearize", help="linear analysis of plant + controller (JSON in, JSON out)")
     lin.add_argument("file", help="request file, or - for stdin")
     lin.set_defaults(func=_linearize)
+    ident = verbs.add_parser(
+        "identify",
+        help="excite a simulated loop, estimate its frequency responses, fit a model (JSON in/out)",
+    )
+    ident.add_argument("file", help="request file, or - for stdin")
+    ident.set_defaults(func=_identify)
     rep = verbs.add_parser("reproduce", help="rerun the thesis's simulation results into a report")
     rep.add_argument("--out", default="reports/thesis", help="output folder (default: reports/thesis)")
     rep.add_argument("--quick", action="store_true", help="fewer sweep points, for a fast check")

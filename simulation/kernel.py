@@ -170,6 +170,7 @@ def _specialize(
         meas: FloatArray,
         mstate: FloatArray,
         noise: FloatArray,
+        inject: FloatArray,
         limit: float,
         r: FloatArray,
         pos: FloatArray,
@@ -180,8 +181,9 @@ def _specialize(
         """Run ``len(r)`` samples of the closed loop; returns how many completed before a trip.
 
         Per sample n: measure (low-pass, noise ``noise[n]`` if given, quantisation), reference model
-        output, controller, zero-order hold over ``dt`` while the plant integrates, reference model
-        update. A non-finite state or output, or ``|position| > limit``, trips the run at that sample.
+        output, controller, ``inject[n]`` (samples x inputs, if given) added to its outputs and clamped
+        again, zero-order hold over ``dt`` while the plant integrates, reference model update. A
+        non-finite state or output, or ``|position| > limit``, trips the run at that sample.
         Outputs (samples, or samples x inputs for ``u_out``) are written in place.
         """
         n_in = u_out.shape[1]
@@ -210,6 +212,9 @@ def _specialize(
             for i in range(xm.shape[0]):
                 ym += cm[i] * xm[i]
             controller_step(ckind, cp, cs, r[n], y, ym, lo, hi, u)
+            if inject.shape[0] > 0:
+                for j in range(n_in):
+                    u[j] = min(max(u[j] + inject[n, j], lo[j]), hi[j])
             for j in range(n_in):
                 if not np.isfinite(u[j]):
                     return n

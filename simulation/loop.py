@@ -97,6 +97,7 @@ class Loop:
         self._mstate = np.array([initial_position, initial_position])
         self._aux = np.zeros(1)
         self._u = np.zeros(plant.n_inputs)
+        self._no_injection = np.zeros((0, plant.n_inputs))
         self.setpoint = float(initial_position)
         self.design = design
         self._install(design, initial_position)
@@ -200,10 +201,20 @@ class Loop:
         if same_order:
             self._xm = xm
 
-    def run(self, setpoints: FloatArray, noise: FloatArray | None = None) -> Block:
-        """Run one block: ``setpoints`` holds the raw set point (m) of each sample."""
+    def run(
+        self, setpoints: FloatArray, noise: FloatArray | None = None, injection: FloatArray | None = None
+    ) -> Block:
+        """Run one block: ``setpoints`` holds the raw set point (m) of each sample; ``injection``
+        (samples x inputs, in the plant inputs' units) is added to the controller's outputs, which
+        are clamped again (``Block.control`` is what the plant received)."""
         r_raw = np.ascontiguousarray(setpoints, dtype=float)
         n = r_raw.shape[0]
+        if injection is None:
+            inject = self._no_injection
+        else:
+            inject = np.ascontiguousarray(injection, dtype=float)
+            if inject.shape != (n, self.plant.n_inputs):
+                raise ValueError(f"injection: must be samples x inputs, {(n, self.plant.n_inputs)}")
         command = self._shaper.process(r_raw)
         if noise is None and self.measurement.noise_std > 0:
             noise = np.asarray(self._rng.normal(0.0, self.measurement.noise_std, n), dtype=float)
@@ -231,6 +242,7 @@ class Loop:
                 self._meas,
                 self._mstate,
                 np.zeros(0) if noise is None else np.ascontiguousarray(noise, dtype=float),
+                inject,
                 self.limit,
                 command,
                 pos,

@@ -1,0 +1,175 @@
+"""The ``stagelab identify`` contract: ``identify(dict) -> dict``.
+
+A simulated plant and controller, a sensor, an excitation and a fit request in; the measured
+frequency responses (plant, closed loop, coherence) on log-spaced frequencies, the fitted modal
+model and the margins of the measured loop gain out. Errors name the field (``ScenarioError``);
+the output holds no NaN or infinity (null instead).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from simulation.identify.estimate import Estimate, FrequencyResponse, estimate
+from simulation.identify.excitation import ExcitationParams, generate
+from simulation.identify.experiment import input_direction, run_excitation
+from simulation.identify.margins import margins
+from simulation.identify.modal_fit import ModalModel, fit_modes
+from simulation.identify.sampled import controller_response
+from simulation.loop import Loop, Measurement
+from simulation.params import Params, quantity
+from simulation.scenario import (
+    MAX_SAMPLES,
+    ControllerChoice,
+    PlantSpec,
+    ScenarioError,
+    SensorSpec,
+    resolve,
+    validate_request,
+)
+
+
+class FitRequest(Params):
+    """Which measured response to fit, with how many modes."""
+
+    modes: Annotated[int, Field(ge=1, le=8)] | Literal["auto"] = quantity(
+        "auto", "1", "Number of second-order modes (1-8), or auto"
+    )
+    of: Literal["plant", "closed_loop"] | None = quantity(
+        None, "", "Response to fit (default: closed_loop at the set point, plant at the plant input)"
+    )
+
+
+class IdentifyRequest(Params):
+    """What ``stagelab identify`` reads."""
+
+    plant: PlantSpec
+    controller: ControllerChoice
+    sample_rate: float | None = quantity(None, "Hz", "Loop sample rate (default per plant)", gt=0.0)
+    sensor: SensorSpec = Field(default_factory=SensorSpec, description="Sensor in the loop")
+    initial_position: float = quantity(0.0, "m", "Operating point: the set point the excitation is about")
+    excitation: ExcitationParams
+    fit: FitRequest = Field(default_factory=FitRequest, description="Model fit")
+    points: int = quantity(
+        200, "1", "Log-spaced frequencies of the reported responses (chirp, prbs)", ge=2, le=5000
+    )
+
+
+def _number(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _numbers(a: np.ndarray) -> list[float | None]:
+    return [_number(float(v)) for v in a]
+
+
+def _bode(r: FrequencyResponse) -> dict[str, list[float | None]]:
+    return {"magnitude_db": _numbers(r.magnitude_db()), "phase_deg": _numbers(r.phase_deg())}
+
+
+def _fit(model: ModalModel, of: str) -> dict[str, Any]:
+    return {
+        "of": of,
+        "dc_gain": _number(model.dc_gain),
+        "delay": _number(model.delay),
+        "error": _number(model.error),
+        "modes": [
+            {
+                "omega_n": _number(m.omega_n),
+                "zeta": _number(m.zeta),
+                "gain": _number(m.gain),
+                "rate": _number(m.rate),
+            }
+            for m in model.modes
+        ],
+    }
+
+
+@dataclass(frozen=True)
+class Identification:
+    """One offline identification: the estimates, the fitted model of response ``of``, whether the
+    loop tripped during the excitation, and the unit of the plant's input."""
+
+    estimate: Estimate
+    model: ModalModel
+    of: str
+    tripped: bool
+    input_unit: str
+
+
+def run(request: IdentifyRequest) -> Identification:
+    """Simulate the excitation on the loop, estimate, and fit."""
+    plant, design = resolve(request.plant, request.controller)
+    rate = request.sample_rate or plant.default_sample_rate
+    if request.excitation.duration * rate > MAX_SAMPLES:
+        raise ScenarioError("excitation.duration", f"duration x sample_rate exceeds {MAX_SAMPLES} samples")
+    signal = generate(request.excitation, rate)
+    s = request.sensor
+    loop = Loop(
+        plant,
+        design,
+        rate,
+        request.initial_position,
+        Measurement(s.bandwidth, s.noise_std, s.resolution, s.seed),
+    )
+    recording = run_excitation(loop, signal)
+    if recording.excitation.size < signal.values.size // 2:
+        raise ScenarioError("excitation.amplitude", "the loop tripped before half of the excitation had run")
+    direction = input_direction(plant)
+    ex = request.excitation
+    grid = np.geomspace(ex.f_min, ex.f_max, request.points)
+    lines = grid if signal.lines is None else signal.lines
+    controller = controller_response(plant, design, rate, direction, np.union1d(grid, lines))
+    est = estimate(recording, signal, controller, grid)
+    of = request.fit.of or ("closed_loop" if ex.injection == "setpoint" else "plant")
+    try:
+        model = fit_modes(est.fine_plant if of == "plant" else est.fine_closed_loop, request.fit.modes, rate)
+    except ValueError as e:
+        raise ScenarioError("fit", str(e).removeprefix("fit: ")) from None
+    return Identification(est, model, of, recording.tripped, plant.input_units[0])
+
+
+def identify(data: Any) -> dict[str, Any]:
+    """Validate, run and summarise one identification (the public JSON contract)."""
+    request = validate_request(IdentifyRequest, data, "request")
+    done = run(request)
+    est = done.estimate
+    m = margins(est.loop_gain.frequencies, est.loop_gain.response)
+    return {
+        "frequencies": _numbers(est.plant.frequencies),
+        "plant": _bode(est.plant),
+        "closed_loop": _bode(est.closed_loop),
+        "loop_gain": _bode(est.loop_gain),
+        "sensitivity": _bode(est.sensitivity),
+        "coherence": _numbers(est.closed_loop.coherence),
+        "fit": _fit(done.model, done.of),
+        "margins": {
+            "gain_margin_db": _number(m.gain_margin_db),
+            "phase_margin_deg": _number(m.phase_margin_deg),
+            "crossover_hz": _number(m.crossover_hz),
+            "modulus_margin": _number(m.modulus_margin),
+        },
+        "tripped": done.tripped,
+        "units": {
+            "frequencies": "Hz",
+            "magnitude_db": "dB",
+            "phase_deg": "deg",
+            "coherence": "1",
+            "plant": f"m/{done.input_unit}",
+            "closed_loop": "m/m",
+            "omega_n": "rad/s",
+            "zeta": "1",
+            "gain": "unit of the fitted response",
+            "rate": "s",
+            "delay": "s",
+            "crossover_hz": "Hz",
+            "gain_margin_db": "dB",
+            "phase_margin_deg": "deg",
+            "modulus_margin": "1",
+        },
+    }
