@@ -99,12 +99,12 @@ class _Spectra:
         )
 
 
-def welch_segment(samples: int, sample_rate: float, f_min: float) -> int:
-    """Welch segment length: a power of two resolving ``f_min / 4`` where the record gives at least
-    ``MIN_SEGMENTS`` half-overlapping segments, else the longest that does."""
-    want = 2 ** int(np.ceil(np.log2(4 * sample_rate / f_min)))
-    most = max(16, 2 * samples // (MIN_SEGMENTS + 1))
-    return int(min(want, 2 ** int(np.floor(np.log2(most)))))
+def welch_segment(samples: int) -> int:
+    """Welch segment length: the longest power of two that gives ``MIN_SEGMENTS`` half-overlapping
+    segments. Long segments keep the window's leakage narrower than a lightly damped mode (a Hann
+    window smooths the response over about 2 / segment length, the bias that shorter segments
+    trade for less variance)."""
+    return int(2 ** int(np.floor(np.log2(max(16, 2 * samples // (MIN_SEGMENTS + 1))))))
 
 
 def _welch(x: FloatArray, u: FloatArray, y: FloatArray, fs: float, nperseg: int) -> _Spectra:
@@ -246,7 +246,7 @@ def estimate(
     x, u, y = recording.excitation, recording.plant_input, recording.measured
     params = signal.params
     if params.kind in ("chirp", "prbs"):
-        fine = _welch(x, u, y, fs, welch_segment(x.size, fs, params.f_min))
+        fine = _welch(x, u, y, fs, welch_segment(x.size))
         keep = (fine.frequencies >= params.f_min) & (fine.frequencies <= params.f_max)
         fine_in_band = fine.at(fine.frequencies[keep])
         grid = log_grid(params.f_min, params.f_max, 200) if frequencies is None else frequencies
@@ -263,9 +263,10 @@ def psd(
     values: FloatArray, sample_rate: float, resolution: float | None = None
 ) -> tuple[FloatArray, FloatArray]:
     """Welch power spectral density of ``values`` (unit^2/Hz, one-sided) at frequencies (Hz), with
-    segments resolving ``resolution`` (Hz; default: 8 averaged segments)."""
+    segments resolving ``resolution`` (Hz; default: the finest that still averages 8 segments)."""
     x = np.asarray(values, dtype=float)
-    f_min = 4 * (resolution if resolution is not None else sample_rate / x.size)
-    nperseg = welch_segment(x.size, sample_rate, f_min)
+    nperseg = welch_segment(x.size)
+    if resolution is not None:
+        nperseg = min(nperseg, int(2 ** np.ceil(np.log2(sample_rate / resolution))))
     f, pxx = scipy.signal.welch(x, fs=sample_rate, nperseg=nperseg, window="hann")
     return np.asarray(f), np.asarray(pxx)

@@ -236,7 +236,7 @@ def _refine(
     hi = np.full(theta0.size, np.inf)
     lo[-1], hi[-1] = 0.0, max_delay
     theta = scipy.optimize.least_squares(
-        residual, theta0, jac=jacobian, bounds=(lo, hi), x_scale="jac", method="trf", max_nfev=200
+        residual, theta0, jac=jacobian, bounds=(lo, hi), x_scale="jac", tr_solver="lsmr", max_nfev=200
     ).x
     fitted = tuple(
         sorted(

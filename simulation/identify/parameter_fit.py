@@ -83,7 +83,9 @@ def fit_parameters(
         r = sim - y
         return np.asarray(np.where(np.isfinite(r), r, 1.0))
 
-    result = scipy.optimize.least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4)
+    result = scipy.optimize.least_squares(
+        residual, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4, tr_solver="lsmr"
+    )
     r = result.fun
     dof = max(1, r.size - len(free))
     variance = float(r @ r) / dof
