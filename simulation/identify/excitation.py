@@ -122,7 +122,7 @@ def _multisine(params: ExcitationParams, fs: float, n: int) -> Signal:
     period = n // params.periods
     resolution = fs / period
     first, last = math.ceil(params.f_min / resolution - 1e-9), math.floor(params.f_max / resolution + 1e-9)
-    if first < 1 or last < first:
+    if resolution > params.f_min or last < first:
         raise _fail(
             "duration",
             f"one period (duration / periods = {period / fs:.4g} s) must last at least 1 / f_min "
