@@ -54,6 +54,7 @@ test: lint typecheck unit frontend-test e2e reproduce
 
 bench: install frontend chromium
 	$(BIN)/python -m benchmarks
+	$(BIN)/python -m benchmarks.identify
 	$(BIN)/python -m benchmarks.streaming
 	$(BIN)/python -m benchmarks.link
 	cd frontend && npm run bench
