@@ -94,7 +94,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     const rate = ((await scopeSamples(page)) - s0) / ((Date.now() - t0) / 1000);
     assert.ok(rate > 2000, `samples per second ${rate}`);
     await waitFor(async () => (await scopeDraws(page)) > d0 + 10, { what: "scope redraws" });
-    const drawn = await page.evaluate(() => window.__stagelab.scope.posSeries.length);
+    const drawn = await page.evaluate(() => window.__stagelab.scope.stats.points);
     assert.ok(drawn > 500, `points drawn ${drawn}`);
     // the charts really drew something: the uPlot canvas is not blank
     const inked = await page.evaluate(() => {

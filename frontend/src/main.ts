@@ -20,7 +20,7 @@ import type { Catalog, RigStatus } from "./types";
 const api = new Api();
 const ctx = new Context(api);
 const stream = new StreamConnection();
-const scope = new LiveScope();
+const scope = new LiveScope(stream);
 
 function selectRig(id: string): void {
   const s = ctx.rigs.find((r) => r.id === id);

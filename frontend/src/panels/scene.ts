@@ -1,5 +1,7 @@
 // The 3D view: the backend's viser scene of the stages, embedded from /scene/ (same origin, read-only),
-// with the chosen rig's exaggeration factor beside it, or why there is no view.
+// with the chosen rig's exaggeration factor beside it, or why there is no view. The view (WebGL and its
+// own WebSocket, on the page's main thread) exists only while its tab is shown: leaving the tab removes
+// the frame, so a hidden view costs nothing; coming back loads it again.
 import type { components } from "../api/schema";
 import type { Context } from "../context";
 import { h } from "../dom";
@@ -11,6 +13,7 @@ export class ScenePanel {
   private body: HTMLElement;
   private factor: HTMLElement;
   private scene: SceneStatus | null = null;
+  private shown = false;
 
   constructor(private ctx: Context) {
     this.factor = h("p", { id: "scene-factor", class: "muted", "aria-live": "polite" });
@@ -23,29 +26,32 @@ export class ScenePanel {
       this.body,
     );
     ctx.on("rig", () => this.showFactor());
-    // the view (WebGL, its own WebSocket) starts only once its tab is first shown
-    const seen = new IntersectionObserver((entries) => {
-      if (entries.some((e) => e.isIntersecting)) {
-        seen.disconnect();
-        void this.load();
-      }
+    this.element.addEventListener("tab-shown", () => {
+      this.shown = true;
+      void this.load();
     });
-    seen.observe(this.element);
+    this.element.addEventListener("tab-hidden", () => {
+      this.shown = false;
+      if (this.scene?.enabled) this.body.replaceChildren(h("p", { id: "scene-paused", class: "muted" }, "The 3D view is stopped while its tab is hidden."));
+    });
   }
 
-  /** Ask the backend whether the view runs; embed it or say why not. */
+  /** Ask the backend (once) whether the view runs; embed it or say why not. */
   private async load(): Promise<void> {
-    try {
-      this.scene = await this.ctx.api.call("get", "/api/scene");
-    } catch (e) {
-      this.body.replaceChildren(h("p", { class: "banner error", role: "alert" }, `The 3D view is unavailable: ${(e as Error).message}`));
-      return;
+    if (!this.scene) {
+      try {
+        this.scene = await this.ctx.api.call("get", "/api/scene");
+      } catch (e) {
+        this.body.replaceChildren(h("p", { class: "banner error", role: "alert" }, `The 3D view is unavailable: ${(e as Error).message}`));
+        return;
+      }
     }
+    if (!this.shown) return; // the tab was left while the status was on its way
     if (!this.scene.enabled) {
       this.body.replaceChildren(
         h("p", { id: "scene-disabled", class: "banner", role: "status" }, "The 3D view is switched off on this service (setting STAGELAB_SCENE)."),
       );
-    } else {
+    } else if (!this.body.querySelector("#scene-frame")) {
       const frame = h("iframe", { id: "scene-frame", src: this.scene.path, title: "3D view of the stages (read-only, live)" });
       frame.style.cssText = "width: 100%; height: 520px; border: 0; display: block";
       this.body.replaceChildren(frame);

@@ -1,6 +1,8 @@
 // A thin wrapper over uPlot: series with labels, units and colours, optional second y axis, measurement
 // cursors A/B drawn as vertical lines, and resizing with its container.
 import uPlot from "uplot";
+import { paddedRange } from "./range";
+import { CURSOR_COLORS } from "./traces";
 
 export interface SeriesSpec {
   label: string;
@@ -25,22 +27,13 @@ export interface ChartSpec {
   draw?: (u: uPlot) => void;
   /** x range while live, null: auto. */
   xRange?: () => [number, number] | null;
+  /** y (or y2) range set from outside (the live traces'), null: auto from the data. */
+  yRange?: (scale: "y" | "y2") => [number, number] | null;
   /** Points instead of lines (stems, scatter). */
   points?: boolean;
   ariaLabel?: string;
   /** Keep an empty right axis so the plot area lines up with a chart that has a second y axis. */
   reserveRight?: boolean;
-}
-
-/** Auto y range with 5 % padding; a flat trace gets a visible span around its value. */
-export function paddedRange(min: number | null, max: number | null): [number, number] {
-  if (min === null || max === null || !Number.isFinite(min) || !Number.isFinite(max)) return [-1, 1];
-  if (min === max) {
-    const d = Math.abs(min) * 0.1 || 1;
-    return [min - d, max + d];
-  }
-  const pad = (max - min) * 0.05;
-  return [min - pad, max + pad];
 }
 
 export const PALETTE = ["#1f6feb", "#d1242f", "#1a7f37", "#8250df", "#bf8700", "#0a7ea4", "#cf222e", "#57606a"];
@@ -79,8 +72,8 @@ export class Chart {
           time: false,
           range: (_u, min, max) => spec.xRange?.() ?? (min === max ? [min - 1, max + 1] : [min, max]),
         },
-        y: { auto: true, range: (_u, min, max) => paddedRange(min, max) },
-        y2: { auto: true, range: (_u, min, max) => paddedRange(min, max) },
+        y: { auto: true, range: (_u, min, max) => spec.yRange?.("y") ?? paddedRange(min, max) },
+        y2: { auto: true, range: (_u, min, max) => spec.yRange?.("y2") ?? paddedRange(min, max) },
       },
       cursor: {
         sync: spec.syncKey ? { key: spec.syncKey, setSeries: true } : undefined,
@@ -134,7 +127,7 @@ export class Chart {
       const x = u.valToPos(t, "x", true);
       if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) continue;
       ctx.save();
-      ctx.strokeStyle = name === "a" ? "#953800" : "#0550ae";
+      ctx.strokeStyle = CURSOR_COLORS[name === "a" ? 0 : 1];
       ctx.setLineDash([6, 4]);
       ctx.lineWidth = 1.5 * devicePixelRatio;
       ctx.beginPath();
@@ -153,21 +146,4 @@ export class Chart {
     this.plot.destroy();
     this.root.remove();
   }
-}
-
-/** Value of series ``s`` at x = ``t`` in the chart's current data (nearest sample). */
-export function valueAt(u: uPlot, s: number, t: number): number | null {
-  const xs = u.data[0] as ArrayLike<number>;
-  const n = xs.length;
-  if (!n) return null;
-  let lo = 0;
-  let hi = n - 1;
-  while (hi - lo > 1) {
-    const mid = (lo + hi) >> 1;
-    if (xs[mid] < t) lo = mid;
-    else hi = mid;
-  }
-  const i = Math.abs(xs[lo] - t) <= Math.abs(xs[hi] - t) ? lo : hi;
-  const v = (u.data[s] as ArrayLike<number | null>)[i];
-  return v === null || v === undefined ? null : v;
 }
