@@ -1,11 +1,12 @@
 // End-to-end: the 3D view tab embeds the backend's viser scene (through its /scene/ proxy) and it draws
-// live; with the view switched off on the service, the tab says so.
+// live; leaving the tab removes the view (a hidden view does no work) while the scope keeps drawing; the
+// header shows an e-stop with the view open; with the view switched off on the service, the tab says so.
 import assert from "node:assert/strict";
 import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
 import { after, before, describe, test } from "node:test";
-import { TOKEN, freePort, openPanel, root, startBackend, startStack, waitFor } from "./harness.mjs";
+import { TOKEN, freePort, openPanel, root, scopeDraws, startBackend, startStack, waitFor } from "./harness.mjs";
 
 const shots = join(root, "docs", "screenshots");
 mkdirSync(shots, { recursive: true });
@@ -50,6 +51,64 @@ describe("3D view in headless Chromium", { timeout: 900_000 }, () => {
     assert.deepEqual(errors.filter((e) => !/WebGL|GPU/i.test(e)), []);
     assert.equal(await command("/api/rigs/piezo-x/setpoint", { position: 0 }), 200);
     assert.equal(await command("/api/rigs/piezo-x/disarm", {}), 200);
+    await page.close();
+  });
+
+  /** Shows the 3D tab and waits for viser's live text in its frame. */
+  async function showScene(page) {
+    await page.click("#tab-scene");
+    await waitFor(async () => /solenoid-x: x = /.test((await page.frameLocator("#scene-frame").locator("body").textContent({ timeout: 5000 })) ?? ""), { what: "viser's live text" });
+  }
+  const sceneFrames = (page) => page.frames().filter((f) => new URL(f.url(), "http://x").pathname.startsWith("/scene"));
+
+  test("leaving the 3D tab removes the view, the scope keeps drawing, and the view comes back live", async (t) => {
+    const { page, errors } = await openPanel(stack, { rig: "solenoid-x" });
+    await waitFor(async () => (await scopeDraws(page)) > 10, { what: "the scope drawing" });
+    await showScene(page);
+    assert.equal(sceneFrames(page).length, 1);
+    await page.click("#tab-captures");
+    // nothing of the view is left to render or to hold a connection: its frame is detached
+    await waitFor(async () => (await page.locator("#scene-frame").count()) === 0, { timeout: 5000, what: "the frame removed" });
+    await waitFor(() => sceneFrames(page).length === 0, { timeout: 5000, what: "viser's page detached" });
+    await page.click("#tab-scene");
+    await page.click("#tab-captures");
+    assert.match(await page.textContent("#scene-paused"), /stopped while its tab is hidden/);
+    const d0 = await scopeDraws(page);
+    const t0 = Date.now();
+    await waitFor(async () => (await scopeDraws(page)) > d0 + 60, { what: "60 scope frames after leaving the 3D view" });
+    t.diagnostic(`scope after leaving the 3D view: ${(((await scopeDraws(page)) - d0) / ((Date.now() - t0) / 1000)).toFixed(1)} fps (npm run bench measures it)`);
+    await showScene(page);
+    assert.equal(sceneFrames(page).length, 1);
+    assert.deepEqual(errors.filter((e) => !/WebGL|GPU/i.test(e)), []);
+    await page.close();
+  });
+
+  test("with the 3D view open, the header shows an e-stop's latched state, then the re-arm", async (t) => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    await showScene(page);
+    const after = (command, source) =>
+      page.evaluate(
+        async ([command, source, token]) => {
+          const chip = document.querySelector('[data-chip="state"]');
+          const r = await fetch(`/api/rigs/solenoid-x/${command}`, { method: "POST", headers: { Authorization: `Bearer ${token}`, "Content-Type": "application/json" }, body: "{}" });
+          const t0 = performance.now();
+          if (!r.ok) return { status: r.status };
+          await new Promise((resolve) => {
+            const check = () => (new RegExp(source, "i").test(chip.textContent) ? resolve() : requestAnimationFrame(check));
+            check();
+          });
+          return { status: r.status, ms: performance.now() - t0, text: chip.textContent };
+        },
+        [command, source, TOKEN],
+      );
+    const stop = await after("estop", "TRIPPED|ESTOP");
+    assert.equal(stop.status, 200);
+    assert.match(stop.text, /TRIPPED|ESTOP/i);
+    const arm = await after("arm", "^ARMED");
+    assert.equal(arm.status, 200);
+    t.diagnostic(`header after the response, 3D view open: latched state ${stop.ms.toFixed(1)} ms, armed ${arm.ms.toFixed(1)} ms (npm run bench measures it)`);
+    assert.equal((await page.evaluate(async (token) => (await fetch("/api/rigs/solenoid-x/disarm", { method: "POST", headers: { Authorization: `Bearer ${token}` } })).status, TOKEN)), 200);
+    assert.deepEqual(errors.filter((e) => !/WebGL|GPU/i.test(e)), []);
     await page.close();
   });
 
