@@ -62,6 +62,7 @@ export class LiveScope {
   private pageDraws = 0;
   /** An x range chosen by dragging over a live chart, applied once paused. */
   private liveZoom: [number, number] | null = null;
+  private infoAt = 0;
 
   constructor(private stream: StreamConnection) {
     this.pauseButton = h("button", { type: "button", class: "pause", "aria-pressed": "false" }, "Pause");
@@ -357,8 +358,11 @@ export class LiveScope {
     this.showInfo();
   }
 
-  /** The toolbar's rate and points text (written only when it changes: no layout per frame). */
+  /** The toolbar's rate and points text: at most twice a second, and only when it changes (no layout per frame). */
   private showInfo(): void {
+    const now = performance.now();
+    if (!this.paused && now - this.infoAt < 500) return;
+    this.infoAt = now;
     const hello = this.hello!;
     const text = `${(hello.sample_rate / hello.decimation).toLocaleString()} samples/s · ${this.stats.points} points drawn`;
     if (this.info.textContent !== text) this.info.textContent = text;
