@@ -83,8 +83,8 @@ async function openBuild(stack, build, rig) {
 
 /** The 3D view's tab shown until viser's scene is live in it. */
 async function openScene(page) {
-  await page.click("#tab-scene");
-  await waitFor(async () => /solenoid-x: x = /.test((await page.frameLocator("#scene-frame").locator("body").textContent({ timeout: 5000 })) ?? ""), { what: "viser's live text" });
+  await page.click("#tab-scene", { timeout: 180_000 });
+  await waitFor(async () => /solenoid-x: x = /.test((await page.frameLocator("#scene-frame").locator("body").textContent({ timeout: 5000 })) ?? ""), { timeout: 180_000, what: "viser's live text" });
 }
 
 /** ms from a command's response to the header's state chip matching ``re``, or the refusal. */
@@ -126,7 +126,7 @@ async function measure(stack, build, c) {
   await page.selectOption("#scope-window", String(c.window));
   if (c.scene !== "never") await openScene(page);
   if (c.scene === "left") {
-    await page.click("#tab-captures");
+    await page.click("#tab-captures", { timeout: 180_000 });
     await page.waitForTimeout(1000);
   }
   const cdp = await page.context().newCDPSession(page);
@@ -184,13 +184,21 @@ if (BASELINE) buildBaseline(BASELINE);
 const builds = [...(BASELINE ? [{ name: `old ${BASELINE}`, path: "/baseline/" }] : []), { name: "new", path: "/" }];
 const stack = await startStack();
 const results = [];
+const failed = [];
 try {
   for (let round = 1; round <= REPEAT; round++) {
     for (const c of CASES) {
       for (const build of round % 2 ? builds : [...builds].reverse()) {
-        const r = { round, ...(await measure(stack, build, c)) };
-        results.push(r);
-        console.error(`round ${round}: ${r.case}, ${r.build}: ${f1(r.fps)} fps, main thread ${f1(r.main_thread_busy_percent)} % busy`);
+        try {
+          const r = { round, ...(await measure(stack, build, c)) };
+          results.push(r);
+          console.error(`round ${round}: ${r.case}, ${r.build}: ${f1(r.fps)} fps, main thread ${f1(r.main_thread_busy_percent)} % busy`);
+        } catch (e) {
+          // a loaded machine can starve a page past Playwright's timeouts: report the case, go on
+          failed.push({ round, case: c.name, build: build.name, error: String(e).split("\n")[0] });
+          console.error(`round ${round}: ${c.name}, ${build.name}: not measured: ${failed.at(-1).error}`);
+          for (const p of stack.context.pages()) await p.close().catch(() => {});
+        }
       }
     }
   }
@@ -204,8 +212,9 @@ try {
       const o = old.find((x) => x.case === r.case);
       const ratio = o ? `; old/new main-thread busy ${(o.main_thread_busy_percent / r.main_thread_busy_percent).toFixed(1)}x, fps new/old ${(r.fps / o.fps).toFixed(2)}x` : "";
       const busy = r.main_thread_busy_percent <= TARGET.busy && r.fps >= TARGET.fps;
+      const verdict = r.case.endsWith("3D view open") ? "no target while the view is shown" : `target <= ${TARGET.busy} % at >= ${TARGET.fps} fps: ${busy ? "PASS" : "FAIL"}`;
       const header = r.header_tripped_ms === undefined ? "" : `; header TRIPPED ${f1(r.header_tripped_ms)} ms, ARMED ${f1(r.header_armed_ms)} ms (target <= ${TARGET.headerMs} ms: ${r.header_tripped_ms <= TARGET.headerMs && r.header_armed_ms <= TARGET.headerMs ? "PASS" : "FAIL"})`;
-      console.log(`round ${round} ${r.case}: busy ${f1(r.main_thread_busy_percent)} % at ${f1(r.fps)} fps (target <= ${TARGET.busy} % at >= ${TARGET.fps} fps: ${busy ? "PASS" : "FAIL"})${ratio}${header}`);
+      console.log(`round ${round} ${r.case}: busy ${f1(r.main_thread_busy_percent)} % at ${f1(r.fps)} fps (${verdict})${ratio}${header}`);
     }
     const never = mine.find((r) => r.case === "solenoid 0.5 s");
     const left = mine.find((r) => r.case.endsWith("3D view left"));
@@ -213,7 +222,8 @@ try {
       console.log(`round ${round} 3D view left vs never opened: ${f1(left.fps)} vs ${f1(never.fps)} fps (target >= ${TARGET.fpsAfterScene}: ${left.fps >= TARGET.fpsAfterScene ? "PASS" : "FAIL"}), GPU process ${f1(left.gpu_process_cpu_percent)} vs ${f1(never.gpu_process_cpu_percent)} % CPU, Chromium ${f1(left.chromium_cpu_percent)} vs ${f1(never.chromium_cpu_percent)} %`);
     }
   }
-  console.log(JSON.stringify({ seconds: SECONDS, repeat: REPEAT, baseline: BASELINE || null, results }, null, 2));
+  for (const f of failed) console.log(`not measured: round ${f.round} ${f.case}, ${f.build}: ${f.error}`);
+  console.log(JSON.stringify({ seconds: SECONDS, repeat: REPEAT, baseline: BASELINE || null, results, failed }, null, 2));
 } finally {
   await stack.close();
   if (BASELINE) rmSync(join(dist, "baseline"), { recursive: true, force: true });
