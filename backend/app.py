@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend import stream
-from backend.api import experiments, offline, rigs, scene, session, shapers
+from backend.api import experiments, offline, paramsets, rigs, scene, session, shapers
 from backend.auth import load_token
 from backend.experiments import ExperimentManager
 from backend.outbox import ExposeTransport
@@ -98,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(offline.router)
     app.include_router(shapers.router)
     app.include_router(experiments.router)
+    app.include_router(paramsets.router)
     app.include_router(stream.router)
     app.include_router(scene.router)
     if PANEL.is_dir():  # the built front panel (make run builds it), served at /

@@ -146,3 +146,18 @@ class RunRow(Base):
     channels: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     units: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     trace: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+
+
+class ParamSetRow(Base):
+    """A named set of controller parameters an operator saved for a rig (one name per rig)."""
+
+    __tablename__ = "paramsets"
+    __table_args__ = (UniqueConstraint("rig", "name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rig: Mapped[str] = mapped_column(String(64), index=True)
+    name: Mapped[str] = mapped_column(String(64))
+    controller: Mapped[str] = mapped_column(String(64), index=True, doc="Controller name in the catalog")
+    params: Mapped[dict[str, Any]] = mapped_column(JSON, doc="Every parameter, validated, SI units")
+    who: Mapped[str] = mapped_column(String(200))
+    created: Mapped[datetime] = mapped_column(UTCDateTime, doc="When it was last saved, UTC")

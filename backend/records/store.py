@@ -17,11 +17,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sqlalchemy import Engine, create_engine, event, func, select, update
+from sqlalchemy import Engine, create_engine, delete, event, func, select, update
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker, undefer
 
-from backend.records.models import AuditRow, Base, CaptureRow, ExperimentRow, RunRow, utcnow
+from backend.records.models import AuditRow, Base, CaptureRow, ExperimentRow, ParamSetRow, RunRow, utcnow
 from backend.records.traces import decode_trace, encode_trace
 
 INTERRUPTED_AT_STARTUP = "the service stopped while it ran (found running at startup)"
@@ -149,6 +150,50 @@ class Store:
                     "wall_time": row.wall_time.isoformat(),
                 },
             )
+
+    # ---- named parameter sets -----------------------------------------------------------------------
+
+    def save_paramset(
+        self, rig: str, name: str, controller: str, params: dict[str, Any], who: str
+    ) -> ParamSetRow:
+        """Save (or replace) the set ``name`` of ``rig``; of two concurrent saves of a name the last wins."""
+        for attempt in range(2):
+            try:
+                with self._sessions.begin() as s:
+                    row = s.scalars(
+                        select(ParamSetRow).where(ParamSetRow.rig == rig, ParamSetRow.name == name)
+                    ).one_or_none()
+                    if row is None:
+                        row = ParamSetRow(rig=rig, name=name)
+                        s.add(row)
+                    row.controller, row.params, row.who = controller, jsonable(params), who
+                    row.created = utcnow()
+                return row
+            except IntegrityError:  # another save inserted the name between our select and insert
+                if attempt:
+                    raise
+        raise AssertionError("unreachable")
+
+    def paramsets(self, rig: str, controller: str | None = None) -> list[ParamSetRow]:
+        """The sets of ``rig`` (optionally of one controller), by name."""
+        query = select(ParamSetRow).where(ParamSetRow.rig == rig).order_by(ParamSetRow.name)
+        if controller is not None:
+            query = query.where(ParamSetRow.controller == controller)
+        with self.session() as s:
+            return list(s.scalars(query))
+
+    def paramset(self, rig: str, name: str) -> ParamSetRow | None:
+        """One set of ``rig`` by name."""
+        with self.session() as s:
+            return s.scalars(
+                select(ParamSetRow).where(ParamSetRow.rig == rig, ParamSetRow.name == name)
+            ).one_or_none()
+
+    def delete_paramset(self, rig: str, name: str) -> bool:
+        """Forget a set; False when there was none of that name."""
+        with self._sessions.begin() as s:
+            result = s.execute(delete(ParamSetRow).where(ParamSetRow.rig == rig, ParamSetRow.name == name))
+        return bool(getattr(result, "rowcount", 0))
 
     # ---- experiments and runs -----------------------------------------------------------------------
 

@@ -20,8 +20,8 @@ describe("API client helpers", () => {
 
 describe("display helpers", () => {
   it("formats units sensibly", () => {
-    expect(fmtLength(0.3e-3, "mm")).toBe("0.3 mm");
-    expect(fmtLength(1e-6, "um")).toBe("1 µm");
+    expect(fmtLength(0.3e-3)).toBe("300 µm");
+    expect(fmtLength(1e-6)).toBe("1 µm");
     expect(fmtTime(0.0481)).toBe("48.1 ms");
     expect(fmtTime(2.5e-4)).toBe("250 µs");
     expect(finerUnit("mm")).toBe("um");

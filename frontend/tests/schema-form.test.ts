@@ -49,11 +49,57 @@ describe("number helpers", () => {
   });
 
   it("gives sliders a range from the bounds or around the value", () => {
-    expect(sliderRange({ minimum: 0, exclusiveMaximum: 1 }, 0.3)).toEqual({ min: 0, max: 1 });
+    const b = sliderRange({ minimum: 0, exclusiveMaximum: 1 }, 0.3);
+    expect(b.min).toBe(0);
+    expect(b.max).toBeLessThan(1); // an exclusive bound is not a value the slider may send
+    expect(b.max).toBeGreaterThan(0.99);
     const r = sliderRange({ default: 7500 }, 7500);
-    expect(r.min).toBeLessThanOrEqual(0);
+    expect(r.min).toBeGreaterThan(0); // the slider never offers a sign nobody asked for
     expect(r.max).toBeGreaterThanOrEqual(30000);
     expect(sliderRange({ minimum: 0 }, 4).max).toBeGreaterThan(4);
+    expect(sliderRange({ minimum: 0 }, 4).min).toBe(0);
+  });
+
+  it("keeps the slider of zvb's k on its side of zero (it ran from -19350 to 77400)", () => {
+    const r = sliderRange({ type: "number", default: 7500, unit: "V/m" }, 19350);
+    expect(r.min).toBeGreaterThan(0);
+    expect(r.min).toBeLessThan(19350);
+    expect(r.max).toBeGreaterThan(19350);
+    const neg = sliderRange({ type: "number", exclusiveMaximum: 0 }, -2);
+    expect(neg.max).toBeLessThan(0);
+    const ex = sliderRange({ type: "number", exclusiveMinimum: 0, default: 0.5 }, 0);
+    expect(ex.min).toBeGreaterThan(0);
+  });
+
+  it("commits a slider once on pointer release, never while dragging, and keyboard steps once", async () => {
+    vi.useFakeTimers();
+    try {
+      const onCommit = vi.fn();
+      const f = new SchemaForm(gains, { k_mp: 1 }, { idPrefix: "d", onCommit });
+      const slider = q<HTMLInputElement>(f.element, '[data-field="k_mp"] input[type="range"]');
+      slider.dispatchEvent(new Event("pointerdown"));
+      for (const v of ["1.5", "2", "2.5"]) {
+        slider.value = v;
+        slider.dispatchEvent(new Event("input"));
+        slider.dispatchEvent(new Event("change")); // a browser may fire change mid-drag: not a commit
+      }
+      expect(onCommit).not.toHaveBeenCalled();
+      slider.dispatchEvent(new Event("pointerup"));
+      expect(onCommit).toHaveBeenCalledTimes(1);
+      expect(onCommit.mock.calls[0][0].value.k_mp).toBe(2.5);
+      for (const v of ["2.6", "2.7", "2.8"]) {
+        slider.dispatchEvent(new KeyboardEvent("keydown", { key: "ArrowRight" }));
+        slider.value = v;
+        slider.dispatchEvent(new Event("input"));
+        slider.dispatchEvent(new Event("change"));
+      }
+      expect(onCommit).toHaveBeenCalledTimes(1);
+      vi.advanceTimersByTime(1000);
+      expect(onCommit).toHaveBeenCalledTimes(2);
+      expect(onCommit.mock.calls[1][0].value.k_mp).toBe(2.8);
+    } finally {
+      vi.useRealTimers();
+    }
   });
 
   it("unwraps nullable anyOf keeping the outer unit", () => {

@@ -69,17 +69,31 @@ export function parseNumber(text: string): number | null {
   return Number(t);
 }
 
-/** Slider range for a number: its bounds, or a span around the current value where it has none. */
+/**
+ * Slider range for a number: a span around the current value (a quarter to four times it, on its side of
+ * zero; around the default, or ±1, at zero), clipped to the schema's bounds, so the slider never offers a
+ * sign or a value the bounds forbid.
+ */
 export function sliderRange(s: JsonSchema, current: number): { min: number; max: number } {
+  const ref = current !== 0 ? current : Math.abs(Number(s.default ?? 0)) || 1;
+  let [min, max] = current !== 0 ? [current / 4, current * 4].sort((a, b) => a - b) : [-ref, ref];
+  if (current === 0 && Number(s.default ?? 0) > 0) min = 0;
+  if (current === 0 && Number(s.default ?? 0) < 0) max = 0;
   const lo = s.minimum ?? s.exclusiveMinimum;
   const hi = s.maximum ?? s.exclusiveMaximum;
-  const mag = Math.max(Math.abs(current), Math.abs(Number(s.default ?? 0)), 1e-12);
-  if (lo !== undefined && hi !== undefined) return { min: lo, max: hi };
-  if (lo !== undefined) return { min: lo, max: Math.max(lo + mag * 4, current * 2, lo + 1e-12) };
-  if (hi !== undefined) return { min: Math.min(hi - mag * 4, current * 2), max: hi };
-  if (current === 0 && !s.default) return { min: -1, max: 1 };
-  return { min: Math.min(0, current * 4, -mag), max: Math.max(mag * 4, current * 4) };
+  if (lo !== undefined && lo <= current && lo >= min - Math.abs(ref)) min = lo; // reach a nearby bound
+  if (hi !== undefined && hi >= current && hi <= max + Math.abs(ref)) max = hi;
+  if (lo !== undefined) min = Math.max(min, lo);
+  if (hi !== undefined) max = Math.min(max, hi);
+  const tiny = (max - min) / 1000 || 1e-12;
+  if (s.exclusiveMinimum !== undefined && min <= s.exclusiveMinimum) min = s.exclusiveMinimum + tiny;
+  if (s.exclusiveMaximum !== undefined && max >= s.exclusiveMaximum) max = s.exclusiveMaximum - tiny;
+  if (!(max > min)) max = min + tiny;
+  return { min, max };
 }
+
+/** How long keyboard steps on a slider are gathered into one commit, ms. */
+export const KEY_DEBOUNCE_MS = 600;
 
 function el<K extends keyof HTMLElementTagNameMap>(tag: K, attrs: Record<string, string> = {}, text?: string) {
   const e = document.createElement(tag);
@@ -181,15 +195,45 @@ function numberField(id: string, name: string, s: JsonSchema, nullable: boolean,
       fire(true);
     }
   });
+  // one commit per gesture: on release of the pointer (never while dragging), keyboard steps gathered
+  // into one after KEY_DEBOUNCE_MS, and nothing when the value did not change
+  let dragging = false;
+  let keyTimer: ReturnType<typeof setTimeout> | undefined;
+  let startValue = "";
+  const release = () => {
+    clearTimeout(keyTimer);
+    keyTimer = undefined;
+    if (box.value === startValue) return;
+    startValue = box.value;
+    const v = parseNumber(box.value);
+    if (v !== null) setSlider(v);
+    fire(true);
+  };
+  slider.addEventListener("pointerdown", () => {
+    dragging = true;
+    if (keyTimer === undefined) startValue = box.value;
+  });
+  const up = () => {
+    if (!dragging) return;
+    dragging = false;
+    release();
+  };
+  slider.addEventListener("pointerup", up);
+  slider.addEventListener("pointercancel", up);
+  slider.addEventListener("lostpointercapture", up);
+  slider.addEventListener("keydown", () => {
+    if (keyTimer === undefined) startValue = box.value;
+    clearTimeout(keyTimer);
+    keyTimer = setTimeout(release, KEY_DEBOUNCE_MS);
+  });
   slider.addEventListener("input", () => {
     const v = Number(slider.value);
     box.value = s.type === "integer" ? String(Math.round(v)) : String(Number(v.toPrecision(5)));
     fire(false);
   });
   slider.addEventListener("change", () => {
-    const v = parseNumber(box.value);
-    if (v !== null) setSlider(v);
-    fire(true);
+    if (dragging || keyTimer !== undefined) return; // the release or the debounce commits
+    release();
   });
   return {
     name,
@@ -205,6 +249,7 @@ function numberField(id: string, name: string, s: JsonSchema, nullable: boolean,
       if (auto) auto.checked = value === null || value === undefined;
       const v = typeof value === "number" ? value : typeof s.default === "number" ? s.default : 0;
       box.value = value === null || value === undefined ? (auto ? "" : String(v)) : String(value);
+      startValue = box.value;
       setSlider(v);
       syncAuto();
     },
@@ -446,6 +491,20 @@ export class SchemaForm {
       f.write(f.name in values ? values[f.name] : s.default);
       f.setError(null);
     }
+  }
+
+  /** Show one field's value (e.g. the rig's, after a refusal), leaving the others as they are. */
+  setValue(name: string, value: unknown): void {
+    const f = this.fields.find((x) => x.name === name);
+    if (!f) return;
+    const s = resolveRef((this.schema.properties ?? {})[name], this.schema);
+    f.write(value === undefined ? s.default : value);
+    f.setError(null);
+  }
+
+  /** Show ``message`` under one field (null clears it). */
+  setFieldError(name: string, message: string | null): void {
+    this.fields.find((x) => x.name === name)?.setError(message);
   }
 
   /** Errors from the server (a 422's fields, keyed by "params.k_mp" or "k_mp"). */
