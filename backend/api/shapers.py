@@ -1,15 +1,18 @@
-"""Shaper design: impulses and predicted residual vibration for a mode taken from the model or from a step."""
+"""Shaper design: impulses and predicted residual vibration for a mode taken from the model, from a step's
+overshoot and peak time, or from a capture of a rig (refused when the capture's step was itself shaped)."""
 
 from __future__ import annotations
 
 from typing import Literal
 
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, status
 
-from backend.api.deps import unprocessable
+from backend.api.deps import RigsDep, unprocessable
 from backend.auth import Reader
+from backend.rigs.live import LiveRig
 from simulation.analysis import closed_loop, modes, shaped_modes
+from simulation.controllers import CONTROLLERS
 from simulation.params import Params, quantity
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 from simulation.shapers import design, mode_from_step, residual_vibration, sensitivity
@@ -17,8 +20,16 @@ from simulation.shapers import design, mode_from_step, residual_vibration, sensi
 router = APIRouter(prefix="/api/shapers", tags=["offline"])
 
 RATIOS = np.linspace(0.5, 1.5, 201)  # frequency / design frequency of the sensitivity curve
-SOURCE_FIELDS = {"model": ("plant", "controller", "sample_rate"), "step": ("overshoot", "peak_time")}
-REQUIRED = {"model": ("plant", "controller"), "step": ("overshoot", "peak_time")}
+SOURCE_FIELDS = {
+    "model": ("plant", "controller", "sample_rate"),
+    "step": ("overshoot", "peak_time"),
+    "capture": ("rig", "capture"),
+}
+REQUIRED = {
+    "model": ("plant", "controller"),
+    "step": ("overshoot", "peak_time"),
+    "capture": ("rig", "capture"),
+}
 Kind = Literal["zv", "zvd", "ei"]
 
 
@@ -26,8 +37,11 @@ class ShaperRequest(Params):
     """What to design: a shaper kind for the modes of a model, or for the mode of a measured step."""
 
     kind: Kind = quantity("zv", "", "Zero vibration (3.17)-(3.20), ZV and derivative, or extra-insensitive")
-    source: Literal["model", "step"] = quantity(
-        ..., "", "model: the lightly damped modes of the linearised closed loop; step: a measured step"
+    source: Literal["model", "step", "capture"] = quantity(
+        ...,
+        "",
+        "model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and"
+        " peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step)",
     )
     plant: PlantSpec | None = quantity(None, "", "Plant of the loop (source model)")
     controller: ControllerChoice | None = quantity(None, "", "Controller of the loop (source model)")
@@ -39,6 +53,10 @@ class ShaperRequest(Params):
     )
     peak_time: float | None = quantity(
         None, "s", "Peak time t_p of the measured step after the step (source step)", gt=0.0
+    )
+    rig: str | None = quantity(None, "", "Rig whose capture to design from (source capture)", max_length=64)
+    capture: int | None = quantity(
+        None, "", "The rig's capture id (source capture); its step must not be shaped", ge=1, le=2**63 - 1
     )
 
 
@@ -54,6 +72,7 @@ class ShaperDesign(Params):
 
     kind: Kind = quantity(..., "", "Shaper kind")
     omega_n: float = quantity(..., "rad/s", "Natural frequency of the design (dominant) mode")
+    capture: int | None = quantity(None, "", "The capture it was designed from (source capture)")
     zeta: float = quantity(..., "1", "Damping ratio of the design mode")
     modes: list[ModeOut] = quantity(..., "", "Every mode the shaper cancels, the design mode first")
     times: list[float] = quantity(..., "s", "Impulse times, ascending, the first 0")
@@ -77,6 +96,33 @@ def model_modes(request: ShaperRequest) -> list[tuple[float, float]]:
     return chosen
 
 
+def capture_mode(rig: LiveRig, capture_id: int) -> tuple[float, float]:
+    """``(omega_n, zeta)`` from a capture's overshoot and peak time; 409 naming ``capture`` when its step was
+    shaped (its overshoot is the shaped loop's, not the plant's), 422 when it has no overshoot to fit."""
+    try:
+        c = rig.capture(capture_id)
+    except KeyError:
+        raise unprocessable("capture", f"no capture {capture_id} on {rig.id}") from None
+    name, params = c.controller["name"], c.controller["params"]
+    spec = CONTROLLERS[rig.plant.name][name]
+    design = spec.build(spec.params.model_validate(params), rig.plant)
+    if len(design.shaper.times) > 1:
+        error = unprocessable(
+            "capture",
+            f"capture {capture_id} is a step shaped by {name} ({len(design.shaper.times)} impulses): its"
+            " overshoot is the shaped loop's, not the plant's; design from a capture of an unshaped"
+            " controller",
+        )
+        error.status_code = status.HTTP_409_CONFLICT
+        raise error
+    overshoot, peak = c.metrics.get("overshoot_percent"), c.metrics.get("peak_time")
+    if not overshoot or not peak or overshoot >= 100:
+        raise unprocessable(
+            "capture", f"capture {capture_id} has no overshoot between 0 and 100 % to fit a mode"
+        )
+    return mode_from_step(overshoot / 100, peak)
+
+
 def _checked(request: ShaperRequest) -> None:
     """422 for a field of the other source, or a missing one of this source."""
     for source, names in SOURCE_FIELDS.items():
@@ -89,15 +135,19 @@ def _checked(request: ShaperRequest) -> None:
 
 
 @router.post("/design")
-def design_shaper(request: ShaperRequest, who: Reader) -> ShaperDesign:
-    """Design a shaper from the model's modes or from a measured step's overshoot and peak time.
+def design_shaper(request: ShaperRequest, rigs: RigsDep, who: Reader) -> ShaperDesign:
+    """Design a shaper from the model's modes, a measured step's overshoot and peak time, or a capture.
 
-    A pure computation (no rig is touched), so readers may call it; 422 names a bad field.
+    A pure computation (no rig is touched), so readers may call it; 422 names a bad field, 409 a capture
+    whose step was shaped.
     """
     _checked(request)
     try:
         if request.source == "model":
             found = model_modes(request)
+        elif request.source == "capture":
+            assert request.rig is not None and request.capture is not None
+            found = [capture_mode(rigs.get(request.rig), request.capture)]
         else:
             assert request.overshoot is not None and request.peak_time is not None
             found = [mode_from_step(request.overshoot, request.peak_time)]
@@ -110,6 +160,7 @@ def design_shaper(request: ShaperRequest, who: Reader) -> ShaperDesign:
         raise unprocessable("kind", str(e)) from None
     return ShaperDesign(
         kind=request.kind,
+        capture=request.capture,
         omega_n=omega_n,
         zeta=zeta,
         modes=[ModeOut(omega_n=w, zeta=z) for w, z in found],

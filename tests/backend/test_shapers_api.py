@@ -4,6 +4,7 @@ modes, and 422s that name the field."""
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import httpx
@@ -137,3 +138,55 @@ def test_bad_input_is_a_422_naming_the_field(
     r = design(stagelab_server, body, token=True)
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == loc
+
+
+def _step_capture(lab: httpx.Client, position: float) -> dict[str, Any]:
+    """Step the rig to ``position`` and return the capture of that step (once its window is complete)."""
+    trigger = lab.post("/setpoint", json={"position": position}).json()["sample"]
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        found = [c for c in lab.get("/captures").json() if c["trigger"] == trigger]
+        if found:
+            return found[0]
+        time.sleep(0.05)
+    raise AssertionError(f"no capture of the step at sample {trigger}")
+
+
+def test_a_shaper_from_a_capture_refuses_a_shaped_step(stagelab_server: tuple[str, str]) -> None:
+    """The operator names the capture: one of an unshaped relay step gives the mode of its overshoot and
+    peak time; one of a shaped step (mrzvb) is refused with 409 naming ``capture``, since its overshoot is
+    the shaped loop's and a shaper designed from it does not cancel the plant's mode."""
+    base, secret = stagelab_server
+    headers = {"Authorization": f"Bearer {secret}"}
+    with httpx.Client(base_url=f"{base}/api/rigs/solenoid-x", headers=headers, timeout=30) as lab:
+        before = httpx.get(f"{base}/api/rigs/solenoid-x", headers=headers, timeout=30).json()
+        assert lab.put("/controller", json={"name": "on_off", "params": {}}).status_code == 200
+        assert lab.post("/arm").status_code == 200
+        try:
+            relay = _step_capture(lab, 0.6e-3)
+            assert relay["controller"]["name"] == "on_off"
+            r = design(stagelab_server, {"source": "capture", "rig": "solenoid-x", "capture": relay["id"]})
+            assert r.status_code == 200, r.text
+            out = r.json()
+            m = relay["metrics"]
+            log = math.log(m["overshoot_percent"] / 100)
+            assert out["capture"] == relay["id"]
+            assert out["zeta"] == pytest.approx(-log / math.sqrt(math.pi**2 + log**2), rel=1e-9)
+            assert out["times"][1] == pytest.approx(m["peak_time"], rel=1e-9)  # ZV: t_2 = t_p (3.17)
+
+            assert lab.put("/controller", json={"name": "mrzvb", "params": {}}).status_code == 200
+            shaped = _step_capture(lab, 0.0)
+            assert shaped["controller"]["name"] == "mrzvb"
+            r = design(stagelab_server, {"source": "capture", "rig": "solenoid-x", "capture": shaped["id"]})
+            assert r.status_code == 409, r.text
+            detail = r.json()["detail"][0]
+            assert detail["loc"] == ["body", "capture"]
+            assert "shaped" in detail["msg"] and "mrzvb" in detail["msg"]
+        finally:
+            lab.post("/setpoint", json={"position": before["setpoint"]})
+            lab.post("/disarm")
+            lab.put("/controller", json=before["controller"])
+        missing = design(stagelab_server, {"source": "capture", "rig": "solenoid-x", "capture": 10**9})
+        assert missing.status_code == 422 and missing.json()["detail"][0]["loc"] == ["body", "capture"]
+        assert design(stagelab_server, {"source": "capture", "rig": "nope", "capture": 1}).status_code == 404
+        assert design(stagelab_server, {"source": "capture", "rig": "solenoid-x"}).status_code == 422

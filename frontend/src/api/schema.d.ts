@@ -473,9 +473,10 @@ export interface paths {
         put?: never;
         /**
          * Design Shaper
-         * @description Design a shaper from the model's modes or from a measured step's overshoot and peak time.
+         * @description Design a shaper from the model's modes, a measured step's overshoot and peak time, or a capture.
          *
-         *     A pure computation (no rig is touched), so readers may call it; 422 names a bad field.
+         *     A pure computation (no rig is touched), so readers may call it; 422 names a bad field, 409 a capture
+         *     whose step was shaped.
          */
         post: operations["design_shaper_api_shapers_design_post"];
         delete?: never;
@@ -744,6 +745,55 @@ export interface paths {
         put?: never;
         post?: never;
         delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/paramsets": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Paramsets
+         * @description The rig's saved parameter sets by name (the JSON export of them).
+         */
+        get: operations["list_paramsets_api_rigs__rig_id__paramsets_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/paramsets/{name}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Paramset
+         * @description One saved set; 404 when there is none of that name.
+         */
+        get: operations["get_paramset_api_rigs__rig_id__paramsets__name__get"];
+        /**
+         * Put Paramset
+         * @description Save (or replace) a set after validating it against the controller's parameter model (422 names
+         *     the field); nothing on the rig changes.
+         */
+        put: operations["put_paramset_api_rigs__rig_id__paramsets__name__put"];
+        post?: never;
+        /**
+         * Delete Paramset
+         * @description Forget a set; 404 when there is none of that name.
+         */
+        delete: operations["delete_paramset_api_rigs__rig_id__paramsets__name__delete"];
         options?: never;
         head?: never;
         patch?: never;
@@ -1221,6 +1271,57 @@ export interface components {
             zeta: number;
         };
         /**
+         * ParamSetBody
+         * @description A set to save: the controller it belongs to and its parameters (missing ones take their defaults).
+         */
+        ParamSetBody: {
+            /**
+             * Controller
+             * @description Controller name from the catalog of the rig's plant
+             */
+            controller: string;
+            /**
+             * Params
+             * @description Controller parameters, SI units
+             */
+            params?: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * ParamSetOut
+         * @description A saved set, its parameters complete (validated, defaults filled in).
+         */
+        ParamSetOut: {
+            /** Rig */
+            rig: string;
+            /** Name */
+            name: string;
+            /**
+             * Controller
+             * @description Controller name
+             */
+            controller: string;
+            /**
+             * Params
+             * @description Every parameter of the controller, SI units
+             */
+            params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Who
+             * @description Who saved it
+             */
+            who: string;
+            /**
+             * Created
+             * Format: date-time
+             * @description When it was saved, UTC
+             */
+            created: string;
+        };
+        /**
          * ParamsBody
          * @description Parameters to change on the active controller; the others keep their values.
          */
@@ -1424,6 +1525,11 @@ export interface components {
              */
             omega_n: number;
             /**
+             * Capture
+             * @description The capture it was designed from (source capture)
+             */
+            capture?: number | null;
+            /**
              * Zeta
              * @description Damping ratio of the design mode
              */
@@ -1473,10 +1579,10 @@ export interface components {
             kind: "zv" | "zvd" | "ei";
             /**
              * Source
-             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step
+             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step)
              * @enum {string}
              */
-            source: "model" | "step";
+            source: "model" | "step" | "capture";
             /** @description Plant of the loop (source model) */
             plant?: components["schemas"]["PlantSpec"] | null;
             /** @description Controller of the loop (source model) */
@@ -1496,6 +1602,16 @@ export interface components {
              * @description Peak time t_p of the measured step after the step (source step)
              */
             peak_time?: number | null;
+            /**
+             * Rig
+             * @description Rig whose capture to design from (source capture)
+             */
+            rig?: string | null;
+            /**
+             * Capture
+             * @description The rig's capture id (source capture); its step must not be shaped
+             */
+            capture?: number | null;
         };
         /**
          * SummaryOut
@@ -2769,6 +2885,145 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AuditOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_paramsets_api_rigs__rig_id__paramsets_get: {
+        parameters: {
+            query?: {
+                /** @description Only the sets of this controller */
+                controller?: string | null;
+            };
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_paramset_api_rigs__rig_id__paramsets__name__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    put_paramset_api_rigs__rig_id__paramsets__name__put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ParamSetBody"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    delete_paramset_api_rigs__rig_id__paramsets__name__delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
                 };
             };
             /** @description Validation Error */
