@@ -4,7 +4,7 @@ import assert from "node:assert/strict";
 import { mkdirSync, readFileSync } from "node:fs";
 import { join } from "node:path";
 import { after, before, describe, test } from "node:test";
-import { openPanel, root, scopeDraws, scopeSamples, startStack, waitFor } from "./harness.mjs";
+import { openPanel, root, scopeDraws, scopeSamples, startStack, TOKEN, waitFor } from "./harness.mjs";
 
 const shots = join(root, "docs", "screenshots");
 mkdirSync(shots, { recursive: true });
@@ -35,6 +35,22 @@ function channelMean(page, channel, from, to = Infinity) {
 
 const newest = (page) => page.evaluate(() => window.__stagelab.scope.ring?.newest() ?? -1);
 const status = (page) => page.evaluate(() => window.__stagelab.ctx.status);
+/** A JSON call from the page (its cookie), as {code, body}. */
+const api = (page, method, url, body) =>
+  page.evaluate(
+    async ([method, url, body]) => {
+      const r = await fetch(url, { method, headers: body === undefined ? {} : { "content-type": "application/json" }, body: body === undefined ? undefined : JSON.stringify(body) });
+      const text = await r.text();
+      return { code: r.status, body: text ? JSON.parse(text) : null };
+    },
+    [method, url, body],
+  );
+/** Record the PATCHes of the controller's parameters a page sends. */
+function patches(page) {
+  const sent = [];
+  page.on("request", (r) => r.method() === "PATCH" && r.url().includes("/controller/params") && sent.push(r.postDataJSON().params));
+  return sent;
+}
 /** The sample index in an "… done at sample N" status line. */
 async function doneAt(page, selector) {
   const text = await waitFor(async () => {
@@ -62,7 +78,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     for (const id of ["#estop", "#arm", "#setpoint", "#setpoint-go", "#controller-select", "#param-k_mp", "#jog-plus", "#shaper-apply", "#experiment-run", "#fault-inject"]) {
       assert.equal(await page.locator(id).isDisabled(), true, `${id} should be disabled`);
     }
-    assert.equal(await page.getAttribute("#estop", "aria-describedby"), "role-banner");
+    assert.match(await page.getAttribute("#estop", "aria-describedby"), /\brole-banner\b/);
     // forcing a click on the disabled Arm button does nothing; a request without the token is refused
     await page.locator("#arm").click({ force: true, timeout: 5000 }).catch(() => {});
     assert.equal((await status(page)).armed, false);
@@ -181,7 +197,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await waitFor(async () => (await status(page)).controller.name === "mrzvb", { what: "mrzvb again" });
     // E-stop: latched trip shown in the header; re-arming clears it
     await page.click("#estop");
-    await waitFor(async () => /TRIPPED: e-stop/.test(await page.textContent('[data-chip="state"]')), { what: "the trip in the header" });
+    await waitFor(async () => /ESTOPPED/.test(await page.textContent('[data-chip="state"]')), { what: "the e-stop in the header" });
     assert.match(await page.textContent("#arm"), /Re-arm/);
     await page.click("#arm");
     await waitFor(async () => /ARMED/.test(await page.textContent('[data-chip="state"]')), { what: "re-armed" });
@@ -210,7 +226,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
-  test("shaper designed from the last capture and applied", async () => {
+  test("shaper designed from the capture the operator picks, previewed, then applied; a shaped capture is refused", async () => {
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     const designs = [];
     page.on("request", (r) => r.url().endsWith("/api/shapers/design") && designs.push(r.postDataJSON()));
@@ -218,13 +234,25 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.locator("#capture-metrics tbody tr").first().waitFor({ state: "attached" });
     // the last capture (an mrzvb step) has a reference model: its error is drawn inside the predicted envelope
     await waitFor(async () => /predicted error bound/.test(await page.textContent(".capture-chart")), { what: "the error envelope's legend" });
-    await page.click("#shaper-use-capture");
+    // nothing is designed until the operator picks a capture
+    assert.equal(await page.inputValue("#shaper-capture"), "");
+    assert.deepEqual(designs, []);
+    // the newest capture is a shaped (mrzvb) step: the service refuses it, naming the capture
+    const shaped = await page.evaluate(() => window.__stagelab.captures.captures.filter((c) => c.controller.name === "mrzvb").at(-1).id);
+    await page.selectOption("#shaper-capture", String(shaped));
+    await waitFor(async () => /capture: capture \d+ is a step shaped by mrzvb/.test(await page.textContent("#shaper-step-error")), { what: "the refusal of a shaped capture" });
+    assert.equal(await page.locator("#shaper-apply").isDisabled(), true);
+    assert.deepEqual(designs.at(-1), { kind: "zv", source: "capture", rig: "solenoid-x", capture: shaped });
+    // a typed step: designed, but applied only after the preview of the predicted step
     await page.selectOption("#shaper-kind", "zvd");
-    // the capture's overshoot may be tiny; give a clear measured step so the design is visible
     await page.fill("#shaper-overshoot", "20");
     await page.fill("#shaper-peak", "25");
     await page.locator("#shaper-impulses tbody tr").nth(2).waitFor();
     assert.match(await page.textContent("#shaper-residual"), /Predicted residual vibration: < 0\.01 % at the design frequency/);
+    assert.equal(await page.locator("#shaper-apply").isDisabled(), true);
+    assert.match(await page.textContent("#shaper-apply-why"), /Preview the predicted step first/);
+    await page.click("#shaper-preview");
+    await waitFor(async () => /Predicted step .* overshoot/.test(await page.textContent("#shaper-preview-text")), { what: "the preview" });
     await page.click("#shaper-apply");
     await doneAt(page, "#shaper-status");
     await waitFor(async () => (await status(page)).controller.params.impulse_times?.length === 3, { what: "three impulses applied" });
@@ -234,7 +262,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await waitFor(async () => designs.at(-1)?.source === "model" && /mode 1: ω =/.test(await page.textContent("#shaper-modes")), { what: "the design from the model" });
     await shot(page, "shaper");
     // back to the designed shaper
-    await page.evaluate(() => fetch("/api/rigs/solenoid-x/controller/params", { method: "PATCH", headers: { "content-type": "application/json" }, body: JSON.stringify({ params: { impulse_times: null, impulse_amplitudes: null } }) }));
+    await api(page, "PATCH", "/api/rigs/solenoid-x/controller/params", { params: { impulse_times: null, impulse_amplitudes: null } });
     assert.deepEqual(errors, []);
     await page.close();
   });
@@ -268,6 +296,15 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.fill("#experiment-settle", "0.2");
     await page.fill("#experiment-initial", "-0.65");
     await page.click("#experiment-run");
+    // while it runs, the rig's manual motion is greyed out here and refused by the service
+    await waitFor(async () => /runs on this rig/.test(await page.textContent("#motion-lock")), { what: "the motion lock" });
+    assert.equal(await page.locator("#setpoint-go").isDisabled(), true);
+    assert.equal(await page.locator("#jog-plus").isDisabled(), true);
+    assert.equal(await page.locator("#controller-switch").isDisabled(), true);
+    assert.match(await page.textContent("#experiment-status"), /Experiment #1 started/);
+    const manual = await api(page, "POST", "/api/rigs/solenoid-x/setpoint", { position: 0 });
+    assert.equal(manual.code, 409);
+    assert.match(JSON.stringify(manual.body.detail), /experiment/);
     const seen = new Set();
     await waitFor(async () => {
       seen.add(Number(await page.getAttribute("#experiment-progress", "value")));
@@ -275,6 +312,9 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     }, { timeout: 300_000, interval: 100, what: "the experiment to complete" });
     assert.ok([...seen].some((v) => v > 0 && v < 1), `progress seen: ${[...seen]}`);
     assert.equal(Number(await page.getAttribute("#experiment-progress", "value")), 1);
+    await waitFor(async () => /Experiment #1 completed: 4\/4 runs/.test(await page.textContent("#experiment-status")), { what: "the outcome where it was started" });
+    assert.equal(await page.getAttribute("#experiment-status", "data-kind"), "ok");
+    await waitFor(async () => !(await page.locator("#setpoint-go").isDisabled()), { what: "manual motion unlocked" });
     const rows = page.locator("#experiment-table tbody tr");
     await waitFor(async () => (await rows.count()) === 2, { what: "two table rows" });
     assert.match(await rows.first().textContent(), /mrzvb.*2.*±/);
@@ -304,7 +344,198 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     assert.match(readFileSync(await runCsv.path(), "utf8"), /^t \[s\],position \[m\]/);
     await page.locator("#experiment-table").scrollIntoViewIfNeeded();
     await shot(page, "experiments");
+    // an experiment that does not complete shows its outcome in red, not a green "done"
+    await page.fill("#experiment-setpoints", "0.3, 0.6");
+    await page.fill("#experiment-repeats", "5");
+    await page.click("#experiment-run");
+    await waitFor(async () => /#3: running/.test(await page.textContent("#experiment-progress-text")), { what: "the third experiment" });
+    await page.click("#experiment-cancel");
+    await waitFor(async () => /Experiment #3 cancelled after/.test(await page.textContent("#experiment-status")), { timeout: 120_000, what: "the cancelled outcome" });
+    assert.equal(await page.getAttribute("#experiment-status", "data-kind"), "error");
+    assert.doesNotMatch(await page.textContent("#experiment-status"), /done/);
     assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("live retune: one retune per slider gesture, in a range on its side of zero; a refused value snaps back", async () => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    assert.equal((await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "zvb", params: {} })).code, 200);
+    assert.equal((await api(page, "POST", "/api/rigs/solenoid-x/arm")).code, 200);
+    const slider = page.locator('[data-field="k"] input[type="range"]');
+    await waitFor(async () => (await page.inputValue("#param-k")) === "7500", { what: "the zvb form" });
+    const sent = patches(page);
+    // the range never offers a sign nobody chose (k ran from -19350 to 77400)
+    const [min, max] = [Number(await slider.getAttribute("min")), Number(await slider.getAttribute("max"))];
+    assert.ok(min > 0 && max > 7500, `k slider ${min} … ${max}`);
+    // drag with pauses: nothing is sent until the pointer is released, then exactly one retune
+    const box = await slider.boundingBox();
+    await page.mouse.move(box.x + box.width * 0.3, box.y + box.height / 2);
+    await page.mouse.down();
+    for (const x of [0.35, 0.4, 0.45, 0.5]) {
+      await page.mouse.move(box.x + box.width * x, box.y + box.height / 2, { steps: 4 });
+      await page.waitForTimeout(150); // a hand that pauses mid-drag: still nothing may go out
+    }
+    assert.deepEqual(sent, [], "nothing is sent while dragging");
+    await page.mouse.up();
+    await waitFor(async () => sent.length === 1 && /done|refused/.test(await page.textContent("#controller-status")), { what: "one retune on release" });
+    const shown = Number(await page.inputValue("#param-k"));
+    assert.equal(sent[0].k, shown, "the retune carries the value shown at release");
+    await waitFor(async () => (await status(page)).controller.params.k === shown, { what: "the rig runs the value shown" });
+    // five arrow-key steps are one retune
+    await slider.focus();
+    for (let i = 0; i < 5; i++) await page.keyboard.press("ArrowRight");
+    await waitFor(async () => sent.length === 2, { what: "one debounced retune for the arrow keys" });
+    await waitFor(async () => (await status(page)).controller.params.k === Number(await page.inputValue("#param-k")), { what: "the keyed value applied" });
+    await page.waitForTimeout(1000);
+    assert.equal(sent.length, 2, `arrow keys sent ${JSON.stringify(sent)}`);
+    // one invalid field does not block another: bal holds "abc", k_mo still goes out alone
+    await page.fill("#param-bal", "abc");
+    await page.press("#param-bal", "Enter");
+    await page.fill("#param-k_mo", "0.85");
+    await page.press("#param-k_mo", "Enter");
+    await waitFor(async () => sent.length === 3, { what: "the k_mo retune" });
+    assert.deepEqual(sent[2], { k_mo: 0.85 });
+    await waitFor(async () => (await status(page)).controller.params.k_mo === 0.85, { what: "k_mo applied" });
+    // a value the rig refuses snaps back to the value it runs, with the reason under the field changed
+    const running = (await status(page)).controller.params.k;
+    await page.fill("#param-k", "19350");
+    await page.press("#param-k", "Enter");
+    await waitFor(async () => /refused/.test(await page.textContent("#controller-status")), { what: "the refusal" });
+    assert.equal(Number(await page.inputValue("#param-k")), running);
+    assert.equal((await status(page)).controller.params.k, running);
+    assert.match(await page.textContent("#param-k-error"), /k = 19350 refused .*the rig keeps k = /);
+    await shot(page, "retune-refused", { clip: await page.locator(".side-col").boundingBox() });
+    await api(page, "POST", "/api/rigs/solenoid-x/disarm");
+    await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "mrzvb", params: {} });
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("parameter history: undo and redo many steps, Defaults confirmed on an armed rig, named sets saved, loaded and exported", async () => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    await page.locator("#param-bal").waitFor();
+    const bal = async () => (await status(page)).controller.params.bal;
+    const start = await bal();
+    for (const v of ["5", "6", "7"]) {
+      await page.fill("#param-bal", v);
+      await page.press("#param-bal", "Enter");
+      await waitFor(async () => (await bal()) === Number(v), { what: `bal = ${v}` });
+    }
+    await waitFor(async () => (await status(page)).param_history?.undo >= 3, { what: "three undo steps" });
+    assert.equal(await page.locator("#params-redo").isDisabled(), true);
+    await page.click("#params-undo");
+    await waitFor(async () => (await bal()) === 6, { what: "undo to 6" });
+    await page.click("#params-undo");
+    await waitFor(async () => (await bal()) === 5, { what: "a second undo goes further back, to 5" });
+    assert.equal(await page.inputValue("#param-bal"), "5");
+    await waitFor(async () => !(await page.locator("#params-redo").isDisabled()), { what: "redo enabled" });
+    await page.click("#params-redo");
+    await waitFor(async () => (await bal()) === 6, { what: "redo to 6" });
+    // named set: save what runs, change, load it back (through the normal retune)
+    await page.click(".paramsets summary");
+    await page.fill("#paramset-name", "e2e bal 6");
+    await page.click("#paramset-save");
+    await waitFor(async () => (await page.locator("#paramset-select option", { hasText: "e2e bal 6" }).count()) === 1, { what: "the saved set listed" });
+    await page.fill("#param-bal", "4.5");
+    await page.press("#param-bal", "Enter");
+    await waitFor(async () => (await bal()) === 4.5, { what: "bal = 4.5" });
+    await page.selectOption("#paramset-select", "e2e bal 6");
+    await page.click("#paramset-load");
+    await waitFor(async () => (await bal()) === 6, { what: "the set loaded" });
+    const [download] = await Promise.all([page.waitForEvent("download"), page.click("#paramset-export")]);
+    const exported = JSON.parse(readFileSync(await download.path(), "utf8"));
+    assert.equal(exported.find((x) => x.name === "e2e bal 6").params.bal, 6);
+    // Defaults on an armed rig asks first: dismissed, nothing is sent; accepted, the defaults apply
+    assert.equal((await api(page, "POST", "/api/rigs/solenoid-x/arm")).code, 200);
+    await waitFor(async () => (await status(page)).armed, { what: "armed" });
+    const sent = patches(page);
+    page.once("dialog", (d) => d.dismiss());
+    await page.click("#params-defaults");
+    await waitFor(async () => /Defaults not applied/.test(await page.textContent("#controller-status")), { what: "defaults declined" });
+    assert.deepEqual(sent, []);
+    assert.equal(await bal(), 6);
+    page.once("dialog", (d) => d.accept());
+    await page.click("#params-defaults");
+    await waitFor(async () => (await bal()) === start, { what: "defaults applied after the confirmation" });
+    await api(page, "POST", "/api/rigs/solenoid-x/disarm");
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("arming a design unstable at the rig's rate is refused; arm anyway is explicit and confirmed", async () => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "piezo-x" });
+    assert.equal((await api(page, "POST", "/api/rigs/piezo-x/disturbances", { plant: { zeta_2: 0.005 } })).code, 200);
+    await waitFor(async () => /UNSTABLE at 10 kHz/.test(await page.textContent("#arm-warning")), { what: "the sampled-data warning" });
+    const arms = [];
+    page.on("request", (r) => r.url().endsWith("/api/rigs/piezo-x/arm") && arms.push(r.postData()));
+    await page.click("#arm");
+    await waitFor(async () => !(await page.locator("#arm-refusal").isHidden()), { what: "the refusal" });
+    assert.match(await page.textContent("#arm-refusal"), /Arm refused: .*\|z\|/);
+    assert.equal((await status(page)).armed, false);
+    page.once("dialog", (d) => d.dismiss());
+    await page.click("#arm-force");
+    assert.equal((await status(page)).armed, false);
+    page.once("dialog", (d) => d.accept());
+    await page.click("#arm-force");
+    await waitFor(async () => (await status(page)).armed, { what: "armed anyway" });
+    assert.deepEqual(arms.map((b) => (b ? JSON.parse(b) : null)), [null, { force: true }]);
+    await api(page, "POST", "/api/rigs/piezo-x/disarm");
+    await api(page, "POST", "/api/rigs/piezo-x/disturbances", { plant: { zeta_2: 0.05 } });
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("E-STOP: Escape stops every rig, latched on the button and header until an explicit re-arm", async () => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    assert.match(await page.textContent("#estop-key"), /Esc/);
+    for (const id of ["solenoid-x", "piezo-x"]) assert.equal((await api(page, "POST", `/api/rigs/${id}/arm`)).code, 200);
+    await page.locator("body").press("Escape");
+    await waitFor(async () => /ESTOPPED/.test(await page.textContent("#estop")), { what: "the latched button" });
+    const rigs = (await api(page, "GET", "/api/rigs")).body;
+    assert.deepEqual(rigs.map((r) => [r.id, r.armed, r.tripped]), rigs.map((r) => [r.id, false, true]));
+    await waitFor(async () => /ESTOPPED/.test(await page.textContent('[data-chip="state"]')), { what: "ESTOPPED in the header" });
+    assert.equal(await page.getAttribute("#estop", "class"), "estop latched");
+    await page.waitForTimeout(1500);
+    assert.match(await page.textContent("#estop"), /ESTOPPED/, "still latched without a re-arm");
+    await shot(page, "estopped");
+    await page.click("#arm");
+    await waitFor(async () => /ARMED/.test(await page.textContent('[data-chip="state"]')), { what: "re-armed" });
+    assert.doesNotMatch(await page.textContent("#estop"), /ESTOPPED/);
+    assert.equal((await api(page, "GET", "/api/rigs/piezo-x")).body.tripped, true, "re-arming one rig leaves the other stopped");
+    for (const id of ["solenoid-x", "piezo-x"]) await api(page, "POST", `/api/rigs/${id}/disarm`);
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("numbers in engineering format with units fit to the magnitude", async () => {
+    const { page, errors } = await openPanel(stack, { rig: "piezo-x" });
+    await waitFor(async () => /\d/.test(await page.textContent('[data-chip="position"]')), { what: "a position" });
+    for (let i = 0; i < 5; i++) {
+      const text = await page.textContent('[data-chip="position"]');
+      assert.match(text, /^-?\d+(\.\d+)? (nm|µm|mm)$/, `position chip ${text}`);
+      await page.waitForTimeout(300);
+    }
+    const body = await page.textContent("body");
+    assert.doesNotMatch(body, /\de-\d{2,}/, "no exponent like e-154 anywhere");
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("at 1366x768 the set point, Arm and the latest step metrics are visible without scrolling", async () => {
+    const page = await stack.context.newPage();
+    await page.setViewportSize({ width: 1366, height: 768 });
+    await page.goto(`${stack.url}/#solenoid-x`);
+    await page.waitForSelector("#token");
+    await page.fill("#token", TOKEN);
+    await page.click("#login");
+    await page.waitForSelector("#logout");
+    await waitFor(async () => /Latest step #\d+/.test(await page.textContent("#latest-step")), { what: "the latest step's metrics" });
+    for (const id of ["#setpoint", "#setpoint-go", "#arm", "#latest-step", "#estop"]) {
+      const b = await page.locator(id).boundingBox();
+      assert.ok(b && b.y >= 0 && b.y + b.height <= 768 && b.x >= 0 && b.x + b.width <= 1366, `${id} at ${JSON.stringify(b)}`);
+    }
+    assert.equal(await page.evaluate(() => window.scrollY), 0);
+    await shot(page, "main-1366x768");
     await page.close();
   });
 

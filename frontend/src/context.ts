@@ -3,7 +3,7 @@
 import { Api, ApiError } from "./api/client";
 import type { EventMessage } from "./stream/decoder";
 import type { CaptureSummary, Catalog, CatalogController, RigStatus } from "./types";
-import type { LengthUnit } from "./units";
+import { humanise, type LengthUnit } from "./units";
 
 export type Role = "operator" | "anonymous";
 
@@ -13,6 +13,8 @@ interface Events {
   role: Role;
   event: EventMessage;
   capture: CaptureSummary;
+  /** The experiment running on the chosen rig (its id), or null: manual motion is locked while one runs. */
+  experiment: number | null;
   /** The sampled-data check of the active design (null: it has no linear model). */
   stability: { stable: boolean | null; text: string };
 }
@@ -22,6 +24,8 @@ export class Context {
   status: RigStatus | null = null;
   catalog: Catalog | null = null;
   rigs: RigStatus[] = [];
+  /** The experiment running on the chosen rig, or null. */
+  experiment: number | null = null;
   private handlers = new Map<keyof Events, ((v: never) => void)[]>();
   private refreshing: Promise<void> | null = null;
   private queued: Promise<void> | null = null;
@@ -94,6 +98,13 @@ export class Context {
   }
 }
 
+/** Say that an experiment runs (or none does) on the chosen rig. */
+export function setExperiment(ctx: Context, id: number | null): void {
+  if (ctx.experiment === id) return;
+  ctx.experiment = id;
+  ctx.emit("experiment", id);
+}
+
 /** Run an operator action: show what happened in ``out``; returns the result or null on refusal. */
 export async function act<T>(out: HTMLElement, what: string, call: () => Promise<T>): Promise<T | null> {
   out.dataset.kind = "info";
@@ -106,7 +117,7 @@ export async function act<T>(out: HTMLElement, what: string, call: () => Promise
     return r;
   } catch (e) {
     out.dataset.kind = "error";
-    out.textContent = `${what} refused: ${e instanceof Error ? e.message : String(e)}`;
+    out.textContent = `${what} refused: ${humanise(e instanceof Error ? e.message : String(e))}`;
     return null;
   }
 }

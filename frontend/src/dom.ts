@@ -43,3 +43,8 @@ export function say(target: HTMLElement, text: string, kind: "ok" | "error" | "i
   target.textContent = text;
   target.dataset.kind = kind;
 }
+
+/** Ask the operator to confirm ``question`` (a modal dialog); true when they agree. */
+export function confirmed(question: string): boolean {
+  return window.confirm(question);
+}

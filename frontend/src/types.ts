@@ -25,9 +25,11 @@ export interface RigStatus {
   time_scale: number;
   armed: boolean;
   tripped: boolean;
-  trip: { reason: string; sample: number; time: number } | null;
+  trip: { reason: string; sample: number; time: number; cause?: string } | null;
   controller: ControllerState;
   previous_params: Record<string, unknown> | null;
+  /** Steps of the parameter history: how many undos and redos are available. */
+  param_history?: { undo: number; redo: number };
   setpoint: number;
   position: number | null;
   samples: number;

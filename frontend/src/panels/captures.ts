@@ -111,6 +111,7 @@ export class CapturePanel {
     if (this.captures.length > KEEP) this.captures.splice(0, this.captures.length - KEEP);
     if (!this.hold.checked || !this.shown) this.showCapture(full);
     this.renderTable();
+    this.ctx.emit("capture", full);
   }
 
   /** x (ms after the step) of a capture. */

@@ -1,9 +1,12 @@
-// Commanding the rig: arm/disarm, a typed set point, preset buttons, a jog, a manual capture trigger.
+// Commanding the rig: arm/disarm (a design unstable at the rig's rate is refused, and armed only after a
+// confirmed "arm anyway"), a typed set point, preset buttons, a jog, a manual capture trigger; manual
+// motion is locked while an experiment runs on the rig.
+import { ApiError } from "../api/client";
 import { act, type Context } from "../context";
-import { h, labelled } from "../dom";
+import { confirmed, h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
-import type { RigStatus } from "../types";
-import { fmt, lengthFactor, lengthLabel } from "../units";
+import type { CaptureSummary, RigStatus } from "../types";
+import { fmt, fmtLength, fmtTime, humanise, inUnit, lengthFactor, lengthLabel } from "../units";
 
 /** Round presets inside the travel: 80 %, 40 %, 0, 40 %, 80 % of each side, to 2 significant digits. */
 export function presets(travel: [number, number], initial?: number): number[] {
@@ -26,6 +29,10 @@ export class CommandPanel {
   private current: HTMLElement;
   private presetsFor = "";
   private armButton: HTMLButtonElement;
+  private motion: HTMLFieldSetElement;
+  private lock: HTMLElement;
+  private refusal: HTMLElement;
+  private latest: HTMLElement;
 
   constructor(private ctx: Context) {
     this.out = h("div", { class: "status-line", role: "status", id: "command-status" });
@@ -33,7 +40,7 @@ export class CommandPanel {
     this.armButton = arm;
     const disarm = h("button", { type: "button", id: "disarm" }, "Disarm");
     const trigger = h("button", { type: "button", id: "trigger" }, "Trigger capture");
-    arm.addEventListener("click", () => this.simple("Arm", "/api/rigs/{rig_id}/arm"));
+    arm.addEventListener("click", () => void this.arm(false));
     disarm.addEventListener("click", () => this.simple("Disarm", "/api/rigs/{rig_id}/disarm"));
     trigger.addEventListener("click", () => this.simple("Trigger", "/api/rigs/{rig_id}/trigger"));
     this.setpoint = h("input", { id: "setpoint", type: "text", inputmode: "decimal", class: "num", autocomplete: "off", "aria-describedby": "setpoint-error setpoint-hint" });
@@ -62,6 +69,9 @@ export class CommandPanel {
     jogPlus.addEventListener("click", () => this.jog(1));
     this.current = h("div", { class: "muted" });
     const warning = h("p", { class: "stability", id: "arm-warning", role: "alert" });
+    this.refusal = h("div", { class: "refusal", id: "arm-refusal", role: "alert", hidden: true });
+    this.lock = h("p", { class: "experiment-lock", id: "motion-lock", role: "status" });
+    this.motion = h("fieldset", { id: "motion", "aria-describedby": "motion-lock" }, h("legend", {}, "Manual motion"));
     ctx.on("stability", (st) => {
       warning.textContent = st.stable === false ? st.text : "";
       warning.dataset.level = st.stable === false ? "bad" : "idle";
@@ -72,15 +82,72 @@ export class CommandPanel {
       h("legend", {}, "Command"),
       h("div", { class: "button-row" }, arm, disarm, trigger),
       warning,
-      form,
-      this.current,
-      this.presetBox,
-      h("div", { class: "jog" }, jogMinus, labelled("Jog step", this.jogStep), jogPlus),
+      this.refusal,
+      this.lock,
+      this.motion,
     );
-    this.element = h("section", { class: "panel", "aria-labelledby": "command-title" }, h("h2", { id: "command-title" }, "Set point"), this.fieldset, this.out);
+    this.motion.append(form, this.current, this.presetBox, h("div", { class: "jog" }, jogMinus, labelled("Jog step", this.jogStep), jogPlus));
+    this.latest = h("p", { class: "latest-step", id: "latest-step", "aria-live": "polite" }, "Latest step: none yet");
+    this.element = h("section", { class: "panel", "aria-labelledby": "command-title" }, h("h2", { id: "command-title" }, "Set point"), this.fieldset, this.out, this.latest);
+    ctx.on("capture", (c) => c.rig === ctx.rigId && this.showLatest(c));
+    ctx.on("rig", () => this.latest.replaceChildren("Latest step: none yet"));
     ctx.on("status", (s) => this.show(s));
     ctx.on("role", () => this.showRole());
+    ctx.on("experiment", (id) => {
+      this.motion.disabled = id !== null;
+      trigger.disabled = id !== null;
+      this.lock.textContent = id === null ? "" : `Experiment #${id} runs on this rig: manual motion is locked until it ends (cancel it under Experiments, or E-STOP).`;
+    });
     this.showRole();
+  }
+
+  /** Arm; a refusal is shown with its reason, and a design refused as unstable offers a confirmed "arm anyway". */
+  private async arm(force: boolean): Promise<void> {
+    const id = this.ctx.rigId;
+    if (!id) return;
+    let refused: ApiError | null = null;
+    this.refusal.hidden = true;
+    const what = force ? "Arm anyway" : this.ctx.status?.tripped ? "Re-arm" : "Arm";
+    const r = await act(this.out, what, async () => {
+      try {
+        return await this.ctx.api.request("post", `/api/rigs/${encodeURIComponent(id)}/arm`, force ? { force: true } : undefined);
+      } catch (e) {
+        if (e instanceof ApiError) refused = e;
+        throw e;
+      }
+    });
+    if (!r && refused) this.showRefusal(refused);
+    await this.ctx.refreshStatus();
+  }
+
+  private showRefusal(e: ApiError): void {
+    const unstable = e.status === 409 && "controller" in e.fields;
+    const text = humanise(unstable ? e.fields.controller : e.message);
+    this.refusal.replaceChildren(h("p", {}, `Arm refused: ${text}`));
+    if (unstable) {
+      const anyway = h("button", { type: "button", id: "arm-force", class: "warn" }, "Arm anyway…");
+      anyway.addEventListener("click", () => {
+        const s = this.ctx.status;
+        if (confirmed(`Arm ${s?.id ?? "the rig"} with ${s?.controller.name ?? "this design"} although it is unstable at the rig's sample rate (${text})? The stage may oscillate; the forced arm is recorded in the audit log.`)) void this.arm(true);
+      });
+      this.refusal.append(anyway);
+    }
+    this.refusal.hidden = false;
+  }
+
+  /** The latest step's metrics, beside the set point that made it. */
+  private showLatest(c: CaptureSummary): void {
+    const m = c.metrics;
+    const os = m.overshoot_percent === null ? "–" : `${fmt(m.overshoot_percent, 3)} %`;
+    this.latest.replaceChildren(
+      h("strong", {}, `Latest step #${c.id}`),
+      ` (${c.controller.name}, ${fmtLength(c.initial)} → ${fmtLength(c.setpoint)}): `,
+      h("span", { "data-metric": "overshoot" }, `overshoot ${os}`),
+      ", ",
+      h("span", { "data-metric": "settling" }, `settling ${fmtTime(m.settling_time)}`),
+      ", ",
+      h("span", { "data-metric": "sse" }, `steady-state error ${fmtLength(m.steady_state_error)}`),
+    );
   }
 
   private unitSpan(): HTMLElement {
@@ -98,11 +165,12 @@ export class CommandPanel {
     const f = lengthFactor(unit);
     for (const e of this.unitLabels) e.textContent = `[${lengthLabel(unit)}]`;
     this.armButton.textContent = s.tripped ? "Re-arm (clears the trip)" : "Arm";
-    this.current.textContent = `now: set point ${fmt(s.setpoint * f)} ${lengthLabel(unit)}, travel ${fmt(s.travel[0] * f)} … ${fmt(s.travel[1] * f)} ${lengthLabel(unit)}`;
+    if (s.armed) this.refusal.hidden = true;
+    this.current.textContent = `now: set point ${inUnit(s.setpoint, unit)} ${lengthLabel(unit)}, travel ${inUnit(s.travel[0], unit)} … ${inUnit(s.travel[1], unit)} ${lengthLabel(unit)}`;
     const key = `${s.id}:${unit}`;
     if (key === this.presetsFor) return;
     this.presetsFor = key;
-    if (document.activeElement !== this.setpoint) this.setpoint.value = fmt(s.setpoint * f);
+    if (document.activeElement !== this.setpoint) this.setpoint.value = inUnit(s.setpoint, unit, 6);
     this.presetBox.replaceChildren(
       ...presets(s.travel).map((v) => {
         const b = h("button", { type: "button", class: "preset", "data-value": String(v) }, `${fmt(v * f)} ${lengthLabel(unit)}`);

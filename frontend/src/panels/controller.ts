@@ -1,11 +1,14 @@
 // Switching and retuning the controller: the list from the catalog, a form generated from the chosen
-// controller's JSON Schema, changes applied at the next sample, undo to the previous parameters.
+// controller's JSON Schema, each field committed on its own and applied at the next sample (a refused value
+// snaps back to the rig's, with the reason under the field), undo and redo through the rig's parameter
+// history, defaults (confirmed on an armed rig) and named parameter sets.
 import { ApiError } from "../api/client";
 import { act, type Context } from "../context";
-import { h, labelled } from "../dom";
+import { confirmed, h, labelled } from "../dom";
 import { SchemaForm, type FormResult } from "../form/schema-form";
 import type { Linearized, RigStatus } from "../types";
-import { fmt } from "../units";
+import { fmt, humanise } from "../units";
+import { ParamSets } from "./paramsets";
 
 export class ControllerPanel {
   readonly element: HTMLElement;
@@ -17,6 +20,7 @@ export class ControllerPanel {
   private fieldset: HTMLFieldSetElement;
   private out: HTMLElement;
   private undo: HTMLButtonElement;
+  private redo: HTMLButtonElement;
   private applied: Record<string, unknown> = {};
   private stability: HTMLElement;
   private checkedFor = "";
@@ -26,19 +30,16 @@ export class ControllerPanel {
     const switchButton = h("button", { type: "button", id: "controller-switch", class: "primary" }, "Switch");
     switchButton.addEventListener("click", () => void this.switchTo(this.select.value));
     this.undo = h("button", { type: "button", id: "params-undo" }, "Undo");
-    this.undo.addEventListener("click", () => void this.doUndo());
+    this.undo.addEventListener("click", () => void this.step("undo"));
+    this.redo = h("button", { type: "button", id: "params-redo" }, "Redo");
+    this.redo.addEventListener("click", () => void this.step("redo"));
     const defaults = h("button", { type: "button", id: "params-defaults" }, "Defaults");
-    defaults.addEventListener("click", () => {
-      const info = this.ctx.status && this.ctx.controllerInfo(this.ctx.status.controller.name);
-      if (info && this.form) {
-        this.form.setValues(info.defaults);
-        void this.commit(this.form.result());
-      }
-    });
+    defaults.addEventListener("click", () => void this.defaults());
+    this.out = h("div", { class: "status-line", role: "status", id: "controller-status" });
+    const sets = new ParamSets(ctx, this.out, (name, params) => this.load(name, params));
     this.about = h("p", { class: "muted about" });
     this.stability = h("p", { class: "stability", id: "controller-stability", "aria-live": "polite" });
     this.formBox = h("div", { class: "form-box" });
-    this.out = h("div", { class: "status-line", role: "status", id: "controller-status" });
     this.fieldset = h(
       "fieldset",
       { class: "operator-only", "aria-describedby": "role-banner" },
@@ -47,14 +48,22 @@ export class ControllerPanel {
       this.about,
       this.stability,
       h("h3", {}, "Parameters"),
-      h("p", { class: "hint" }, "Each change is applied at the next sample when you release a slider or press Enter."),
+      h("p", { class: "hint" }, "Each field is applied on its own at the next sample when you release its slider, stop pressing its arrow keys, or press Enter."),
       this.formBox,
-      h("div", { class: "button-row" }, this.undo, defaults),
+      h("div", { class: "button-row" }, this.undo, this.redo, defaults),
+      sets.element,
     );
     this.element = h("section", { class: "panel", "aria-labelledby": "controller-title" }, h("h2", { id: "controller-title" }, "Controller"), this.fieldset, this.out);
     ctx.on("status", (s) => this.show(s));
-    ctx.on("role", () => (this.fieldset.disabled = !ctx.isOperator));
-    this.fieldset.disabled = !ctx.isOperator;
+    const lock = h("p", { class: "experiment-lock", id: "controller-lock", role: "status" });
+    this.fieldset.before(lock);
+    const enable = () => (this.fieldset.disabled = !ctx.isOperator || ctx.experiment !== null);
+    ctx.on("role", enable);
+    ctx.on("experiment", (id) => {
+      enable();
+      lock.textContent = id === null ? "" : `Experiment #${id} runs on this rig: its controller is locked until it ends.`;
+    });
+    enable();
   }
 
   private show(s: RigStatus): void {
@@ -76,7 +85,11 @@ export class ControllerPanel {
       this.applied = s.controller.params;
       this.form.setValues(s.controller.params);
     }
-    this.undo.disabled = !s.previous_params;
+    const history = s.param_history ?? { undo: s.previous_params ? 1 : 0, redo: 0 };
+    this.undo.disabled = history.undo === 0;
+    this.redo.disabled = history.redo === 0;
+    this.undo.textContent = history.undo ? `Undo (${history.undo})` : "Undo";
+    this.redo.textContent = history.redo ? `Redo (${history.redo})` : "Redo";
     void this.checkStability(s);
   }
 
@@ -120,48 +133,96 @@ export class ControllerPanel {
     this.applied = s.controller.params;
     this.form = new SchemaForm(info.schema, s.controller.params, {
       idPrefix: "param",
-      onCommit: (r) => void this.commit(r),
+      onCommit: (r, field) => void this.commit(r, field),
     });
     this.form.setDisabled(false);
     this.formBox.append(this.form.element);
   }
 
-  /** Send the changed fields if the form is valid; otherwise the inline errors stay and nothing goes out. */
-  private async commit(r: FormResult): Promise<void> {
+  /**
+   * Send ``field`` if it is valid, whatever the other fields hold (each is validated on its own). A refused
+   * value snaps back to the rig's, with the refusal under the field in the operator's terms.
+   */
+  private async commit(r: FormResult, field: string): Promise<void> {
     const id = this.ctx.rigId;
     if (!id || !this.form) return;
-    if (!r.valid) {
+    if (field in r.errors) {
       this.out.dataset.kind = "error";
-      this.out.textContent = `Not sent: ${Object.entries(r.errors).map(([k, v]) => `${k} ${v}`).join("; ")}`;
+      this.out.textContent = `Not sent: ${field} ${r.errors[field]}`;
       return;
     }
-    const changed: Record<string, unknown> = {};
-    for (const [k, v] of Object.entries(r.value)) if (JSON.stringify(v) !== JSON.stringify(this.applied[k] ?? null)) changed[k] = v;
-    if (!Object.keys(changed).length) return;
+    const value = r.value[field];
+    if (JSON.stringify(value) === JSON.stringify(this.applied[field] ?? null)) return;
+    await this.send({ [field]: value }, field);
+  }
+
+  /** PATCH ``changed``; on a refusal put ``field`` (or every changed field) back to the rig's value. */
+  private async send(changed: Record<string, unknown>, field?: string): Promise<boolean> {
+    const id = this.ctx.rigId;
     const form = this.form;
-    const result = await act(this.out, `Retune ${Object.keys(changed).join(", ")}`, async () => {
+    if (!id || !form) return false;
+    const names = Object.keys(changed);
+    const what = `Retune ${names.map((k) => `${k} = ${JSON.stringify(changed[k])}`).join(", ")}`;
+    const result = await act(this.out, what, async () => {
       try {
         return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed } });
       } catch (e) {
-        if (e instanceof ApiError) form.setServerErrors(e.fields);
+        if (e instanceof ApiError) {
+          const running = this.ctx.status?.controller.params ?? this.applied;
+          for (const k of names) form.setValue(k, running[k]);
+          const own = names.map((k) => Object.entries(e.fields).find(([key]) => key === k || key.endsWith(`.${k}`))?.[1]).find(Boolean);
+          const why = humanise(own ?? e.message.replace(/^params(\.\w+)?: /, "the design it gives is invalid: "));
+          const shown = field ?? names[0];
+          form.setFieldError(shown, `${shown} = ${JSON.stringify(changed[shown])} refused (${why}); the rig keeps ${shown} = ${JSON.stringify(running[shown] ?? null)}`);
+        }
         throw e;
       }
     });
     if (result) this.applied = (result as { new?: Record<string, unknown> }).new ?? { ...this.applied, ...changed };
     await this.ctx.refreshStatus();
+    return result !== null;
   }
 
-  private async switchTo(name: string): Promise<void> {
+  /** Defaults of the active controller, after a confirmation when the rig is armed. */
+  private async defaults(): Promise<void> {
+    const s = this.ctx.status;
+    const info = s && this.ctx.controllerInfo(s.controller.name);
+    if (!s || !info || !this.form) return;
+    if (s.armed && !confirmed(`Apply the defaults of ${s.controller.name} to the ARMED rig ${s.id}? The stage follows them at the next sample.`)) {
+      this.out.dataset.kind = "info";
+      this.out.textContent = "Defaults not applied.";
+      return;
+    }
+    const changed = Object.fromEntries(Object.entries(info.defaults).filter(([k, v]) => JSON.stringify(v) !== JSON.stringify(this.applied[k] ?? null)));
+    if (!Object.keys(changed).length) {
+      this.out.dataset.kind = "info";
+      this.out.textContent = "The rig already runs the defaults.";
+      return;
+    }
+    await this.send(changed);
+  }
+
+  /** Load a named set: a retune of the active controller, or a switch to the set's controller. */
+  private async load(name: string, params: Record<string, unknown>): Promise<void> {
+    const s = this.ctx.status;
+    if (!s) return;
+    if (s.armed && !confirmed(`Load the parameter set into the ARMED rig ${s.id} (${name})? The stage follows it at the next sample.`)) return;
+    if (name === s.controller.name) await this.send(params);
+    else await this.switchTo(name, params);
+  }
+
+  private async switchTo(name: string, params: Record<string, unknown> = {}): Promise<void> {
     const id = this.ctx.rigId;
     if (!id) return;
-    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params: {} } }));
+    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params } }));
     await this.ctx.refreshStatus();
   }
 
-  private async doUndo(): Promise<void> {
+  /** One step back (undo) or forward (redo) in the rig's parameter history. */
+  private async step(which: "undo" | "redo"): Promise<void> {
     const id = this.ctx.rigId;
     if (!id) return;
-    const r = await act(this.out, "Undo", () => this.ctx.api.call("post", "/api/rigs/{rig_id}/controller/undo", { path: { rig_id: id } }));
+    const r = await act(this.out, which === "undo" ? "Undo" : "Redo", () => this.ctx.api.request("post", `/api/rigs/${encodeURIComponent(id)}/controller/${which}`));
     if (r && this.form) {
       this.applied = (r as { new?: Record<string, unknown> }).new ?? this.applied;
       this.form.setValues(this.applied);

@@ -2,11 +2,11 @@
 // means and standard deviations (Tables 7.2-7.7); run overlays across experiments; CSV and .mat exports.
 import type { components } from "../api/schema";
 import { ApiError } from "../api/client";
-import { act, type Context } from "../context";
+import { act, setExperiment, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
-import { finerUnit, fmt, lengthFactor, lengthLabel } from "../units";
+import { finerUnit, fmt, humanise, lengthFactor, lengthLabel } from "../units";
 
 type Experiment = components["schemas"]["ExperimentOut"];
 type Detail = components["schemas"]["ExperimentDetail"];
@@ -107,6 +107,9 @@ export class ExperimentPanel {
     ctx.on("rig", (s) => {
       if (this.builtFor === s.id) return;
       this.builtFor = s.id;
+      clearTimeout(this.polling);
+      this.current = null;
+      setExperiment(ctx, null);
       this.controller.replaceChildren(...s.controllers.map((n) => h("option", { value: n }, n)));
       this.controller.value = s.controller.name;
       this.buildForm();
@@ -182,12 +185,14 @@ export class ExperimentPanel {
       try {
         return await this.ctx.api.call("post", "/api/rigs/{rig_id}/experiments", { path: { rig_id: rig }, body: spec });
       } catch (e) {
-        if (e instanceof ApiError && Object.keys(e.fields).length) this.errors.textContent = e.message;
+        if (e instanceof ApiError && Object.keys(e.fields).length) this.errors.textContent = humanise(e.message);
         throw e;
       }
     });
     if (!r) return;
     const id = (r as { id: number }).id;
+    this.out.dataset.kind = "info";
+    this.out.textContent = `Experiment #${id} started: it runs until its outcome shows here.`;
     await this.loadHistory(id);
     this.follow(id);
   }
@@ -195,6 +200,7 @@ export class ExperimentPanel {
   private follow(id: number): void {
     this.current = id;
     this.cancel.disabled = false;
+    if (this.ctx.rigId) setExperiment(this.ctx, id);
     clearTimeout(this.polling);
     const poll = async () => {
       let d: Detail | null = null;
@@ -209,7 +215,10 @@ export class ExperimentPanel {
         if (d.status !== "running") {
           this.current = null;
           this.cancel.disabled = true;
+          setExperiment(this.ctx, null);
+          this.showOutcome(d);
           void this.loadHistory(id);
+          void this.ctx.refreshStatus();
           return;
         }
       }
@@ -218,11 +227,22 @@ export class ExperimentPanel {
     void poll();
   }
 
+  /** The outcome where the experiment was started: completed, or failed/cancelled with its reason. */
+  private showOutcome(d: Detail): void {
+    const runs = `${d.progress.completed_runs}/${d.progress.total_runs} runs`;
+    this.out.dataset.kind = d.status === "completed" ? "ok" : "error";
+    this.out.textContent =
+      d.status === "completed"
+        ? `Experiment #${d.id} completed: ${runs}.`
+        : `Experiment #${d.id} ${d.status} after ${runs}${d.message ? `: ${humanise(d.message)}` : ""}.`;
+    this.out.dataset.experiment = String(d.id);
+  }
+
   private showProgress(d: Detail | Experiment): void {
     const p = d.progress;
     this.progress.value = p.fraction;
     const phase = p.current ? `run ${p.current.index + 1} of ${p.total_runs}: ${p.current.phase}` : "";
-    this.progressText.textContent = `Experiment #${d.id}: ${d.status} — ${p.completed_runs}/${p.total_runs} runs${phase ? ` — ${phase}` : ""}${d.message ? ` — ${d.message}` : ""}`;
+    this.progressText.textContent = `Experiment #${d.id}: ${d.status} — ${p.completed_runs}/${p.total_runs} runs${phase ? ` — ${phase}` : ""}${d.message ? ` — ${humanise(d.message)}` : ""}`;
     this.progress.dataset.status = d.status;
   }
 

@@ -5,7 +5,14 @@ import { h, labelled } from "../dom";
 import type { LiveScope } from "../scope/live";
 import type { StreamConnection } from "../stream/connection";
 import type { RigStatus } from "../types";
-import { fmt, fmtTime } from "../units";
+import { fmt, fmtLength, fmtSI, fmtTime } from "../units";
+
+/** The latched state of a rig in the operator's words: ESTOPPED or TRIPPED with the cause, or null. */
+export function latched(s: RigStatus): string | null {
+  if (!s.tripped) return null;
+  if (s.trip?.cause === "estop" || s.trip?.reason === "e-stop") return "ESTOPPED";
+  return `TRIPPED: ${s.trip?.reason ?? "unknown cause"}`;
+}
 
 export class Header {
   readonly element: HTMLElement;
@@ -30,10 +37,13 @@ export class Header {
       this.chips[key] = value;
       return e;
     };
-    this.estop = h("button", { type: "button", id: "estop", class: "estop", "aria-describedby": "role-banner" }, "E-STOP");
-    this.estop.addEventListener("click", () => {
-      const id = ctx.rigId;
-      if (id) void act(this.out, "E-stop", () => ctx.api.call("post", "/api/rigs/{rig_id}/estop", { path: { rig_id: id } })).then(() => ctx.refreshStatus());
+    this.estop = h("button", { type: "button", id: "estop", class: "estop", "aria-describedby": "role-banner estop-key", "aria-keyshortcuts": "Escape" }, "E-STOP");
+    this.estop.addEventListener("click", () => void this.stopAll());
+    document.addEventListener("keydown", (e) => {
+      if (e.key === "Escape" && !e.repeat && ctx.isOperator) {
+        e.preventDefault();
+        void this.stopAll();
+      }
     });
     this.out = h("div", { class: "status-line", role: "status", id: "header-status" });
     this.loginBox = h("div", { class: "login" });
@@ -59,7 +69,7 @@ export class Header {
           chip("dropped", "dropped frames"),
           chip("stream", "stream"),
         ),
-        this.estop,
+        h("div", { class: "estop-box" }, this.estop, h("div", { class: "field-hint", id: "estop-key" }, "key: Esc — stops every rig")),
         this.loginBox,
       ),
       this.banner,
@@ -83,6 +93,21 @@ export class Header {
     this.rigSelect.value = current;
   }
 
+  /** E-stop every rig (POST /api/estop); the button latches at once, before the next status. */
+  private async stopAll(): Promise<void> {
+    if (!this.ctx.isOperator) return;
+    const r = await act(this.out, "E-stop (every rig)", () => this.ctx.api.request("post", "/api/estop"));
+    if (r) this.showLatch("ESTOPPED");
+    await this.ctx.refreshStatus();
+  }
+
+  /** The button's latched look: what stopped the rig, until it is re-armed. */
+  private showLatch(latch: string | null): void {
+    this.estop.classList.toggle("latched", latch !== null);
+    this.estop.textContent = latch ? `${latch.startsWith("ESTOPPED") ? "ESTOPPED" : latch} — re-arm to clear` : "E-STOP";
+    document.body.dataset.latched = latch ? "true" : "false";
+  }
+
   private showDropped(): void {
     const s = this.scope.stats;
     const text = `${s.dropped}${s.gapSamples ? ` (${s.gapSamples.toLocaleString()} samples missed)` : ""}`;
@@ -91,13 +116,15 @@ export class Header {
   }
 
   private showStatus(s: RigStatus): void {
-    const state = s.tripped ? `TRIPPED: ${s.trip?.reason ?? ""}` : s.armed ? "ARMED" : "disarmed";
+    const latch = latched(s);
+    const state = latch ?? (s.armed ? "ARMED" : "disarmed");
     this.chips.state.textContent = state;
+    this.showLatch(latch);
     this.chips.state.parentElement!.dataset.level = s.tripped ? "bad" : s.armed ? "ok" : "idle";
     const title = this.ctx.controllerInfo(s.controller.name)?.title;
     this.chips.controller.textContent = title ? `${s.controller.name} (${title})` : s.controller.name;
-    this.chips.rate.textContent = `${fmt(s.sample_rate / 1000)} kHz${s.time_scale !== 1 ? ` ×1/${s.time_scale}` : ""}`;
-    this.chips.position.textContent = s.position === null ? "–" : `${fmt(s.position * ({ m: 1, mm: 1e3, um: 1e6, nm: 1e9 }[s.display_unit] ?? 1))} ${s.display_unit.replace("um", "µm")}`;
+    this.chips.rate.textContent = `${fmtSI(s.sample_rate, "Hz")}${s.time_scale !== 1 ? ` ×1/${s.time_scale}` : ""}`;
+    this.chips.position.textContent = fmtLength(s.position);
     this.chips.overruns.textContent = `${s.loop.overruns} / ${s.loop.blocks.toLocaleString()} blocks`;
     this.chips.overruns.parentElement!.dataset.level = s.loop.overruns ? "warn" : "ok";
     this.chips.cpu.textContent = `${fmt(s.loop.cpu_share * 100, 3)} %`;
@@ -109,7 +136,7 @@ export class Header {
     const op = this.ctx.isOperator;
     document.body.dataset.role = this.ctx.role;
     this.estop.disabled = !op;
-    this.estop.title = op ? "Emergency stop: safe outputs at the next sample, latched until re-armed" : "Read-only view: log in with the operator token to use the E-stop";
+    this.estop.title = op ? "Emergency stop of every rig (key: Esc): safe outputs at the next sample, latched until re-armed" : "Read-only view: log in with the operator token to use the E-stop";
     this.banner.textContent = op
       ? ""
       : "Read-only view: you can watch every rig, but the controls are disabled. Log in with the operator token to control the rig.";

@@ -1,6 +1,7 @@
-// Shaper design: the service designs it (POST /api/shapers/design) from the linearised loop's modes or from
-// the last captured step (overshoot, peak time); the panel shows the impulses and the predicted residual
-// vibration, and applies them to the controller (operators only).
+// Shaper design: the service designs it (POST /api/shapers/design) from the linearised loop's modes, from a
+// capture the operator picks (refused by the service when that step was itself shaped), or from a typed
+// overshoot and peak time; the panel shows the impulses and the predicted residual vibration, simulates the
+// predicted step with them (POST /api/simulations), and only after that preview applies them (operators).
 import type uPlot from "uplot";
 import { ApiError } from "../api/client";
 import type { components } from "../api/schema";
@@ -8,8 +9,8 @@ import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
-import type { Linearized } from "../types";
-import { fmt, fmtTime } from "../units";
+import type { Linearized, StepMetricsJson } from "../types";
+import { fmt, fmtTime, humanise, lengthFactor, lengthLabel } from "../units";
 import type { CapturePanel } from "./captures";
 
 type ShaperRequest = components["schemas"]["ShaperRequest"];
@@ -20,7 +21,14 @@ const pct = (v: number) => (v < 0.01 ? "< 0.01 %" : `${fmt(v, 2)} %`);
 export class ShaperPanel {
   readonly element: HTMLElement;
   private kind: HTMLSelectElement;
-  private source: "model" | "capture" = "capture";
+  private source: "model" | "capture" | "step" = "capture";
+  private capturePick: HTMLSelectElement;
+  private previewBox: HTMLElement;
+  private previewText: HTMLElement;
+  private previewChart: Chart | null = null;
+  private previewButton: HTMLButtonElement;
+  /** The design whose predicted step has been shown (Apply needs it). */
+  private previewed: ShaperDesign | null = null;
   private modesBox: HTMLElement;
   private overshoot: HTMLInputElement;
   private peak: HTMLInputElement;
@@ -42,16 +50,23 @@ export class ShaperPanel {
     this.kind.addEventListener("change", () => void this.compute());
     const fromModel = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-model", value: "model" });
     const fromCapture = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-capture", value: "capture", checked: true });
-    for (const r of [fromModel, fromCapture]) r.addEventListener("change", () => { this.source = r.value as "model" | "capture"; void this.compute(); });
+    const fromStep = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-step", value: "step" });
+    for (const r of [fromModel, fromCapture, fromStep]) r.addEventListener("change", () => { this.source = r.value as "model" | "capture" | "step"; void this.compute(); });
     const analyse = h("button", { type: "button", id: "shaper-analyse" }, "Analyse the model");
     analyse.addEventListener("click", () => void this.analyse());
-    const useCapture = h("button", { type: "button", id: "shaper-use-capture" }, "Use the last capture");
-    useCapture.addEventListener("click", () => this.fromLastCapture());
+    this.capturePick = h("select", { id: "shaper-capture" });
+    this.capturePick.addEventListener("change", () => {
+      this.source = "capture";
+      fromCapture.checked = true;
+      void this.compute();
+    });
+    ctx.on("capture", () => this.listCaptures());
+    ctx.on("rig", () => this.listCaptures());
     this.modesBox = h("ul", { class: "modes", id: "shaper-modes" });
     this.overshoot = h("input", { id: "shaper-overshoot", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
     this.peak = h("input", { id: "shaper-peak", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
     this.stepError = h("div", { class: "field-error", id: "shaper-step-error", role: "alert" });
-    for (const e of [this.overshoot, this.peak]) e.addEventListener("input", () => { this.source = "capture"; fromCapture.checked = true; void this.compute(); });
+    for (const e of [this.overshoot, this.peak]) e.addEventListener("input", () => { this.source = "step"; fromStep.checked = true; void this.compute(); });
     this.result = h("div", { class: "shaper-result", "aria-live": "polite" });
     this.impulseBox = h("div", { class: "mini-chart" });
     this.curveBox = h("div", { class: "mini-chart" });
@@ -59,42 +74,44 @@ export class ShaperPanel {
     this.apply = h("button", { type: "button", id: "shaper-apply", class: "primary", "aria-describedby": "shaper-apply-why" }, "Apply to the controller");
     this.apply.addEventListener("click", () => void this.applyShaper());
     this.applyWhy = h("div", { class: "field-hint", id: "shaper-apply-why" });
+    this.previewButton = h("button", { type: "button", id: "shaper-preview" }, "Preview the predicted step");
+    this.previewButton.addEventListener("click", () => void this.preview());
+    this.previewText = h("p", { id: "shaper-preview-text", "aria-live": "polite" });
+    this.previewBox = h("div", { class: "mini-chart" });
     const fieldset = h(
       "fieldset",
       {},
       h("legend", {}, "Shaper design"),
       h("div", { class: "field-row" }, labelled("Shaper", this.kind)),
       h("div", { class: "source", role: "radiogroup", "aria-label": "Design from" },
-        h("label", {}, fromCapture, " from the last captured step"),
+        h("label", {}, fromCapture, " from a captured step (of an unshaped controller)"),
+        h("label", {}, fromStep, " from a step's overshoot and peak time"),
         h("label", {}, fromModel, " from the model (linearised closed loop)"),
       ),
-      h("div", { class: "field-row" }, labelled("Overshoot [%]", this.overshoot), labelled("Peak time [ms]", this.peak), useCapture),
+      h("div", { class: "field-row" }, labelled("Capture", this.capturePick)),
+      h("div", { class: "field-row" }, labelled("Overshoot [%]", this.overshoot), labelled("Peak time [ms]", this.peak)),
       this.stepError,
       h("div", { class: "field-row" }, analyse),
       this.modesBox,
       this.result,
       h("div", { class: "shaper-charts" }, this.impulseBox, this.curveBox),
     );
-    const applying = h("fieldset", { class: "operator-only", "aria-describedby": "role-banner" }, this.apply, this.applyWhy);
+    const applying = h("fieldset", { class: "operator-only", "aria-describedby": "role-banner" }, h("div", { class: "button-row" }, this.previewButton, this.apply), this.applyWhy, this.previewText, this.previewBox);
     this.element = h("section", { class: "panel", "aria-labelledby": "shaper-title" }, h("h2", { id: "shaper-title" }, "Input shaper"), fieldset, applying, this.out);
     ctx.on("role", () => (applying.disabled = !ctx.isOperator));
     ctx.on("status", () => this.updateApply());
     applying.disabled = !ctx.isOperator;
   }
 
-  /** Prefill overshoot and peak time from the newest capture's metrics. */
-  fromLastCapture(): void {
-    const c = this.captures.latest;
-    if (!c) {
-      this.stepError.textContent = "No capture yet: command a step first.";
-      return;
-    }
-    const m = c.metrics;
-    this.overshoot.value = m.overshoot_percent === null ? "" : fmt(m.overshoot_percent, 4);
-    this.peak.value = m.peak_time === null || m.peak_time === undefined ? "" : fmt(m.peak_time * 1e3, 4);
-    this.source = "capture";
-    (this.element.querySelector("#shaper-from-capture") as HTMLInputElement).checked = true;
-    void this.compute();
+  /** The captures to design from, newest first; the operator picks one (none is chosen for them). */
+  private listCaptures(): void {
+    const keep = this.capturePick.value;
+    const list = [...this.captures.captures].reverse();
+    this.capturePick.replaceChildren(
+      h("option", { value: "" }, list.length ? "(pick a capture)" : "(no capture yet: command a step)"),
+      ...list.map((c) => h("option", { value: String(c.id) }, `#${c.id} ${c.controller.name}: ${captureText(c.metrics)}`)),
+    );
+    if (list.some((c) => String(c.id) === keep)) this.capturePick.value = keep;
   }
 
   /** Check the linearised loop's stability, then design from its modes. */
@@ -115,15 +132,23 @@ export class ShaperPanel {
   /** The design request of the chosen source, or null (with the reason shown) when it is incomplete. */
   private request(): ShaperRequest | null {
     const kind = this.kind.value as ShaperRequest["kind"];
+    const s = this.ctx.status;
     if (this.source === "model") {
-      const s = this.ctx.status;
       if (!s) return null;
       return { kind, source: "model", plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate };
+    }
+    if (this.source === "capture") {
+      const id = Number(this.capturePick.value);
+      if (!s || !id) {
+        this.result.textContent = "Pick the capture to design from.";
+        return null;
+      }
+      return { kind, source: "capture", rig: s.id, capture: id };
     }
     const mp = parseNumber(this.overshoot.value);
     const tp = parseNumber(this.peak.value);
     if (mp === null || tp === null) {
-      this.result.textContent = "Give the step's overshoot and peak time (or use the last capture).";
+      this.result.textContent = "Give the step's overshoot and peak time.";
       return null;
     }
     return { kind, source: "step", overshoot: mp / 100, peak_time: tp / 1e3 };
@@ -133,6 +158,8 @@ export class ShaperPanel {
     const ask = ++this.asked;
     this.stepError.textContent = "";
     this.shaper = null;
+    this.previewed = null;
+    this.previewText.textContent = "";
     this.updateApply();
     const body = this.request();
     if (!body) return;
@@ -142,7 +169,7 @@ export class ShaperPanel {
     } catch (e) {
       if (ask !== this.asked) return;
       const fields = e instanceof ApiError ? e.fields : {};
-      const step = ["overshoot", "peak_time"].map((f) => fields[f] && `${f.replace("_", " ")}: ${fields[f]}`).filter(Boolean);
+      const step = ["overshoot", "peak_time", "capture"].map((f) => fields[f] && `${f.replace("_", " ")}: ${humanise(fields[f])}`).filter(Boolean);
       if (step.length) this.stepError.textContent = step.join("; ");
       this.result.textContent = step.length ? "" : `Design refused: ${(e as Error).message}`;
       return;
@@ -225,16 +252,77 @@ export class ShaperPanel {
         ? `The active controller (${s.controller.name}) has no shaper: switch to a shaped one (${s.controllers.filter((n) => "impulse_times" in (this.ctx.controllerInfo(n)?.schema.properties ?? {})).join(", ")}).`
         : !this.shaper
           ? "Design a shaper first."
-          : `Sets impulse_times and impulse_amplitudes of ${s.controller.name} at the next sample.`;
+          : this.previewed !== this.shaper
+            ? "Preview the predicted step first: the design is applied only after you have seen it."
+            : `Sets impulse_times and impulse_amplitudes of ${s.controller.name} at the next sample.`;
     this.applyWhy.textContent = why;
-    this.apply.disabled = !can || !this.shaper;
+    this.previewButton.disabled = !can || !this.shaper;
+    this.apply.disabled = !can || !this.shaper || this.previewed !== this.shaper;
+  }
+
+  /** The shaper's impulses, rounded as they are sent. */
+  private params(shaper: ShaperDesign): { impulse_times: number[]; impulse_amplitudes: number[] } {
+    return { impulse_times: shaper.times.map((t) => Number(t.toPrecision(12))), impulse_amplitudes: shaper.amplitudes.map((a) => Number(a.toPrecision(12))) };
+  }
+
+  /** Simulate the rig's plant and active controller with the designed impulses: a step from the set point. */
+  private async preview(): Promise<void> {
+    const s = this.ctx.status;
+    const shaper = this.shaper;
+    if (!s || !shaper) return;
+    const [lo, hi] = s.travel;
+    const target = s.setpoint + (s.setpoint < (lo + hi) / 2 ? 0.3 : -0.3) * (hi - lo);
+    const delay = shaper.times[shaper.times.length - 1];
+    const duration = Math.min(2, Math.max(0.05, 20 * delay));
+    const scenario = {
+      plant: { model: s.plant, params: s.plant_params },
+      controller: { name: s.controller.name, params: { ...s.controller.params, ...this.params(shaper) } },
+      initial_position: s.setpoint,
+      setpoint: target,
+      duration,
+      sample_rate: s.sample_rate,
+      max_trace_points: 2000,
+    };
+    const r = (await act(this.out, "Preview the predicted step", () => this.ctx.api.call("post", "/api/simulations", { body: scenario }))) as {
+      stable: boolean;
+      metrics: StepMetricsJson;
+      traces: { t: number[]; position: number[]; command: number[] };
+    } | null;
+    if (!r || shaper !== this.shaper) return;
+    const unit = this.ctx.unit;
+    const f = lengthFactor(unit);
+    this.previewText.textContent = `Predicted step ${fmt(s.setpoint * f)} → ${fmt(target * f)} ${lengthLabel(unit)} with this shaper on ${s.controller.name}: ${r.stable ? captureText(r.metrics) : "UNSTABLE"}.`;
+    this.previewText.dataset.level = r.stable ? "ok" : "bad";
+    if (!this.previewChart) {
+      this.previewChart = new Chart(this.previewBox, {
+        title: "Predicted step with the shaper",
+        xLabel: "time after the step [ms]",
+        yLabel: `position [${lengthLabel(unit)}]`,
+        series: [
+          { label: `position [${lengthLabel(unit)}]`, color: PALETTE[0] },
+          { label: `shaped command [${lengthLabel(unit)}]`, color: PALETTE[1] },
+        ],
+        height: 200,
+        zoom: false,
+        ariaLabel: "Predicted step response with the designed shaper",
+      });
+    }
+    this.previewChart.setData([r.traces.t.map((t) => t * 1e3), r.traces.position.map((v) => v * f), r.traces.command.map((v) => v * f)]);
+    this.previewed = r.stable ? shaper : null;
+    this.updateApply();
   }
 
   private async applyShaper(): Promise<void> {
     const s = this.ctx.status;
-    if (!s || !this.shaper) return;
-    const params = { impulse_times: this.shaper.times.map((t) => Number(t.toPrecision(12))), impulse_amplitudes: this.shaper.amplitudes.map((a) => Number(a.toPrecision(12))) };
+    if (!s || !this.shaper || this.previewed !== this.shaper) return;
+    const params = this.params(this.shaper);
     await act(this.out, "Apply shaper", () => this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: s.id }, body: { params } }));
     await this.ctx.refreshStatus();
   }
+}
+
+/** A step's overshoot, peak and settling time in words. */
+function captureText(m: StepMetricsJson): string {
+  const os = m.overshoot_percent === null ? "–" : `${fmt(m.overshoot_percent, 3)} %`;
+  return `overshoot ${os}, peak at ${fmtTime(m.peak_time ?? null)}, settles in ${fmtTime(m.settling_time)}`;
 }
