@@ -165,7 +165,7 @@ export class ControllerPanel {
     const what = `Retune ${names.map((k) => `${k} = ${JSON.stringify(changed[k])}`).join(", ")}`;
     const result = await act(this.out, what, async () => {
       try {
-        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed } });
+        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed, force: false } });
       } catch (e) {
         if (e instanceof ApiError) {
           const running = this.ctx.status?.controller.params ?? this.applied;
@@ -214,7 +214,7 @@ export class ControllerPanel {
   private async switchTo(name: string, params: Record<string, unknown> = {}): Promise<void> {
     const id = this.ctx.rigId;
     if (!id) return;
-    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params } }));
+    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params, force: false } }));
     await this.ctx.refreshStatus();
   }
 

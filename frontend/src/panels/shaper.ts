@@ -316,7 +316,7 @@ export class ShaperPanel {
     const s = this.ctx.status;
     if (!s || !this.shaper || this.previewed !== this.shaper) return;
     const params = this.params(this.shaper);
-    await act(this.out, "Apply shaper", () => this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: s.id }, body: { params } }));
+    await act(this.out, "Apply shaper", () => this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: s.id }, body: { params, force: false } }));
     await this.ctx.refreshStatus();
   }
 }
