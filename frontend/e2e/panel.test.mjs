@@ -45,6 +45,13 @@ const api = (page, method, url, body) =>
     },
     [method, url, body],
   );
+/** A JSON call to the service from here, with the operator token (cleanups that outlive the page). */
+const service = (stack, method, url, body) =>
+  fetch(`${stack.backend.url}${url}`, {
+    method,
+    headers: { authorization: `Bearer ${TOKEN}`, ...(body === undefined ? {} : { "content-type": "application/json" }) },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
 /** Record the PATCHes of the controller's parameters a page sends. */
 function patches(page) {
   const sent = [];
@@ -166,17 +173,18 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
 
     // retune bal (balance level, V): the control outputs move at the sample the rig applied it
     await samplesPast(page, 0, 5000);
-    await page.fill("#param-bal", "6");
+    // (bal = 6 makes mrzvb's sampled loop unstable at 10 kHz, |z| = 1.00008: the armed rig refuses it)
+    await page.fill("#param-bal", "5");
     await page.press("#param-bal", "Enter");
     const applied = await doneAt(page, "#controller-status");
     await samplesPast(page, applied, 2000);
     const u1Before = await channelMean(page, "control_u1", applied - 2000, applied);
     const u1After = await channelMean(page, "control_u1", applied + 500);
     assert.ok(Math.abs(u1After - u1Before) > 0.5, `u1 ${u1Before} -> ${u1After}`);
-    await waitFor(async () => (await status(page)).controller.params.bal === 6, { what: "bal = 6" });
+    await waitFor(async () => (await status(page)).controller.params.bal === 5, { what: "bal = 5" });
     // undo brings the previous value back
     await page.click("#params-undo");
-    await waitFor(async () => (await status(page)).controller.params.bal === 4, { what: "undo to bal = 4" });
+    await waitFor(async () => (await status(page)).controller.params.bal === 4 || Promise.reject(new Error(await page.textContent("#controller-status"))), { what: "undo to bal = 4" });
     assert.equal(await page.inputValue("#param-bal"), "4");
 
     // switch controller: balance has no reference model, so model_position follows the command
@@ -297,7 +305,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.fill("#experiment-initial", "-0.65");
     await page.click("#experiment-run");
     // while it runs, the rig's manual motion is greyed out here and refused by the service
-    await waitFor(async () => /runs on this rig/.test(await page.textContent("#motion-lock")), { what: "the motion lock" });
+    await waitFor(async () => /runs on this rig/.test(await page.textContent("#motion-lock")) || Promise.reject(new Error(await page.textContent("#experiment-status"))), { what: "the motion lock" });
     assert.equal(await page.locator("#setpoint-go").isDisabled(), true);
     assert.equal(await page.locator("#jog-plus").isDisabled(), true);
     assert.equal(await page.locator("#controller-switch").isDisabled(), true);
@@ -357,11 +365,17 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
-  test("live retune: one retune per slider gesture, in a range on its side of zero; a refused value snaps back", async () => {
+  test("live retune: one retune per slider gesture, in a range on its side of zero; a refused value snaps back", async (t) => {
+    t.after(async () => {
+      await service(stack, "POST", "/api/rigs/solenoid-x/disarm");
+      await service(stack, "PUT", "/api/rigs/solenoid-x/controller", { name: "mrzvb", params: {} });
+    });
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
-    assert.equal((await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "zvb", params: {} })).code, 200);
-    assert.equal((await api(page, "POST", "/api/rigs/solenoid-x/arm")).code, 200);
-    const slider = page.locator('[data-field="k"] input[type="range"]');
+    const put = await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "zvb", params: {} });
+    assert.equal(put.code, 200, JSON.stringify(put.body));
+    const armed = await api(page, "POST", "/api/rigs/solenoid-x/arm");
+    assert.equal(armed.code, 200, JSON.stringify(armed.body));
+    const slider = page.locator('.side-col [data-field="k"] input[type="range"]');
     await waitFor(async () => (await page.inputValue("#param-k")) === "7500", { what: "the zvb form" });
     const sent = patches(page);
     // the range never offers a sign nobody chose (k ran from -19350 to 77400)
@@ -369,17 +383,19 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     assert.ok(min > 0 && max > 7500, `k slider ${min} … ${max}`);
     // drag with pauses: nothing is sent until the pointer is released, then exactly one retune
     const box = await slider.boundingBox();
-    await page.mouse.move(box.x + box.width * 0.3, box.y + box.height / 2);
+    await page.mouse.move(box.x + box.width * 0.15, box.y + box.height / 2);
     await page.mouse.down();
-    for (const x of [0.35, 0.4, 0.45, 0.5]) {
+    for (const x of [0.18, 0.2, 0.22, 0.24]) {
       await page.mouse.move(box.x + box.width * x, box.y + box.height / 2, { steps: 4 });
       await page.waitForTimeout(150); // a hand that pauses mid-drag: still nothing may go out
     }
     assert.deepEqual(sent, [], "nothing is sent while dragging");
     await page.mouse.up();
     await waitFor(async () => sent.length === 1 && /done|refused/.test(await page.textContent("#controller-status")), { what: "one retune on release" });
+    assert.match(await page.textContent("#controller-status"), /done/);
     const shown = Number(await page.inputValue("#param-k"));
     assert.equal(sent[0].k, shown, "the retune carries the value shown at release");
+    assert.ok(shown > 2000 && shown < 9000, `k = ${shown}`);
     await waitFor(async () => (await status(page)).controller.params.k === shown, { what: "the rig runs the value shown" });
     // five arrow-key steps are one retune
     await slider.focus();
@@ -411,12 +427,13 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
-  test("parameter history: undo and redo many steps, Defaults confirmed on an armed rig, named sets saved, loaded and exported", async () => {
+  test("parameter history: undo and redo many steps, Defaults confirmed on an armed rig, named sets saved, loaded and exported", async (t) => {
+    t.after(() => service(stack, "POST", "/api/rigs/solenoid-x/disarm"));
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     await page.locator("#param-bal").waitFor();
     const bal = async () => (await status(page)).controller.params.bal;
     const start = await bal();
-    for (const v of ["5", "6", "7"]) {
+    for (const v of ["3", "3.5", "4.5"]) {
       await page.fill("#param-bal", v);
       await page.press("#param-bal", "Enter");
       await waitFor(async () => (await bal()) === Number(v), { what: `bal = ${v}` });
@@ -424,27 +441,27 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await waitFor(async () => (await status(page)).param_history?.undo >= 3, { what: "three undo steps" });
     assert.equal(await page.locator("#params-redo").isDisabled(), true);
     await page.click("#params-undo");
-    await waitFor(async () => (await bal()) === 6, { what: "undo to 6" });
+    await waitFor(async () => (await bal()) === 3.5, { what: "undo to 3.5" });
     await page.click("#params-undo");
-    await waitFor(async () => (await bal()) === 5, { what: "a second undo goes further back, to 5" });
-    assert.equal(await page.inputValue("#param-bal"), "5");
+    await waitFor(async () => (await bal()) === 3, { what: "a second undo goes further back, to 3" });
+    assert.equal(await page.inputValue("#param-bal"), "3");
     await waitFor(async () => !(await page.locator("#params-redo").isDisabled()), { what: "redo enabled" });
     await page.click("#params-redo");
-    await waitFor(async () => (await bal()) === 6, { what: "redo to 6" });
+    await waitFor(async () => (await bal()) === 3.5, { what: "redo to 3.5" });
     // named set: save what runs, change, load it back (through the normal retune)
     await page.click(".paramsets summary");
-    await page.fill("#paramset-name", "e2e bal 6");
+    await page.fill("#paramset-name", "e2e bal 3.5");
     await page.click("#paramset-save");
-    await waitFor(async () => (await page.locator("#paramset-select option", { hasText: "e2e bal 6" }).count()) === 1, { what: "the saved set listed" });
+    await waitFor(async () => (await page.locator("#paramset-select option", { hasText: "e2e bal 3.5" }).count()) === 1, { what: "the saved set listed" });
     await page.fill("#param-bal", "4.5");
     await page.press("#param-bal", "Enter");
     await waitFor(async () => (await bal()) === 4.5, { what: "bal = 4.5" });
-    await page.selectOption("#paramset-select", "e2e bal 6");
+    await page.selectOption("#paramset-select", "e2e bal 3.5");
     await page.click("#paramset-load");
-    await waitFor(async () => (await bal()) === 6, { what: "the set loaded" });
+    await waitFor(async () => (await bal()) === 3.5, { what: "the set loaded" });
     const [download] = await Promise.all([page.waitForEvent("download"), page.click("#paramset-export")]);
     const exported = JSON.parse(readFileSync(await download.path(), "utf8"));
-    assert.equal(exported.find((x) => x.name === "e2e bal 6").params.bal, 6);
+    assert.equal(exported.find((x) => x.name === "e2e bal 3.5").params.bal, 3.5);
     // Defaults on an armed rig asks first: dismissed, nothing is sent; accepted, the defaults apply
     assert.equal((await api(page, "POST", "/api/rigs/solenoid-x/arm")).code, 200);
     await waitFor(async () => (await status(page)).armed, { what: "armed" });
@@ -453,7 +470,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.click("#params-defaults");
     await waitFor(async () => /Defaults not applied/.test(await page.textContent("#controller-status")), { what: "defaults declined" });
     assert.deepEqual(sent, []);
-    assert.equal(await bal(), 6);
+    assert.equal(await bal(), 3.5);
     page.once("dialog", (d) => d.accept());
     await page.click("#params-defaults");
     await waitFor(async () => (await bal()) === start, { what: "defaults applied after the confirmation" });
@@ -462,7 +479,11 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
-  test("arming a design unstable at the rig's rate is refused; arm anyway is explicit and confirmed", async () => {
+  test("arming a design unstable at the rig's rate is refused; arm anyway is explicit and confirmed", async (t) => {
+    t.after(async () => {
+      await service(stack, "POST", "/api/rigs/piezo-x/disarm");
+      await service(stack, "POST", "/api/rigs/piezo-x/disturbances", { plant: { zeta_2: 0.05 } });
+    });
     const { page, errors } = await openPanel(stack, { login: true, rig: "piezo-x" });
     assert.equal((await api(page, "POST", "/api/rigs/piezo-x/disturbances", { plant: { zeta_2: 0.005 } })).code, 200);
     await waitFor(async () => /UNSTABLE at 10 kHz/.test(await page.textContent("#arm-warning")), { what: "the sampled-data warning" });
@@ -477,7 +498,8 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     assert.equal((await status(page)).armed, false);
     page.once("dialog", (d) => d.accept());
     await page.click("#arm-force");
-    await waitFor(async () => (await status(page)).armed, { what: "armed anyway" });
+    // forced: it arms (the unstable loop may then trip on its own divergence, which is the point of the refusal)
+    await waitFor(async () => /Arm anyway: done at sample/.test(await page.textContent("#command-status")), { what: "armed anyway" });
     assert.deepEqual(arms.map((b) => (b ? JSON.parse(b) : null)), [null, { force: true }]);
     await api(page, "POST", "/api/rigs/piezo-x/disarm");
     await api(page, "POST", "/api/rigs/piezo-x/disturbances", { plant: { zeta_2: 0.05 } });
@@ -485,10 +507,16 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
-  test("E-STOP: Escape stops every rig, latched on the button and header until an explicit re-arm", async () => {
+  test("E-STOP: Escape stops every rig, latched on the button and header until an explicit re-arm", async (t) => {
+    t.after(async () => {
+      for (const id of ["solenoid-x", "piezo-x"]) await service(stack, "POST", `/api/rigs/${id}/disarm`);
+    });
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     assert.match(await page.textContent("#estop-key"), /Esc/);
-    for (const id of ["solenoid-x", "piezo-x"]) assert.equal((await api(page, "POST", `/api/rigs/${id}/arm`)).code, 200);
+    for (const id of ["solenoid-x", "piezo-x"]) {
+      const r = await api(page, "POST", `/api/rigs/${id}/arm`);
+      assert.equal(r.code, 200, `arm ${id}: ${JSON.stringify(r.body)}`);
+    }
     await page.locator("body").press("Escape");
     await waitFor(async () => /ESTOPPED/.test(await page.textContent("#estop")), { what: "the latched button" });
     const rigs = (await api(page, "GET", "/api/rigs")).body;

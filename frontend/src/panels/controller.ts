@@ -10,6 +10,11 @@ import type { Linearized, RigStatus } from "../types";
 import { fmt, humanise } from "../units";
 import { ParamSets } from "./paramsets";
 
+/** The parameters the rig runs after an accepted command (its answer's ``new`` controller). */
+function runs(answer: unknown): Record<string, unknown> | undefined {
+  return (answer as { new?: { params?: Record<string, unknown> } } | null)?.new?.params;
+}
+
 export class ControllerPanel {
   readonly element: HTMLElement;
   private select: HTMLSelectElement;
@@ -178,7 +183,7 @@ export class ControllerPanel {
         throw e;
       }
     });
-    if (result) this.applied = (result as { new?: Record<string, unknown> }).new ?? { ...this.applied, ...changed };
+    if (result) this.applied = runs(result) ?? { ...this.applied, ...changed };
     await this.ctx.refreshStatus();
     return result !== null;
   }
@@ -224,7 +229,7 @@ export class ControllerPanel {
     if (!id) return;
     const r = await act(this.out, which === "undo" ? "Undo" : "Redo", () => this.ctx.api.request("post", `/api/rigs/${encodeURIComponent(id)}/controller/${which}`));
     if (r && this.form) {
-      this.applied = (r as { new?: Record<string, unknown> }).new ?? this.applied;
+      this.applied = runs(r) ?? this.applied;
       this.form.setValues(this.applied);
     }
     await this.ctx.refreshStatus();
