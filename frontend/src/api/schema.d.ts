@@ -134,7 +134,9 @@ export interface paths {
         get?: never;
         /**
          * Set Controller
-         * @description Switch the controller at the next sample (bumpless); 422 names an invalid parameter.
+         * @description Switch the controller at the next sample (bumpless); 422 names an invalid parameter, 409 names
+         *     ``trip`` while tripped and ``controller`` when the armed loop would be unstable at the rig's rate
+         *     (unless ``force``).
          */
         put: operations["set_controller_api_rigs__rig_id__controller_put"];
         post?: never;
@@ -159,7 +161,9 @@ export interface paths {
         head?: never;
         /**
          * Patch Params
-         * @description Retune the active controller at the next sample; invalid values are refused and the old ones stay.
+         * @description Retune the active controller at the next sample; invalid values are refused (422 naming the field
+         *     changed) and the old ones stay; 409 names ``controller`` when the armed loop would be unstable at the
+         *     rig's rate (unless ``force``).
          */
         patch: operations["patch_params_api_rigs__rig_id__controller_params_patch"];
         trace?: never;
@@ -175,9 +179,30 @@ export interface paths {
         put?: never;
         /**
          * Undo Params
-         * @description Go back to the parameters before the last change.
+         * @description Return to the controller before the last change (multi-level); 409 names ``history`` when there is
+         *     nothing to undo (the status's ``param_history`` counts what can be undone and redone).
          */
         post: operations["undo_params_api_rigs__rig_id__controller_undo_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/controller/redo": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Redo Params
+         * @description Re-apply the change the last undo took back; 409 names ``history`` when there is nothing to redo.
+         */
+        post: operations["redo_params_api_rigs__rig_id__controller_redo_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -195,7 +220,8 @@ export interface paths {
         put?: never;
         /**
          * Set Setpoint
-         * @description Move the set point at the next sample (shaped by the controller's shaper); starts a capture.
+         * @description Move the set point at the next sample (shaped by the controller's shaper); starts a capture. 409
+         *     names ``trip`` while tripped or e-stopped.
          */
         post: operations["set_setpoint_api_rigs__rig_id__setpoint_post"];
         delete?: never;
@@ -215,7 +241,7 @@ export interface paths {
         put?: never;
         /**
          * Trigger
-         * @description Trigger a capture now, like an oscilloscope's single shot.
+         * @description Trigger a capture now, like an oscilloscope's single shot; 409 names ``trip`` while tripped.
          */
         post: operations["trigger_api_rigs__rig_id__trigger_post"];
         delete?: never;
@@ -235,7 +261,9 @@ export interface paths {
         put?: never;
         /**
          * Arm
-         * @description Arm the rig: its controller takes over bumplessly; clears a latched trip.
+         * @description Arm the rig without moving it: the set point is reset to the measured position and the controller
+         *     takes over from there; clears a latched trip. 409 names ``trip`` (with the cause) while the trip's
+         *     cause persists, and ``controller`` when the design is unstable at the rig's rate (unless ``force``).
          */
         post: operations["arm_api_rigs__rig_id__arm_post"];
         delete?: never;
@@ -502,9 +530,10 @@ export interface paths {
         put?: never;
         /**
          * Design Shaper
-         * @description Design a shaper from the model's modes or from a measured step's overshoot and peak time.
+         * @description Design a shaper from the model's modes, a measured step's overshoot and peak time, or a capture.
          *
-         *     A pure computation (no rig is touched), so readers may call it; 422 names a bad field.
+         *     A pure computation (no rig is touched), so readers may call it; 422 names a bad field, 409 a capture
+         *     whose step was shaped.
          */
         post: operations["design_shaper_api_shapers_design_post"];
         delete?: never;
@@ -778,6 +807,55 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/paramsets": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Paramsets
+         * @description The rig's saved parameter sets by name (the JSON export of them).
+         */
+        get: operations["list_paramsets_api_rigs__rig_id__paramsets_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/paramsets/{name}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Paramset
+         * @description One saved set; 404 when there is none of that name.
+         */
+        get: operations["get_paramset_api_rigs__rig_id__paramsets__name__get"];
+        /**
+         * Put Paramset
+         * @description Save (or replace) a set after validating it against the controller's parameter model (422 names
+         *     the field); nothing on the rig changes.
+         */
+        put: operations["put_paramset_api_rigs__rig_id__paramsets__name__put"];
+        post?: never;
+        /**
+         * Delete Paramset
+         * @description Forget a set; 404 when there is none of that name.
+         */
+        delete: operations["delete_paramset_api_rigs__rig_id__paramsets__name__delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/stream": {
         parameters: {
             query?: never;
@@ -822,6 +900,18 @@ export interface paths {
 export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
+        /**
+         * ArmBody
+         * @description Options of an arm (the body is optional).
+         */
+        ArmBody: {
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
+        };
         /**
          * AuditOut
          * @description One accepted rig command.
@@ -948,6 +1038,12 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
         };
         /**
          * ControllerChoice
@@ -1003,7 +1099,7 @@ export interface components {
             };
             /**
              * Noise Std
-             * @description Sensor noise, rms
+             * @description Sensor noise, rms (at most the rig's travel span)
              */
             noise_std?: number | null;
         };
@@ -1265,6 +1361,57 @@ export interface components {
             zeta: number;
         };
         /**
+         * ParamSetBody
+         * @description A set to save: the controller it belongs to and its parameters (missing ones take their defaults).
+         */
+        ParamSetBody: {
+            /**
+             * Controller
+             * @description Controller name from the catalog of the rig's plant
+             */
+            controller: string;
+            /**
+             * Params
+             * @description Controller parameters, SI units
+             */
+            params?: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * ParamSetOut
+         * @description A saved set, its parameters complete (validated, defaults filled in).
+         */
+        ParamSetOut: {
+            /** Rig */
+            rig: string;
+            /** Name */
+            name: string;
+            /**
+             * Controller
+             * @description Controller name
+             */
+            controller: string;
+            /**
+             * Params
+             * @description Every parameter of the controller, SI units
+             */
+            params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Who
+             * @description Who saved it
+             */
+            who: string;
+            /**
+             * Created
+             * Format: date-time
+             * @description When it was saved, UTC
+             */
+            created: string;
+        };
+        /**
          * ParamsBody
          * @description Parameters to change on the active controller; the others keep their values.
          */
@@ -1276,6 +1423,12 @@ export interface components {
             params: {
                 [key: string]: unknown;
             };
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
         };
         /**
          * PlantSpec
@@ -1501,6 +1654,11 @@ export interface components {
              */
             omega_n: number;
             /**
+             * Capture
+             * @description The capture it was designed from (source capture)
+             */
+            capture?: number | null;
+            /**
              * Zeta
              * @description Damping ratio of the design mode
              */
@@ -1550,10 +1708,10 @@ export interface components {
             kind: "zv" | "zvd" | "ei";
             /**
              * Source
-             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step
+             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step)
              * @enum {string}
              */
-            source: "model" | "step";
+            source: "model" | "step" | "capture";
             /** @description Plant of the loop (source model) */
             plant?: components["schemas"]["PlantSpec"] | null;
             /** @description Controller of the loop (source model) */
@@ -1573,6 +1731,16 @@ export interface components {
              * @description Peak time t_p of the measured step after the step (source step)
              */
             peak_time?: number | null;
+            /**
+             * Rig
+             * @description Rig whose capture to design from (source capture)
+             */
+            rig?: string | null;
+            /**
+             * Capture
+             * @description The rig's capture id (source capture); its step must not be shaped
+             */
+            capture?: number | null;
         };
         /**
          * SummaryOut
@@ -1928,6 +2096,39 @@ export interface operations {
             };
         };
     };
+    redo_params_api_rigs__rig_id__controller_redo_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     set_setpoint_api_rigs__rig_id__setpoint_post: {
         parameters: {
             query?: never;
@@ -2007,7 +2208,11 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody?: never;
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["ArmBody"] | null;
+            };
+        };
         responses: {
             /** @description Successful Response */
             200: {
@@ -2866,6 +3071,145 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AuditOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_paramsets_api_rigs__rig_id__paramsets_get: {
+        parameters: {
+            query?: {
+                /** @description Only the sets of this controller */
+                controller?: string | null;
+            };
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_paramset_api_rigs__rig_id__paramsets__name__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    put_paramset_api_rigs__rig_id__paramsets__name__put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ParamSetBody"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ParamSetOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    delete_paramset_api_rigs__rig_id__paramsets__name__delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Name of the set: letters, digits, space, '_', '.', '+', '-' */
+                name: string;
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
                 };
             };
             /** @description Validation Error */
