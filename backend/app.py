@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Awaitable, Callable
+import json
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request, Response, status
+from fastapi import FastAPI, Request, status
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend import stream
 from backend.api import experiments, offline, rigs, scene, session, shapers
-from backend.auth import load_token
+from backend.auth import Throttle, load_token
 from backend.experiments import ExperimentManager
+from backend.guard import Gate
 from backend.outbox import ExposeTransport
 from backend.records import Recorder, Store
 from backend.rigs.config import load_rigs
@@ -24,6 +28,32 @@ from backend.settings import Settings
 
 VERSION = "0.1.0"
 PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
+ECHO_LIMIT = 200
+"""Characters: the longest ``input`` (or ``ctx``) a 422 echoes back as JSON."""
+
+
+def _echo(value: Any) -> Any:
+    """``value`` as the JSON a 422 may echo, or None when it has none (not finite, too long, not JSON)."""
+    try:
+        text = json.dumps(jsonable_encoder(value), allow_nan=False)
+    except (TypeError, ValueError):
+        return None
+    return json.loads(text) if len(text) <= ECHO_LIMIT else None
+
+
+async def validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """FastAPI's 422 (``detail``: type, loc, msg, input, ctx), rendered whatever the input was: an input or
+    context that is not finite JSON or longer than ECHO_LIMIT is left out, never echoed or a 500."""
+    assert isinstance(exc, RequestValidationError)
+    detail = []
+    for error in exc.errors():
+        plain = {k: error[k] for k in ("type", "loc", "msg") if k in error}
+        for key in ("input", "ctx"):
+            echo = _echo(error.get(key))
+            if echo is not None:
+                plain[key] = echo
+        detail.append(plain)
+    return JSONResponse({"detail": detail}, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -67,18 +97,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.scene = stage_scene
     app.state.stream = stream.StreamHub(manager, settings)
 
-    @app.middleware("http")
-    async def cap_request_size(
-        request: Request, call_next: Callable[[Request], Awaitable[Response]]
-    ) -> Response:
-        length = request.headers.get("content-length")
-        if length is not None and (not length.isdigit() or int(length) > settings.max_request_bytes):
-            return JSONResponse(
-                {"detail": f"request body larger than {settings.max_request_bytes} bytes"},
-                status_code=status.HTTP_413_CONTENT_TOO_LARGE,
-            )
-        return await call_next(request)
-
+    app.state.throttle = Throttle(settings.auth_burst, settings.auth_refill)
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_middleware(Gate, settings=settings)  # Host, Origin, body size and depth: before any route
     app.add_middleware(ExposeTransport)  # outermost: it must see the server's own send
 
     @app.get("/api/health", tags=["service"])

@@ -74,6 +74,10 @@ def _serve(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {"host": args.host, "port": args.port}
     if args.config:
         overrides["config"] = Path(args.config)
+    if args.forwarded_allow_ips is not None:
+        overrides["forwarded_allow_ips"] = [
+            ip.strip() for ip in args.forwarded_allow_ips.split(",") if ip.strip()
+        ]
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
     try:
         app = create_app(settings)
@@ -99,7 +103,16 @@ def _serve(args: argparse.Namespace) -> int:
     # preempt it for long (threads started from here on inherit it; needs root or CAP_SYS_NICE)
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, SERVICE_NICE)
-    config = uvicorn.Config(app, ws_per_message_deflate=False, log_level="warning", lifespan="on")
+    config = uvicorn.Config(
+        app,
+        ws_per_message_deflate=False,
+        log_level="warning",
+        lifespan="on",
+        # X-Forwarded-For would otherwise be believed from 127.0.0.1 (uvicorn's default), so any local
+        # program could write another address into the audit log
+        proxy_headers=bool(settings.forwarded_allow_ips),
+        forwarded_allow_ips=settings.forwarded_allow_ips or None,
+    )
     uvicorn.Server(config).run(sockets=[sock])
     return 0
 
@@ -134,6 +147,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     srv.add_argument("--port", type=int, default=None, help="port (default 8000)")
     srv.add_argument(
         "--config", default=None, help="rig configuration TOML (default: the built-in simulated rigs)"
+    )
+    srv.add_argument(
+        "--forwarded-allow-ips",
+        default=None,
+        help="comma-separated addresses of reverse proxies whose X-Forwarded-For is trusted "
+        "(default: none; STAGELAB_FORWARDED_ALLOW_IPS)",
     )
     srv.set_defaults(func=_serve)
     emu = verbs.add_parser("emulate-target", help="run a real-time target emulator (docs/target-link.md)")

@@ -1,16 +1,21 @@
 """The 3D view: a viser scene of every rig's stage, following its measured position (docs/scene.md).
 
 viser runs its own HTTP and WebSocket server in a thread with its own event loop. :class:`StageScene`
-binds it to loopback only; browsers reach it through the backend's proxy under ``/scene/``
-(:mod:`backend.api.scene`). The thread that publishes a rig's blocks only stores the newest measured
-position of each block (one float); an updater thread moves the scene at most :data:`FRAME_RATE` times a
-second. Displacements are drawn exaggerated by a factor per rig, so that µm travel shows as cm; the
-factor is written in the scene and reported by :meth:`StageScene.status`. The scene has no controls.
+binds it to loopback only and closes (1008) every WebSocket that does not carry :data:`PROXY_HEADER` with
+this process's secret, which only the backend's proxy under ``/scene/`` adds (:mod:`backend.api.scene`):
+another local program or page that finds the port gets nothing. The thread that publishes a rig's
+blocks only stores the newest measured position of each block (one float); an updater thread moves the
+scene at most :data:`FRAME_RATE` times a second. Displacements are drawn exaggerated by a factor per
+rig, so that µm travel shows as cm; the factor is written in the scene and reported by
+:meth:`StageScene.status`. The scene has no controls.
 """
 
 from __future__ import annotations
 
+import asyncio
+import hmac
 import math
+import secrets
 import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -18,11 +23,15 @@ from typing import Any
 
 import viser
 from viser import _messages as viser_messages
+from viser.infra import WebsockClientConnection
+from websockets.asyncio.server import ServerConnection
 
 from backend.rigs.live import LiveRig
 from backend.rigs.rig import BlockData
 
 HOST = "127.0.0.1"
+PROXY_HEADER = "X-Stagelab-Proxy"
+"""Handshake header in which the backend's proxy shows viser the secret (:attr:`StageScene.secret`)."""
 FRAME_RATE = 30.0
 """Hz: scene updates per second, at most."""
 TEXT_EVERY = 6
@@ -114,6 +123,8 @@ class StageScene:
         self._unsubscribe: list[Callable[[], None]] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.secret = secrets.token_urlsafe(32)
+        """What the proxy sends in :data:`PROXY_HEADER`; a direct connection to viser does not know it."""
 
     @property
     def port(self) -> int | None:
@@ -133,8 +144,15 @@ class StageScene:
             for r in self._rigs
         }
         server = viser.ViserServer(host=HOST, port=self._requested_port, label="stagelab", verbose=False)
+        self._server = server
         # no public share tunnel, not even if a local page that reaches the port directly asks for one
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
+        sockets = server._websock_server
+        sockets.on_client_connect(self._admit)  # before viser sends the new client anything
+        loop = sockets._background_event_loop
+        assert loop is not None  # viser's server runs once constructed
+        for connection in list(sockets._live_connections.values()):  # any that came before that
+            asyncio.run_coroutine_threadsafe(self._refuse_foreign(connection), loop)
         server.gui.configure_theme(show_share_button=False, show_logo=False)
         centre = -SPACING * (len(self.stages) - 1) / 2
         server.initial_camera.position = (0.04, centre - 0.19, 0.13)
@@ -150,11 +168,25 @@ class StageScene:
                 position=(-0.045, 0.0, 0.035),
             )
         self._text = server.gui.add_markdown(self._markdown())
-        self._server = server
         self._stop.clear()
         self._unsubscribe = [rig.subscribe(self._on_block) for rig in self._rigs]
         self._thread = threading.Thread(target=self._run, name="scene", daemon=True)
         self._thread.start()
+
+    async def _admit(self, client: WebsockClientConnection) -> None:
+        """viser's callback for a new WebSocket, in its event loop: the proxy's stays, others are closed."""
+        server = self._server
+        connection = (
+            None if server is None else server._websock_server._live_connections.get(client.client_id)
+        )
+        if connection is not None:
+            await self._refuse_foreign(connection)
+
+    async def _refuse_foreign(self, connection: ServerConnection) -> None:
+        """Close ``connection`` (1008) unless its handshake carries the secret."""
+        presented = connection.request.headers.get(PROXY_HEADER, "") if connection.request else ""
+        if not hmac.compare_digest(presented.encode(), self.secret.encode()):
+            await connection.close(1008, "connect through the stagelab service's /scene/")
 
     def stop(self) -> None:
         """Stop following the rigs and stop viser."""

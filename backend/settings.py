@@ -27,12 +27,29 @@ class Settings(BaseSettings):
     anonymous: Literal["read-only", "none"] = Field(
         "read-only", description="What a request without a token may do"
     )
-    allowed_origins: list[str] | None = Field(
-        None,
-        description="Origins allowed to open WebSockets (default: this service's own, on its port; "
-        "handshakes without an Origin header are allowed)",
+    allowed_origins: list[str] = Field(
+        [],
+        description="Origins besides the service's own (the Host a request is sent to) whose pages may "
+        "write with the session cookie and open WebSockets, e.g. a development server's",
+    )
+    allowed_hosts: list[str] = Field(
+        [],
+        description="Host names the service answers to besides loopback names, the bound host and IP "
+        "addresses (a request for any other Host gets a 400: DNS rebinding)",
+    )
+    forwarded_allow_ips: list[str] = Field(
+        [],
+        description="Addresses of reverse proxies whose X-Forwarded-For and X-Forwarded-Proto are trusted "
+        "(stagelab serve --forwarded-allow-ips; default: none, the peer's address is the client's)",
+    )
+    auth_burst: int = Field(10, gt=0, description="Different wrong tokens a client may present in a row")
+    auth_refill: float = Field(
+        1.0, gt=0.0, le=3600.0, description="s after which a throttled client may try one more token"
     )
     max_request_bytes: int = Field(1_000_000, gt=0, description="Largest accepted request body, bytes")
+    max_json_depth: int = Field(
+        32, gt=0, le=500, description="Deepest nesting of arrays and objects in a request body or message"
+    )
     max_ws_message_bytes: int = Field(65_536, gt=0, description="Largest accepted WebSocket message, bytes")
     client_queue_frames: int = Field(
         256, gt=0, description="Frames buffered per stream client before dropping"
@@ -56,11 +73,6 @@ class Settings(BaseSettings):
     scene_port: int = Field(
         0, ge=0, le=65535, description="Loopback port of the 3D view's viser server (0: any free port)"
     )
-
-    @property
-    def origins(self) -> list[str]:
-        """The allowed WebSocket origins."""
-        return self.allowed_origins or [f"http://127.0.0.1:{self.port}", f"http://localhost:{self.port}"]
 
     @property
     def db_url(self) -> str:

@@ -29,6 +29,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
+from backend.guard import too_deep
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
@@ -272,8 +273,12 @@ def _command_call(rig: LiveRig, msg: Mapping[str, Any], who: str) -> Callable[[]
     raise CommandError("command", f"unknown command {command!r}; known: {known}")
 
 
-async def _handle(text: str, client: StreamClient, rig: LiveRig) -> str:
-    """The reply to one text message from the client (never raises for bad input)."""
+async def _handle(text: str, client: StreamClient, rig: LiveRig, depth: int) -> str:
+    """The reply to one text message from the client (never raises for bad input); a message nested
+    deeper than ``depth`` arrays or objects is refused unparsed."""
+    deep = too_deep(text, depth)
+    if deep is not None:
+        return reply_error(None, "message", deep)
     try:
         msg = json.loads(text)
     except ValueError as e:
@@ -305,11 +310,12 @@ async def _handle(text: str, client: StreamClient, rig: LiveRig) -> str:
 
 
 async def _receive_loop(
-    ws: WebSocket, client: StreamClient, rig: LiveRig, limit: int
+    ws: WebSocket, client: StreamClient, rig: LiveRig, settings: Settings
 ) -> tuple[int, str] | None:
-    """Answer the client's messages until it disconnects (None) or sends one larger than ``limit`` (1009)."""
+    """Answer the client's messages until it disconnects (None) or sends one larger than
+    ``max_ws_message_bytes`` (1009)."""
     while True:
-        message = await receive_capped(ws, limit)
+        message = await receive_capped(ws, settings.max_ws_message_bytes)
         if message is None or isinstance(message, tuple):
             return message
         text: str | None = message.get("text")
@@ -318,7 +324,7 @@ async def _receive_loop(
                 reply_error(None, "message", "binary messages are not accepted; send JSON text")
             )
             continue
-        client.outbox.put_message(await _handle(text, client, rig))
+        client.outbox.put_message(await _handle(text, client, rig, settings.max_json_depth))
 
 
 @router.websocket("/api/rigs/{rig_id}/stream")
@@ -331,7 +337,7 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
     app = ws.app
     settings: Settings = app.state.settings
     hub: StreamHub = app.state.stream
-    refusal = websocket_refusal(ws, settings, app.state.token)
+    refusal = websocket_refusal(ws, settings)
     if refusal is not None:
         await refuse_websocket(ws, *refusal)
         return
@@ -373,7 +379,7 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
     )
     hub.register(client)
     sender = asyncio.create_task(outbox.run(ws))
-    receiver = asyncio.create_task(_receive_loop(ws, client, rig, settings.max_ws_message_bytes))
+    receiver = asyncio.create_task(_receive_loop(ws, client, rig, settings))
     close: tuple[int, str] | None = None
     try:
         done, _ = await asyncio.wait({sender, receiver}, return_when=asyncio.FIRST_COMPLETED)

@@ -241,9 +241,25 @@ def shaped_modes(found: list[Mode]) -> list[Mode]:
     return [m for m in found if 0 <= m.zeta < 0.5 and m.amplitude >= 0.05 * found[0].amplitude]
 
 
+def _given(req: LinearizeRequest) -> str:
+    """The dotted field of the parameter the request sets (of its parameters, if it sets several)."""
+    given = [f"controller.params.{k}" for k in req.controller.params]
+    given += [f"plant.params.{k}" for k in req.plant.params]
+    if len(given) == 1:
+        return given[0]
+    return "controller.params" if req.controller.params else "plant.params"
+
+
 def linearize(data: Any) -> dict[str, Any]:
     """The ``stagelab linearize`` contract: poles, sampled poles, DC gain, dominant mode, ZV shaper."""
     req = validate_request(LinearizeRequest, data, "request")
+    try:
+        return _linearize(req)
+    except (np.linalg.LinAlgError, OverflowError):  # e.g. a gain of 1e308: the loop's matrices overflow
+        raise ScenarioError(_given(req), "too large to linearize: the closed loop overflows") from None
+
+
+def _linearize(req: LinearizeRequest) -> dict[str, Any]:
     plant, ctrl = resolve(req.plant, req.controller)
     rate = req.sample_rate or plant.default_sample_rate
     loop = closed_loop(plant, ctrl, rate)

@@ -1,7 +1,8 @@
 """The 3D view's routes: ``GET /api/scene``, and viser's page and WebSocket proxied under ``/scene/``.
 
-viser listens on loopback only and checks neither a token nor the Origin, so a browser never talks
-to it directly: its page comes through ``GET /scene/`` and its WebSocket through ``WS /scene`` (the
+viser listens on loopback only and checks neither a token nor the Origin; it closes every WebSocket but
+the proxy's (which carries the process's secret, :data:`backend.scene.PROXY_HEADER`), so a browser never
+talks to it directly: its page comes through ``GET /scene/`` and its WebSocket through ``WS /scene`` (the
 viser client connects to its page's URL without the trailing slash). There the backend's access
 rules apply: the Origin allowlist, anonymous access by configuration, no token in a URL. The proxy
 passes viser's messages to the browser and none back: the scene has no controls, and the browser's
@@ -28,7 +29,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
 from backend.auth import Reader, receive_capped, refuse_websocket, websocket_refusal
-from backend.scene import HOST, StageScene
+from backend.scene import HOST, PROXY_HEADER, StageScene
 from backend.settings import Settings
 
 router = APIRouter(tags=["scene"])
@@ -141,7 +142,7 @@ async def _from_browser(ws: WebSocket, limit: int) -> tuple[int, str] | None:
 async def scene_socket(ws: WebSocket) -> None:
     """viser's WebSocket, proxied one way (viser to the browser) under the backend's access rules."""
     settings: Settings = ws.app.state.settings
-    refusal = websocket_refusal(ws, settings, ws.app.state.token)
+    refusal = websocket_refusal(ws, settings)
     if refusal is not None:
         await refuse_websocket(ws, *refusal)
         return
@@ -157,6 +158,7 @@ async def scene_socket(ws: WebSocket) -> None:
             proxy=None,
             open_timeout=UPSTREAM_TIMEOUT,
             max_size=UPSTREAM_MAX_MESSAGE,
+            additional_headers={PROXY_HEADER: scene.secret},
         )
     except (OSError, InvalidHandshake, TimeoutError) as e:
         await refuse_websocket(ws, 502, "scene", f"the 3D view does not answer: {e}")

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import hmac
-
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
-from backend.auth import COOKIE, Reader
+from backend.auth import COOKIE, Reader, check
 from simulation.params import Params, quantity
 
 router = APIRouter(prefix="/api", tags=["session"])
@@ -20,8 +18,8 @@ class LoginBody(Params):
 
 @router.post("/login")
 def login(body: LoginBody, request: Request, response: Response) -> dict[str, str]:
-    """Check the token and set it as an HttpOnly, SameSite=Strict cookie."""
-    if not hmac.compare_digest(body.token.encode(), str(request.app.state.token).encode()):
+    """Check the token (wrong ones are throttled: 429) and set it as an HttpOnly, SameSite=Strict cookie."""
+    if not check(request, body.token):
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong token")
     response.set_cookie(COOKIE, body.token, httponly=True, samesite="strict", max_age=7 * 24 * 3600)
     return {"role": "operator"}

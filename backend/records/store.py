@@ -4,12 +4,14 @@ SQLite (the default, ``data/stagelab.db``) is opened in WAL mode with ``synchron
 block the writer, and a committed transaction survives a killed process (only a power cut may lose the
 last commits). Any other SQLAlchemy URL (e.g. ``postgresql+psycopg://...``) works unchanged: the pragmas
 are applied by a connect event on SQLite only. Each completed run is committed in its own transaction.
-One service per database: :meth:`Store.recover` assumes nothing else is running experiments on it.
+One service per database: :meth:`Store.recover` assumes nothing else is running experiments on it. The
+SQLite file is the owner's only (0600); SQLite gives its WAL, shared-memory and journal files its mode.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +74,16 @@ def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
         cursor.close()
 
 
+def _private_file(path: Path) -> None:
+    """Create ``path`` (and its folder) readable by its owner only, or take the other users' access
+    away from an existing one (a database of an earlier version, created 0644)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    os.close(os.open(path, os.O_WRONLY | os.O_CREAT, 0o600))
+    for file in (path, *(path.with_name(path.name + end) for end in ("-wal", "-shm", "-journal"))):
+        if file.exists() and file.stat().st_mode & 0o077:
+            file.chmod(file.stat().st_mode & 0o700)
+
+
 class Store:
     """The records database: audit log, captures, experiments and runs."""
 
@@ -79,7 +91,7 @@ class Store:
         self.url = url
         parsed = make_url(url)
         if parsed.get_backend_name() == "sqlite" and parsed.database not in (None, "", ":memory:"):
-            Path(str(parsed.database)).parent.mkdir(parents=True, exist_ok=True)
+            _private_file(Path(str(parsed.database)))
         self.engine: Engine = create_engine(url)
         if self.engine.dialect.name == "sqlite":
             event.listen(self.engine, "connect", _sqlite_pragmas)
