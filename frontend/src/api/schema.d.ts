@@ -32,7 +32,7 @@ export interface paths {
         put?: never;
         /**
          * Login
-         * @description Check the token and set it as an HttpOnly, SameSite=Strict cookie.
+         * @description Check the token (wrong ones are throttled: 429) and set it as an HttpOnly, SameSite=Strict cookie.
          */
         post: operations["login_api_login_post"];
         delete?: never;
