@@ -18,7 +18,6 @@ cookie-authenticated write may come from, how large and how deep a request body 
 from __future__ import annotations
 
 import ipaddress
-import re
 
 import numpy as np
 from starlette.datastructures import Headers
@@ -32,15 +31,18 @@ from backend.settings import Settings
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain", "ip6-localhost"})
-_STRINGS = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
-_OPEN = np.frombuffer(b"[{", np.uint8)
-_CLOSE = np.frombuffer(b"]}", np.uint8)
+_STEP = np.zeros(256, np.int8)
+_STEP[[ord("["), ord("{")]] = 1
+_STEP[[ord("]"), ord("}")]] = -1
 
 
 def json_depth(text: str | bytes) -> int:
     """How deep arrays and objects nest in JSON ``text`` (brackets inside strings do not count)."""
-    bare = np.frombuffer(_STRINGS.sub(b"", text.encode() if isinstance(text, str) else text), np.uint8)
-    steps = np.isin(bare, _OPEN).astype(np.int64) - np.isin(bare, _CLOSE)
+    data = text.encode() if isinstance(text, str) else text
+    # without its escaped backslashes and then its escaped quotes, every quote left opens or closes a string
+    codes = np.frombuffer(data.replace(b"\\\\", b"").replace(b'\\"', b""), np.uint8)
+    inside = np.cumsum(codes == ord('"')) % 2 == 1
+    steps = np.where(inside, 0, _STEP[codes]).astype(np.int32)
     return int(np.cumsum(steps).max(initial=0))
 
 
@@ -63,7 +65,8 @@ def host_allowed(host: str, settings: Settings) -> bool:
     """Whether the service answers to ``Host: host``: loopback names, the bound host, IP addresses (which
     no DNS name can rebind) and ``allowed_hosts``."""
     name = host_name(host)
-    if name in LOOPBACK_NAMES or name == settings.host.lower() or name in settings.allowed_hosts:
+    named = {*LOOPBACK_NAMES, settings.host.lower(), *(h.lower() for h in settings.allowed_hosts)}
+    if name in named:
         return True
     try:
         ipaddress.ip_address(name)
