@@ -15,7 +15,7 @@ A trip writes the safe outputs in the very sample it is detected (going safe ski
 latches, records why (:class:`Trip`) and holds until :meth:`Interlocks.arm`; an arm is refused while
 an observable cause persists. Cold start is disarmed with the safe outputs. A stuck sensor cannot be
 observed while the outputs rest, so that cause does not block a re-arm; the detector trips again if
-the sensor still does not follow the outputs.
+the sensor still does not follow the outputs. A failed read blocks a re-arm until a read succeeds.
 """
 
 from __future__ import annotations
@@ -289,6 +289,13 @@ class Interlocks:
         the caller, writes the safe outputs."""
         with self._lock:
             return self._latch(Trip(cause, detail, self.sample + 1, channel, value))
+
+    def read_failed(self, detail: str) -> Trip:
+        """A read of the inputs failed: latch an ``IO_ERROR`` trip that refuses an arm until a read
+        succeeds (the next gate)."""
+        with self._lock:
+            self.input_fault = self._latch(Trip(Cause.IO_ERROR, detail, self.sample + 1))
+            return self.input_fault
 
     def _latch(self, trip: Trip) -> Trip:
         self.armed = False

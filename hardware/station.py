@@ -182,7 +182,7 @@ class Station:
         try:
             volts = self.io.read()
         except IoError as e:
-            self.interlocks.trip_now(Cause.IO_ERROR, f"read failed: {e}")
+            self.interlocks.read_failed(f"read failed: {e}")
             with self._io_lock:
                 self.io.write(self.interlocks.config.safe)
             raise

@@ -53,7 +53,11 @@ def _restore(lab: StagelabClient, rig_id: str, controller: str) -> None:
         lab.arm(rig_id, force=True)
     lab.set_controller(rig_id, controller, force=True)
     lab.setpoint(rig_id, REST[rig_id])
-    lab.disarm(rig_id)
+    lo, hi = lab.rig(rig_id)["travel"]
+    wait_for(
+        lambda: abs(lab.rig(rig_id)["position"] - REST[rig_id]) < 0.02 * (hi - lo), 10.0, "the rest position"
+    )
+    lab.disarm(rig_id)  # at rest: a disarm in flight would let the plunger coast into an end stop
 
 
 def _positions(lab: StagelabClient, rig_id: str, seconds: float) -> np.ndarray:
@@ -120,28 +124,6 @@ def test_a_rearm_is_refused_while_the_cause_persists(
     _restore(lab, rig_id, "mrzv" if rig_id == PIEZO else "mrzvb")
 
 
-@pytest.mark.parametrize("rig_id", [SOLENOID, PIEZO])
-@pytest.mark.parametrize("step", [False, True])
-def test_a_stuck_sensor_trips_within_its_window(lab: StagelabClient, rig_id: str, step: bool) -> None:
-    lab.arm(rig_id)
-    status = lab.rig(rig_id)
-    check, rate = status["stuck_check"], status["sample_rate"]
-    # slow motion (a block of 10 ms takes 1 s), so that the step and the fault take effect together
-    lab.time_scale(rig_id, 100.0 if step else 1.0)
-    try:
-        if step:
-            lab.setpoint(rig_id, REST[rig_id] + 0.5 * (status["travel"][1] - REST[rig_id]))
-        since = lab.fault(rig_id, "sensor_stuck", 1.5)["sample"]
-        trip = wait_for(lambda: lab.rig(rig_id)["trip"], 60.0, "the trip")
-    finally:
-        lab.time_scale(rig_id, 1.0)
-    assert trip["cause"] == "sensor_stuck", trip
-    # a step drives the outputs: the window; at rest the sensor's noise tells, once a repeat is unlikely
-    window = check["window"] if step else check["quiet"]
-    assert 0 <= trip["sample"] - since <= round(window * rate), (trip, since, check)
-    _restore(lab, rig_id, "mrzv" if rig_id == PIEZO else "mrzvb")
-
-
 def test_a_healthy_noiseless_solenoid_held_by_friction_does_not_trip(lab: StagelabClient) -> None:
     lab.disturbance(SOLENOID, noise_std=0.0)
     try:
@@ -157,6 +139,35 @@ def test_a_healthy_noiseless_solenoid_held_by_friction_does_not_trip(lab: Stagel
     finally:
         lab.disturbance(SOLENOID, noise_std=0.5e-6)
         _restore(lab, SOLENOID, "mrzvb")
+
+
+@pytest.mark.parametrize("rig_id", [SOLENOID, PIEZO])
+@pytest.mark.parametrize("step", [False, True])
+def test_a_stuck_sensor_trips_within_its_window(lab: StagelabClient, rig_id: str, step: bool) -> None:
+    lab.arm(rig_id)
+    status = lab.rig(rig_id)
+    check, rate = status["stuck_check"], status["sample_rate"]
+    # slow motion (a block of 10 ms takes 1 s), so that the step and the fault take effect together
+    try:
+        for _ in range(5):
+            lab.time_scale(rig_id, 100.0 if step else 1.0)
+            target = REST[rig_id] + 0.2 * (status["travel"][1] - REST[rig_id])
+            moved = lab.setpoint(rig_id, target)["sample"] if step else None
+            since = lab.fault(rig_id, "sensor_stuck", 1.5)["sample"]
+            if moved in (None, since):
+                break
+            lab.time_scale(rig_id, 1.0)  # they took effect blocks apart: end the fault, try again
+            lab.fault(rig_id, "sensor_stuck", 1e-4)
+            _restore(lab, rig_id, status["controller"]["name"])
+            lab.arm(rig_id)
+        trip = wait_for(lambda: lab.rig(rig_id)["trip"], 60.0, "the trip")
+    finally:
+        lab.time_scale(rig_id, 1.0)
+    assert trip["cause"] == "sensor_stuck", trip
+    # a step drives the outputs: the window; at rest the sensor's noise tells, once a repeat is unlikely
+    window = check["window"] if step else check["quiet"]
+    assert 0 <= trip["sample"] - since <= round(window * rate), (trip, since, check)
+    _restore(lab, rig_id, status["controller"]["name"])
 
 
 def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(

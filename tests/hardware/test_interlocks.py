@@ -189,6 +189,26 @@ def test_driver_error_trips_and_writes_safe() -> None:
     assert st.interlocks.trip is not None and st.interlocks.trip.cause == Cause.IO_ERROR
 
 
+def test_a_rearm_is_refused_while_the_reads_still_fail() -> None:
+    rig = load_rig("thesis-solenoid")
+    base = simulated_io(rig)
+    daq = _FailingDaq(base.plant, base.sample_rate, base._inputs, base._outputs, rig.initial_position)
+    st = build_station(rig, daq)
+    st.start()
+    st.run(3)
+    st.arm()
+    daq.fail = True
+    with pytest.raises(IoError):
+        st.step()
+    with pytest.raises(ArmRefusedError) as refused:  # the converter still does not answer
+        st.arm()
+    assert refused.value.cause == Cause.IO_ERROR and "device gone" in refused.value.detail
+    daq.fail = False
+    st.run(2)
+    st.arm()
+    assert st.interlocks.armed
+
+
 def test_trip_latches_and_rearm_is_refused_while_the_cause_persists() -> None:
     st, daq = armed()
     daq.inject("fotonic", "nan")
@@ -313,9 +333,9 @@ def test_no_input_sequence_moves_an_output_out_of_its_clamp_or_faster_than_its_s
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     readings=st.lists(st.one_of(st.none(), floats), min_size=1, max_size=80),
-    bal=st.floats(0.0, 10.0),
-    k=st.floats(-1e6, 1e6),
-    k_mo=st.floats(-10.0, 10.0),
+    bal=st.floats(0.0, 10.0, exclude_min=True),  # the parameter model's bounds: positive gains
+    k=st.floats(0.0, 1e6, exclude_min=True),
+    k_mo=st.floats(0.0, 10.0, exclude_min=True),
     setpoint=st.floats(-2e-3, 2e-3),
 )
 def test_no_sensor_sequence_or_controller_parameters_break_the_clamp_or_slew_of_a_station(

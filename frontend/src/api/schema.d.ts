@@ -131,7 +131,9 @@ export interface paths {
         get?: never;
         /**
          * Set Controller
-         * @description Switch the controller at the next sample (bumpless); 422 names an invalid parameter.
+         * @description Switch the controller at the next sample (bumpless); 422 names an invalid parameter, 409 names
+         *     ``trip`` while tripped and ``controller`` when the armed loop would be unstable at the rig's rate
+         *     (unless ``force``).
          */
         put: operations["set_controller_api_rigs__rig_id__controller_put"];
         post?: never;
@@ -156,7 +158,9 @@ export interface paths {
         head?: never;
         /**
          * Patch Params
-         * @description Retune the active controller at the next sample; invalid values are refused and the old ones stay.
+         * @description Retune the active controller at the next sample; invalid values are refused (422 naming the field
+         *     changed) and the old ones stay; 409 names ``controller`` when the armed loop would be unstable at the
+         *     rig's rate (unless ``force``).
          */
         patch: operations["patch_params_api_rigs__rig_id__controller_params_patch"];
         trace?: never;
@@ -172,9 +176,30 @@ export interface paths {
         put?: never;
         /**
          * Undo Params
-         * @description Go back to the parameters before the last change.
+         * @description Return to the controller before the last change (multi-level); 409 names ``history`` when there is
+         *     nothing to undo (the status's ``param_history`` counts what can be undone and redone).
          */
         post: operations["undo_params_api_rigs__rig_id__controller_undo_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/controller/redo": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Redo Params
+         * @description Re-apply the change the last undo took back; 409 names ``history`` when there is nothing to redo.
+         */
+        post: operations["redo_params_api_rigs__rig_id__controller_redo_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -192,7 +217,8 @@ export interface paths {
         put?: never;
         /**
          * Set Setpoint
-         * @description Move the set point at the next sample (shaped by the controller's shaper); starts a capture.
+         * @description Move the set point at the next sample (shaped by the controller's shaper); starts a capture. 409
+         *     names ``trip`` while tripped or e-stopped.
          */
         post: operations["set_setpoint_api_rigs__rig_id__setpoint_post"];
         delete?: never;
@@ -212,7 +238,7 @@ export interface paths {
         put?: never;
         /**
          * Trigger
-         * @description Trigger a capture now, like an oscilloscope's single shot.
+         * @description Trigger a capture now, like an oscilloscope's single shot; 409 names ``trip`` while tripped.
          */
         post: operations["trigger_api_rigs__rig_id__trigger_post"];
         delete?: never;
@@ -232,7 +258,9 @@ export interface paths {
         put?: never;
         /**
          * Arm
-         * @description Arm the rig: its controller takes over bumplessly; clears a latched trip.
+         * @description Arm the rig without moving it: the set point is reset to the measured position and the controller
+         *     takes over from there; clears a latched trip. 409 names ``trip`` (with the cause) while the trip's
+         *     cause persists, and ``controller`` when the design is unstable at the rig's rate (unless ``force``).
          */
         post: operations["arm_api_rigs__rig_id__arm_post"];
         delete?: never;
@@ -794,6 +822,18 @@ export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
         /**
+         * ArmBody
+         * @description Options of an arm (the body is optional).
+         */
+        ArmBody: {
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
+        };
+        /**
          * AuditOut
          * @description One accepted rig command.
          */
@@ -919,6 +959,12 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
         };
         /**
          * ControllerChoice
@@ -974,7 +1020,7 @@ export interface components {
             };
             /**
              * Noise Std
-             * @description Sensor noise, rms
+             * @description Sensor noise, rms (at most the rig's travel span)
              */
             noise_std?: number | null;
         };
@@ -1232,6 +1278,12 @@ export interface components {
             params: {
                 [key: string]: unknown;
             };
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
         };
         /**
          * PlantSpec
@@ -1851,6 +1903,39 @@ export interface operations {
             };
         };
     };
+    redo_params_api_rigs__rig_id__controller_redo_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     set_setpoint_api_rigs__rig_id__setpoint_post: {
         parameters: {
             query?: never;
@@ -1930,7 +2015,11 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody?: never;
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["ArmBody"] | null;
+            };
+        };
         responses: {
             /** @description Successful Response */
             200: {

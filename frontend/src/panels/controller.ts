@@ -141,7 +141,7 @@ export class ControllerPanel {
     const form = this.form;
     const result = await act(this.out, `Retune ${Object.keys(changed).join(", ")}`, async () => {
       try {
-        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed } });
+        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed, force: false } });
       } catch (e) {
         if (e instanceof ApiError) form.setServerErrors(e.fields);
         throw e;
@@ -154,7 +154,7 @@ export class ControllerPanel {
   private async switchTo(name: string): Promise<void> {
     const id = this.ctx.rigId;
     if (!id) return;
-    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params: {} } }));
+    await act(this.out, `Switch to ${name}`, () => this.ctx.api.call("put", "/api/rigs/{rig_id}/controller", { path: { rig_id: id }, body: { name, params: {}, force: false } }));
     await this.ctx.refreshStatus();
   }
 

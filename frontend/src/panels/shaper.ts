@@ -234,7 +234,7 @@ export class ShaperPanel {
     const s = this.ctx.status;
     if (!s || !this.shaper) return;
     const params = { impulse_times: this.shaper.times.map((t) => Number(t.toPrecision(12))), impulse_amplitudes: this.shaper.amplitudes.map((a) => Number(a.toPrecision(12))) };
-    await act(this.out, "Apply shaper", () => this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: s.id }, body: { params } }));
+    await act(this.out, "Apply shaper", () => this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: s.id }, body: { params, force: false } }));
     await this.ctx.refreshStatus();
   }
 }
