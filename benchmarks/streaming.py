@@ -22,6 +22,7 @@ a lone paced loop (:mod:`benchmarks.reference_pacer`) that measures the machine'
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import os
@@ -268,6 +269,28 @@ def under_requests(server: Server, seconds: float) -> dict[str, Any]:
     return {**server.status()["loop"], "requests": sum(answered)}
 
 
+def under_polling(server: Server, seconds: float, clients: int = 16) -> dict[str, Any]:
+    """The piezo rig's loop statistics while ``clients`` anonymous clients poll ``GET /api/rigs`` back
+    to back for ``seconds``; ``answered`` and ``limited`` (429) count their requests."""
+    stop = threading.Event()
+    counts = collections.Counter[int]()
+
+    def poll() -> None:
+        with httpx.Client(base_url=server.base, timeout=30) as http:
+            while not stop.is_set():
+                counts[http.get("/api/rigs").status_code] += 1
+
+    server.reset_loop_stats()
+    threads = [threading.Thread(target=poll) for _ in range(clients)]
+    for t in threads:
+        t.start()
+    time.sleep(seconds)
+    stop.set()
+    for t in threads:
+        t.join()
+    return {**server.status()["loop"], "answered": counts[200], "limited": counts[429]}
+
+
 def idle_cpu(server: Server, seconds: float) -> float:
     """The server's CPU share of one core with no client."""
     cpu0, wall0 = server.cpu_seconds(), time.monotonic()
@@ -415,6 +438,7 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
             _row("stream_stalled_rss", "server memory growth with a stalled client", growth / 1e6, "MB", 20)
         )
         busy = under_requests(server, seconds)
+        polled = under_polling(server, seconds)
         delays = retune_delays(server)
         period = server.status()["pacing"]["block_period"]
         rows.append(
@@ -438,6 +462,14 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
     rows += [
         _row("requests_lateness_p99", f"block lateness p99 {what}", busy["lateness_p99"] * 1e3, "ms", 0.3),
         _row("requests_lateness_max", f"block lateness max {what}", busy["lateness_max"] * 1e3, "ms", 2.0),
+        _row(
+            "polling_lateness_p99",
+            f"block lateness p99 while 16 anonymous clients poll GET /api/rigs for {seconds:g} s "
+            f"({polled['answered']} answered, {polled['limited']} refused 429)",
+            polled["lateness_p99"] * 1e3,
+            "ms",
+            0.3,
+        ),
         _row(
             "requests_lateness_max_vs_thread",
             f"that max / the loop's as a thread of the service's process ({thread_max:.2f} ms, "

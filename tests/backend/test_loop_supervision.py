@@ -178,7 +178,7 @@ def test_a_dead_loop_process_is_restarted_tripped_until_re_armed_and_audited(
             ready = status["ready"] and status["loop"]["process"] != old
             return status if ready and _health(watched)["restarts"] >= 1 else None
 
-        status = wait_for(restarted, 60.0, "the loop process's restart")
+        status = wait_for(restarted, 300.0, "the loop process's restart (it compiles its kernels again)")
         assert status["armed"] is False and status["trip"]["cause"] == "process_exit"
         assert "exit code -9" in status["trip"]["reason"]
         health = _health(watched)
