@@ -291,6 +291,8 @@ class RigProcess:
         if self._sock is not None and self.running:
             with contextlib.suppress(OSError), self._send_lock:
                 wire.send(self._sock, (0, "stop", (), {}, None))
+        elif self._process is not None and self._process.poll() is None:
+            self._process.terminate()  # a restart under way: its rig's loop has not started
         if self._process is not None:
             try:
                 self._process.wait(timeout=10)
@@ -457,6 +459,8 @@ class RigProcess:
             log.error("rig %s: %d restarts within %g s: it stays down", self.id, RESTARTS, RESTART_WINDOW)
             return
         self._restart_times.append(now)
+        if self._stopping:
+            return
         old = self.pid
         assert self._sock is not None and self._loop is not None
         self._sock.close()

@@ -256,9 +256,7 @@ def _controller(server: Server) -> dict[str, Any]:
 def test_while_an_experiment_runs_other_commands_are_refused_and_its_controller_is_restored_after(
     server: Server,
 ) -> None:
-    r = server.client.put(
-        f"/api/rigs/{RIG}/controller", json={"name": "zvb", "params": {"k": 20000.0}}, headers=AUTH
-    )
+    r = server.client.put(f"/api/rigs/{RIG}/controller", json={"name": "zvb", "params": {}}, headers=AUTH)
     assert r.status_code == 200, r.text
     before = _controller(server)
     experiment_id = start(server, setpoints=[0.2e-3], repeats=30)

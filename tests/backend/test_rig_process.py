@@ -52,12 +52,10 @@ def test_a_killed_loop_process_trips_its_rig_and_the_service_goes_on(
         return dict(httpx.get(f"{server.base_url}/api/health", timeout=10).json())
 
     wait_for(lambda: health()["rigs"]["piezo-x"]["tripped"], 10.0, "the rig to read as tripped")
-    assert health()["status"] == "ok" and health()["rigs"]["piezo-x"]["running"] is False
+    assert health()["status"] == "ok" and health()["rigs"]["piezo-x"]["ready"] is False
     status = httpx.get(f"{server.base_url}/api/rigs/piezo-x", timeout=10).json()
     assert status["trip"]["cause"] == "process_exit" and "exit code -9" in status["trip"]["reason"]
-    assert status["armed"] is False and status["ready"] is False
-    r = httpx.post(f"{server.base_url}/api/rigs/piezo-x/arm", headers=auth, timeout=10)
-    assert r.status_code == 409 and r.json()["detail"][0]["loc"][-1] == "rig"
+    assert status["armed"] is False  # (its restart: test_loop_supervision.py)
     # the other rig's loop never noticed
     before = _rigs(server)["solenoid-x"]["samples"]
     wait_for(
