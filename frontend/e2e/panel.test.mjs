@@ -210,6 +210,16 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
+  test("a capture whose model error leaves the predicted envelope says so", async () => {
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    await page.locator("#capture-metrics tbody tr").first().waitFor({ state: "attached" });
+    // solenoid-x's friction takes the measured model error (~140 um) far outside the linear prediction (3.6 um)
+    await waitFor(async () => /OUTSIDE THE PREDICTION: the measured model error passes it by up to/.test(await page.textContent("#capture-note")), { what: "the envelope flag" });
+    assert.equal(await page.getAttribute("#capture-note", "data-level"), "warn");
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
   test("shaper designed from the last capture and applied", async () => {
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     const designs = [];
