@@ -122,9 +122,11 @@ def _basis(poles: ComplexArray, s: ComplexArray) -> ComplexArray:
 
 
 def _split(poles: ComplexArray) -> ComplexArray:
-    """Stable poles, one of each complex pair (positive imaginary part) and the real ones."""
-    p = np.where(poles.real > 0, -poles.real + 1j * poles.imag, poles)
-    tol = 1e-9 * np.maximum(np.abs(p), 1.0)
+    """Stable poles, one of each complex pair (positive imaginary part) and the real ones; unstable
+    poles are mirrored and none is left closer to the imaginary axis than 1e-6 of its magnitude."""
+    magnitude = np.maximum(np.abs(poles), 1e-12)
+    p = np.minimum(-np.abs(poles.real), -1e-6 * magnitude) + 1j * poles.imag
+    tol = 1e-9 * np.maximum(magnitude, 1.0)
     real = p[np.abs(p.imag) <= tol].real
     upper = p[p.imag > tol]
     return np.concatenate([upper, real.astype(complex)])
@@ -278,12 +280,16 @@ def fit_modes(
         best: ModalModel | None = None
         for delay in (0.0, 0.5 * period, period):
             hc = h * np.exp(s * delay)
-            poles = _vector_fit(hc, s, w / np.abs(h), n)
-            reals = int(np.sum(poles.imag <= 0))
-            if reals % 2 or poles.size + (poles.size - reals) != 2 * n:
+            try:
+                poles = _vector_fit(hc, s, w / np.abs(h), n)
+                reals = int(np.sum(poles.imag <= 0))
+                if reals % 2 or poles.size + (poles.size - reals) != 2 * n:
+                    continue
+                model = _refine(_sections(poles, hc, s, w / np.abs(h)), delay, h, s, w, max_delay)
+            except np.linalg.LinAlgError:
+                continue  # an ill-conditioned start (too few frequencies for n modes): try the next
+            if not np.isfinite(model.error):
                 continue
-            start = _sections(poles, hc, s, w / np.abs(h))
-            model = _refine(start, delay, h, s, w, max_delay)
             if best is None or model.error < best.error:
                 best = model
         if best is None:
