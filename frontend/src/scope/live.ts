@@ -26,7 +26,6 @@ export interface ScopeStats {
   draws: number;
   /** Points per series in the last drawing. */
   points: number;
-  drawMs: number[];
   dropped: number;
   gapSamples: number;
   lastFrameAt: number;
@@ -34,7 +33,7 @@ export interface ScopeStats {
 
 export class LiveScope {
   readonly element: HTMLElement;
-  stats: ScopeStats = { framesReceived: 0, samplesReceived: 0, draws: 0, points: 0, drawMs: [], dropped: 0, gapSamples: 0, lastFrameAt: 0 };
+  stats: ScopeStats = { framesReceived: 0, samplesReceived: 0, draws: 0, points: 0, dropped: 0, gapSamples: 0, lastFrameAt: 0 };
   private ring: SampleRing | null = null;
   private hello: HelloMessage | null = null;
   private unit: LengthUnit = "mm";
@@ -377,7 +376,6 @@ export class LiveScope {
     for (const o of this.overlays) o.style.visibility = "hidden";
     for (const c of [this.pos, this.ctl]) c.plot.axes[0].label = "time [s]";
     if (!ring.length) return;
-    const t0 = performance.now();
     const rate = hello.sample_rate;
     const newest = ring.newest();
     if (!this.lastEnd || this.lastEnd > newest) this.lastEnd = newest;
@@ -389,12 +387,9 @@ export class LiveScope {
     this.pos.setData(view(this.posSeries));
     this.ctl.setData(view(this.ctlSeries));
     this.liveZoom = null;
-    const ms = performance.now() - t0;
     this.pageDraws += 1;
     this.stats.draws = this.workerDraws + this.pageDraws;
     this.stats.points = this.posSeries.length;
-    this.stats.drawMs.push(ms);
-    if (this.stats.drawMs.length > 600) this.stats.drawMs.splice(0, this.stats.drawMs.length - 600);
     this.showInfo();
   }
 }
