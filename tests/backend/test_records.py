@@ -104,10 +104,10 @@ def test_schema_is_portable_to_postgresql() -> None:
     dialect = postgresql.dialect()  # type: ignore[no-untyped-call]
     for table in Base.metadata.sorted_tables:
         ddl = str(CreateTable(table).compile(dialect=dialect))
-        assert "BYTEA" in ddl or table.name in ("audit", "experiments")
+        assert "BYTEA" in ddl or table.name in ("audit", "experiments", "paramsets")
         for index in table.indexes:
             str(CreateIndex(index).compile(dialect=dialect))
-    assert set(Base.metadata.tables) == {"audit", "captures", "experiments", "runs"}
+    assert set(Base.metadata.tables) == {"audit", "captures", "experiments", "runs", "paramsets"}
 
 
 def test_trace_codec_round_trips_float32_and_compresses() -> None:
