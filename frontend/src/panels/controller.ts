@@ -227,7 +227,11 @@ export class ControllerPanel {
   private async step(which: "undo" | "redo"): Promise<void> {
     const id = this.ctx.rigId;
     if (!id) return;
-    const r = await act(this.out, which === "undo" ? "Undo" : "Redo", () => this.ctx.api.request("post", `/api/rigs/${encodeURIComponent(id)}/controller/${which}`));
+    const r = await act(this.out, which === "undo" ? "Undo" : "Redo", () =>
+      which === "undo"
+        ? this.ctx.api.call("post", "/api/rigs/{rig_id}/controller/undo", { path: { rig_id: id } })
+        : this.ctx.api.call("post", "/api/rigs/{rig_id}/controller/redo", { path: { rig_id: id } }),
+    );
     if (r && this.form) {
       this.applied = runs(r) ?? this.applied;
       this.form.setValues(this.applied);

@@ -1,17 +1,11 @@
 // Named parameter sets of the chosen rig (GET/PUT/DELETE /api/rigs/{id}/paramsets): save what the rig runs
 // under a name, load one back (the caller applies it through the normal retune or switch), delete one,
 // and export them all as JSON.
+import type { components } from "../api/schema";
 import { act, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 
-interface ParamSet {
-  rig: string;
-  name: string;
-  controller: string;
-  params: Record<string, unknown>;
-  who: string;
-  created: string;
-}
+type ParamSet = components["schemas"]["ParamSetOut"];
 
 export class ParamSets {
   readonly element: HTMLElement;
@@ -51,19 +45,14 @@ export class ParamSets {
     });
   }
 
-  private path(name?: string): string {
-    const id = encodeURIComponent(this.ctx.rigId ?? "");
-    return `/api/rigs/${id}/paramsets${name === undefined ? "" : `/${encodeURIComponent(name)}`}`;
-  }
-
   /** The rig's sets: those of the active controller first, then the others. */
   private async refresh(select?: string): Promise<void> {
     const s = this.ctx.status;
     if (!s) return;
-    this.exportLink.href = this.path();
+    this.exportLink.href = `/api/rigs/${encodeURIComponent(s.id)}/paramsets`;
     this.exportLink.download = `paramsets-${s.id}.json`;
     try {
-      this.sets = (await this.ctx.api.request("get", this.path())) as ParamSet[];
+      this.sets = await this.ctx.api.call("get", "/api/rigs/{rig_id}/paramsets", { path: { rig_id: s.id } });
     } catch {
       this.sets = [];
     }
@@ -86,7 +75,7 @@ export class ParamSets {
     }
     if (this.sets.some((p) => p.name === name) && !confirmed(`Replace the saved set ${name}?`)) return;
     const r = await act(this.out, `Save ${s.controller.name} parameters as ${name}`, () =>
-      this.ctx.api.request("put", this.path(name), { controller: s.controller.name, params: s.controller.params }),
+      this.ctx.api.call("put", "/api/rigs/{rig_id}/paramsets/{name}", { path: { rig_id: s.id, name }, body: { controller: s.controller.name, params: s.controller.params } }),
     );
     if (r) await this.refresh(name);
   }
@@ -98,8 +87,9 @@ export class ParamSets {
 
   private async remove(): Promise<void> {
     const name = this.list.value;
-    if (!name || !confirmed(`Delete the saved set ${name}?`)) return;
-    const r = await act(this.out, `Delete ${name}`, () => this.ctx.api.request("delete", this.path(name)));
+    const id = this.ctx.rigId;
+    if (!id || !name || !confirmed(`Delete the saved set ${name}?`)) return;
+    const r = await act(this.out, `Delete ${name}`, () => this.ctx.api.call("delete", "/api/rigs/{rig_id}/paramsets/{name}", { path: { rig_id: id, name } }));
     if (r) await this.refresh();
   }
 }
