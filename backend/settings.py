@@ -53,7 +53,7 @@ class Settings(BaseSettings):
         "sharing its interpreter lock with the event loop and the request handlers)",
     )
     loop_watchdog_blocks: int = Field(
-        50,
+        100,
         ge=0,
         le=100_000,
         description="Block periods without a block from a rig's loop process after which the service trips "

@@ -65,7 +65,7 @@ def unwatched(stagelab_server_factory: Callable[..., RunningServer]) -> RunningS
 
 @pytest.fixture(scope="module")
 def watched(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
-    """A server with the default watchdog (a rig trips after 50 silent block periods, 0.5 s)."""
+    """A server with the default watchdog (a rig trips after 100 silent block periods, 1 s)."""
     return stagelab_server_factory(STAGELAB_SCENE="false")
 
 
