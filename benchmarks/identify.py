@@ -102,7 +102,8 @@ def main() -> int:
             print(f"{kind} {duration:g} s done", file=sys.stderr, flush=True)
     head = (
         "| kind | stage time | omega_n error | zeta error | DC gain error "
-        "| worst |dH| / angle (coherence > 0.9) | band with coherence > 0.9 | modes fitted | estimate + fit |"
+        "| worst magnitude / phase error (coherence > 0.9) | band with coherence > 0.9 | modes fitted "
+        "| estimate + fit |"
     )
     print(head)
     print("|" + "---|" * 9)
