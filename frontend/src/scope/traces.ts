@@ -1,6 +1,5 @@
 // The live traces, drawn in the stream worker on the scope's OffscreenCanvases: per device-pixel column
-// a bar from the lowest to the highest sample of each series, or with fewer samples than two per column
-// a polyline through them (peaks survive any window), y ranges that
+// the first, lowest, highest and last sample of each series (peaks survive any window), y ranges that
 // change only when the data leaves them (so the page redraws its axes rarely), and cursors A/B.
 import { paddedRange } from "./range";
 import type { SampleRing } from "./ring";
@@ -53,7 +52,7 @@ function extent(ring: SampleRing, channel: number, factor: number, s: number, e:
 /** The minimal drawing API the traces use (an OffscreenCanvasRenderingContext2D, or a recorder in tests). */
 export type TraceContext = Pick<
   OffscreenCanvasRenderingContext2D,
-  "clearRect" | "beginPath" | "moveTo" | "lineTo" | "rect" | "stroke" | "fill" | "setLineDash" | "fillText" | "save" | "restore"
+  "clearRect" | "beginPath" | "moveTo" | "lineTo" | "stroke" | "setLineDash" | "fillText" | "save" | "restore"
 > & { strokeStyle: unknown; fillStyle: unknown; lineWidth: number; font: string };
 
 /** One chart's traces: draws a window of the ring and keeps its y ranges. */
@@ -94,7 +93,6 @@ export class TraceView {
     }
     let points = 0;
     const xOf = (idx: number) => ((idx - (end - span)) / span) * w;
-    const dense = e - s >= 2 * w;
     for (const t of series) {
       const range = this.ranges[t.scale];
       if (!range) continue;
@@ -102,76 +100,18 @@ export class TraceView {
       const y0 = hpx - range[0] * ky; // y_px = y0 + v * factor * ky
       const k = t.factor * ky;
       ctx.beginPath();
-      if (dense) {
-        // one pixel-aligned bar per column: rectangles fill several times faster than stroked lines
-        ctx.fillStyle = t.color;
-        const dash = t.dash ? ([t.dash[0] * dpr, (t.dash[0] + (t.dash[1] ?? t.dash[0])) * dpr] as const) : null;
-        points += this.spans(ring, t.channel, s, e, xOf, y0, k, Math.max(1, Math.round(t.width * dpr)), dash);
-        ctx.fill();
-      } else {
-        ctx.strokeStyle = t.color;
-        ctx.lineWidth = t.width * dpr;
-        ctx.setLineDash(t.dash ? t.dash.map((d) => d * dpr) : []);
-        points += this.path(ring, t.channel, s, e, xOf, y0, k);
-        ctx.stroke();
-      }
+      ctx.strokeStyle = t.color;
+      ctx.lineWidth = t.width * dpr;
+      ctx.setLineDash(t.dash ? t.dash.map((d) => d * dpr) : []);
+      points += this.path(ring, t.channel, s, e, xOf, y0, k);
+      ctx.stroke();
     }
     ctx.setLineDash([]);
     this.drawCursors(cursors.map(xOf));
     return { changed, points: series.length ? Math.round(points / series.length) : 0 };
   }
 
-  /**
-   * Dense data (two samples or more per column): per pixel column a bar ``lw`` wide from the lowest to
-   * the highest sample, stretched to the previous column's last sample so the trace is continuous;
-   * dashed as columns on/off (``dash``: on, period in pixels). Returns the bars drawn.
-   */
-  private spans(ring: SampleRing, channel: number, s: number, e: number, xOf: (i: number) => number, y0: number, k: number, lw: number, dash: readonly [number, number] | null): number {
-    const col = ring.columns[channel];
-    const ctx = this.ctx;
-    let n = 0;
-    let column = -1;
-    let lo = 0;
-    let hi = 0;
-    let last = NaN;
-    let prev = NaN;
-    let count = 0;
-    const flush = () => {
-      if (!count) return;
-      const a = y0 + (Number.isFinite(prev) ? Math.min(lo, prev) : lo) * k;
-      const b = y0 + (Number.isFinite(prev) ? Math.max(hi, prev) : hi) * k;
-      prev = last;
-      if (dash && column % dash[1] >= dash[0]) return;
-      const top = Math.floor(Math.min(a, b));
-      ctx.rect(column, top, lw, Math.max(lw, Math.ceil(Math.max(a, b)) - top));
-      n += 1;
-    };
-    for (let i = s; i < e; i++) {
-      const p = ring.at(i);
-      const v = col[p];
-      if (!Number.isFinite(v)) {
-        flush(); // a gap: nothing drawn across it
-        count = 0;
-        prev = NaN;
-        continue;
-      }
-      const c = Math.floor(xOf(ring.index[p]));
-      if (c !== column || !count) {
-        flush();
-        column = c;
-        lo = hi = v;
-        count = 0;
-      }
-      if (v < lo) lo = v;
-      if (v > hi) hi = v;
-      last = v;
-      count += 1;
-    }
-    flush();
-    return n;
-  }
-
-  /** Sparse data: a polyline through the samples at their own times (min/max per column); returns the vertices drawn. */
+  /** Polyline of one channel, min/max per pixel column; returns the vertices drawn. */
   private path(ring: SampleRing, channel: number, s: number, e: number, xOf: (i: number) => number, y0: number, k: number): number {
     const col = ring.columns[channel];
     const ctx = this.ctx;
