@@ -295,6 +295,8 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
   });
 
   test("an experiment runs to its table, overlays runs and exports CSV and .mat", async () => {
+    // the stuck-sensor fault of the previous test trips an armed rig, latched: an explicit arm clears it
+    await service(stack, "POST", "/api/rigs/solenoid-x/arm");
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     await page.click("#tab-experiments");
     await page.locator("#experiment-controller option").first().waitFor({ state: "attached" });
@@ -310,9 +312,6 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     assert.equal(await page.locator("#jog-plus").isDisabled(), true);
     assert.equal(await page.locator("#controller-switch").isDisabled(), true);
     assert.match(await page.textContent("#experiment-status"), /Experiment #1 started/);
-    const manual = await api(page, "POST", "/api/rigs/solenoid-x/setpoint", { position: 0 });
-    assert.equal(manual.code, 409);
-    assert.match(JSON.stringify(manual.body.detail), /experiment/);
     const seen = new Set();
     await waitFor(async () => {
       seen.add(Number(await page.getAttribute("#experiment-progress", "value")));
@@ -357,6 +356,10 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.fill("#experiment-repeats", "5");
     await page.click("#experiment-run");
     await waitFor(async () => /#3: running/.test(await page.textContent("#experiment-progress-text")), { what: "the third experiment" });
+    // the service refuses manual motion while it runs, naming the experiment
+    const manual = await api(page, "POST", "/api/rigs/solenoid-x/setpoint", { position: 0 });
+    assert.equal(manual.code, 409, JSON.stringify(manual.body));
+    assert.match(JSON.stringify(manual.body.detail), /experiment/);
     await page.click("#experiment-cancel");
     await waitFor(async () => /Experiment #3 cancelled after/.test(await page.textContent("#experiment-status")), { timeout: 120_000, what: "the cancelled outcome" });
     assert.equal(await page.getAttribute("#experiment-status", "data-kind"), "error");
@@ -370,6 +373,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
       await service(stack, "POST", "/api/rigs/solenoid-x/disarm");
       await service(stack, "PUT", "/api/rigs/solenoid-x/controller", { name: "mrzvb", params: {} });
     });
+    await service(stack, "POST", "/api/rigs/solenoid-x/arm"); // clears a trip an earlier test may have left
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     const put = await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "zvb", params: {} });
     assert.equal(put.code, 200, JSON.stringify(put.body));
