@@ -310,7 +310,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await waitFor(async () => /runs on this rig/.test(await page.textContent("#motion-lock")) || Promise.reject(new Error(await page.textContent("#experiment-status"))), { what: "the motion lock" });
     assert.equal(await page.locator("#setpoint-go").isDisabled(), true);
     assert.equal(await page.locator("#jog-plus").isDisabled(), true);
-    assert.equal(await page.locator("#controller-switch").isDisabled(), true);
+    assert.equal(await page.locator("#controller-switch").isDisabled(), true, await page.textContent("#experiment-status"));
     assert.match(await page.textContent("#experiment-status"), /Experiment #1 started/);
     const seen = new Set();
     await waitFor(async () => {
