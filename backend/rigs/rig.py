@@ -449,10 +449,48 @@ class Rig:
 
     def _start_capture(self, initial: float) -> None:
         self._pending_captures.append((self.samples, initial, self.setpoint))
+        if self._envelope_ready(self.design, self._post):
+            return
+        if self._in_loop_thread():
+            self._to_captures_thread((self.design, self.plant, self._post))  # ready before the window is
+        else:  # no loop thread: the command's caller waits for it
+            self._prepare_envelope(self.design, self.plant, self._post)
+
+    def _prepare_envelope(
+        self, design: ControllerDesign, plant: PlantModel, n: int
+    ) -> tuple[ControllerDesign, PlantModel, int, FloatArray | None]:
+        prepared = self._unit_envelope = (design, plant, n, unit_envelope(plant, design, self.rate, n))
+        return prepared
+
+    def _in_loop_thread(self) -> bool:
+        return self._thread is not None and threading.current_thread() is self._thread
+
+    def _envelope_ready(self, design: ControllerDesign, n: int) -> bool:
+        return self._cached_envelope(design, n) is not None
+
+    def _cached_envelope(
+        self, design: ControllerDesign, n: int
+    ) -> tuple[ControllerDesign, PlantModel, int, FloatArray | None] | None:
+        cached = self._unit_envelope  # one read: the captures thread may replace it meanwhile
+        ok = cached is not None and cached[0] is design and cached[1] is self.plant and cached[2] == n
+        return cached if ok else None
+
+    def _to_captures_thread(self, job: tuple[Any, ...]) -> None:
+        if self._capture_jobs is None or not self._capture_worker.is_alive():
+            self._capture_jobs = queue.SimpleQueue()
+            self._capture_worker = threading.Thread(
+                target=self._capture_thread,
+                args=(self._capture_jobs,),
+                name=f"captures-{self.id}",
+                daemon=True,
+            )
+            self._capture_worker.start()
+        self._capture_jobs.put(job)
 
     def _finish_captures(self) -> None:
-        """Loop thread: measure each capture whose window is complete (:meth:`_add_capture`), in the rig's
-        captures thread while the loop runs: a new design's envelope takes 1-25 ms (a block is 10 ms)."""
+        """Loop thread: measure each capture whose window is complete (:meth:`_add_capture`, 0.3 ms). A new
+        design's envelope takes 1-25 ms (a block is 10 ms): the rig's captures thread computes it while the
+        window fills, and measures the capture itself if it is not ready by then."""
         end = self._ring.end
         for pending in list(self._pending_captures):
             trigger, initial, setpoint = pending
@@ -461,26 +499,22 @@ class Rig:
             self._pending_captures.remove(pending)
             start, data = self._ring.window(trigger - self._pre, trigger + self._post)
             job = (trigger, start, data, setpoint, initial, self.design, self.controller_params, self.samples)
-            if self._thread is None or threading.current_thread() is not self._thread:
+            if not self._in_loop_thread() or self._envelope_ready(
+                self.design, start + data.shape[0] - trigger
+            ):
                 self._event("capture", **self._add_capture(*job[:-1]).summary())
-                continue
-            if self._capture_jobs is None or not self._capture_worker.is_alive():
-                self._capture_jobs = queue.SimpleQueue()
-                self._capture_worker = threading.Thread(
-                    target=self._capture_thread,
-                    args=(self._capture_jobs,),
-                    name=f"captures-{self.id}",
-                    daemon=True,
-                )
-                self._capture_worker.start()
-            self._capture_jobs.put(job)
+            else:
+                self._to_captures_thread(job)
 
     def _capture_thread(self, jobs: queue.SimpleQueue[tuple[Any, ...] | None]) -> None:
         while (job := jobs.get()) is not None:
             try:
+                if len(job) == 3:  # a design's envelope, ahead of its capture
+                    self._prepare_envelope(*job)
+                    continue
                 capture = self._add_capture(*job[:-1])
             except Exception:  # one capture's failure must not end the others'
-                log.exception("rig %s: the capture at sample %d failed", self.id, job[0])
+                log.exception("rig %s: a capture (or its envelope) failed", self.id)
                 continue
             self.announce("capture", sample=job[-1], **capture.summary())
 
@@ -525,9 +559,8 @@ class Rig:
         """:func:`simulation.envelope.check_envelope` of a capture (``n`` samples from the trigger on); the
         loop's envelope per m of step is computed once per design, plant and ``n`` (about 1.3 ms), then
         reused (30 us)."""
-        plant, cached = self.plant, self._unit_envelope
-        if cached is None or cached[0] is not design or cached[1] is not plant or cached[2] != n:
-            cached = self._unit_envelope = (design, plant, n, unit_envelope(plant, design, self.rate, n))
+        cached = self._cached_envelope(design, n) or self._prepare_envelope(design, self.plant, n)
+        plant = cached[1]
         if cached[3] is None:  # no reference model, or no stable linear loop to predict it
             return None
         bound = error_envelope(plant, design, self.rate, step, t, cached[3])
