@@ -67,6 +67,11 @@ class StuckCheck(Params):
     motion: float = quantity(
         1.0, "", "Output change (summed, plant input units) within the window that counts as driven", gt=0.0
     )
+    push_pull: bool = quantity(
+        False,
+        "",
+        "The two inputs are a push-pull pair: only their difference drives (a common change does not)",
+    )
 
 
 class RigConfig(LiveRigConfig):

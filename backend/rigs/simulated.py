@@ -8,11 +8,12 @@ a converter that times out, or a reading stuck where the sensor's noise should m
 
 The stuck-sensor check (``stuck`` of the configuration) trips an armed rig whose reading stayed
 bit-identical for ``window`` s while the outputs moved by ``motion`` in total (summed |change|, plant
-input units) in the older half of that window (the newer half gives the stage time to answer), or for
-as long as the sensor's noise makes a healthy reading's repeat unlikely (below 1e-12; noise at least
-half the quantisation step; at least the window). A noiseless sensor on a
-stage held by friction at rest reads exactly constant too, but its outputs rest: it does not trip. The
-check runs per block, so the outputs go safe at the block boundary after the window ends.
+input units; a push-pull pair by its difference) in the older half of that window (the newer half
+gives the stage time to answer), or for as long as the sensor's noise makes a healthy reading's repeat
+unlikely (below 1e-12; noise at least half the quantisation step; at least the window). A noiseless
+sensor on a stage held by friction at rest reads exactly constant too, but its outputs rest: it does
+not trip. The check names the sample it fired at; the outputs go safe at the end of that block (or at
+a divergence within it, which it then names as the first cause).
 """
 
 from __future__ import annotations
@@ -133,7 +134,8 @@ class SimulatedRig(Rig):
         same = reading == np.concatenate([[self._reading], reading[:-1]])
         start = np.maximum.accumulate(np.where(same, -1, index))  # where each value began (-1: before)
         run = np.where(start < 0, self._unchanged + index + 1, index - start + 1)
-        motion = np.concatenate([self._motion, np.abs(np.diff(outputs, axis=0)).sum(axis=1)])
+        drive = outputs[:, :1] - outputs[:, 1:2] if self.config.stuck.push_pull else outputs
+        motion = np.concatenate([self._motion, np.abs(np.diff(drive, axis=0)).sum(axis=1)])
         self._reading, self._unchanged = float(reading[-1]), int(run[-1])
         self._motion = motion[len(motion) - window :]
         if not window or not armed:

@@ -21,6 +21,7 @@ from tests.backend.helpers import wait_for
 
 SOLENOID, PIEZO = "solenoid-x", "piezo-x"
 REST = {SOLENOID: -0.65e-3, PIEZO: 0.0}
+DEFAULT = {SOLENOID: ("mrzvb", 0.5e-6), PIEZO: ("mrzv", 0.5e-9)}  # backend/rigs/default_rigs.toml
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +32,11 @@ def server(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServ
 
 @pytest.fixture
 def lab(server: RunningServer) -> Iterator[StagelabClient]:
+    """A client; after the test both rigs are back at their start (see :func:`_restore`)."""
     with StagelabClient(server.base_url, server.token) as client:
         yield client
+        for rig_id in DEFAULT:
+            _restore(client, rig_id)
 
 
 def _call(server: RunningServer, method: str, path: str, body: Any = None) -> httpx.Response:
@@ -46,8 +50,12 @@ def _error(response: httpx.Response, code: int) -> dict[str, Any]:
     return error
 
 
-def _restore(lab: StagelabClient, rig_id: str, controller: str) -> None:
-    """Back to the rig's start: the fault over, disarmed with its default controller at rest."""
+def _restore(lab: StagelabClient, rig_id: str) -> None:
+    """Back to the rig's start: no fault, real time, its sensor noise, disarmed with its default
+    controller at rest."""
+    controller, noise = DEFAULT[rig_id]
+    lab.time_scale(rig_id, 1.0)
+    lab.disturbance(rig_id, noise_std=noise)
     wait_for(lambda: not lab.rig(rig_id)["faults"], 10.0, "the faults to clear")
     if lab.rig(rig_id)["trip"] is not None:
         lab.arm(rig_id, force=True)
@@ -84,7 +92,6 @@ def test_motion_commands_are_refused_while_tripped(server: RunningServer, lab: S
     after = lab.rig(PIEZO)
     assert after["setpoint"] == before["setpoint"] and after["controller"] == before["controller"]
     assert len(lab.captures(PIEZO)) == captures
-    _restore(lab, PIEZO, "mrzv")
 
 
 def test_a_rearm_never_moves_the_stage(lab: StagelabClient) -> None:
@@ -102,7 +109,6 @@ def test_a_rearm_never_moves_the_stage(lab: StagelabClient) -> None:
     moved = _positions(lab, rig_id, 0.5)
     noise = lab.rig(rig_id)["noise_std"]
     assert np.max(np.abs(moved - held)) < 0.01 * away + 10 * noise, (held, moved.min(), moved.max())
-    _restore(lab, rig_id, "mrzv")
 
 
 @pytest.mark.parametrize(("rig_id", "kind"), [(SOLENOID, "converter_timeout"), (PIEZO, "sensor_nan")])
@@ -121,53 +127,49 @@ def test_a_rearm_is_refused_while_the_cause_persists(
     assert status["outputs"] == [0.0] * len(status["outputs"])
     wait_for(lambda: not lab.rig(rig_id)["faults"], 10.0, "the fault to end")
     assert lab.arm(rig_id)["new"]["armed"] is True
-    _restore(lab, rig_id, "mrzv" if rig_id == PIEZO else "mrzvb")
 
 
 def test_a_healthy_noiseless_solenoid_held_by_friction_does_not_trip(lab: StagelabClient) -> None:
     lab.disturbance(SOLENOID, noise_std=0.0)
-    try:
-        lab.arm(SOLENOID)
-        for target in (0.3e-3, -0.2e-3):
-            lab.setpoint(SOLENOID, target)
-            positions = _positions(lab, SOLENOID, 1.0)
-            # held by Coulomb friction the noiseless reading is exactly constant for far longer than
-            # the window while the rig stays armed
-            still = np.flatnonzero(np.diff(positions) != 0)
-            assert positions.size - 1 - still[-1] > 2 * lab.rig(SOLENOID)["stuck_check"]["window"] * 1e4
-            assert lab.rig(SOLENOID)["armed"], lab.rig(SOLENOID)["trip"]
-    finally:
-        lab.disturbance(SOLENOID, noise_std=0.5e-6)
-        _restore(lab, SOLENOID, "mrzvb")
+    lab.arm(SOLENOID)
+    for target in (0.3e-3, -0.2e-3):
+        lab.setpoint(SOLENOID, target)
+        positions = _positions(lab, SOLENOID, 1.0)
+        # held by Coulomb friction the noiseless reading is exactly constant for far longer than the
+        # window while the rig stays armed
+        still = np.flatnonzero(np.diff(positions) != 0)
+        assert positions.size - 1 - still[-1] > 2 * lab.rig(SOLENOID)["stuck_check"]["window"] * 1e4
+        assert lab.rig(SOLENOID)["armed"], lab.rig(SOLENOID)["trip"]
 
 
 @pytest.mark.parametrize("rig_id", [SOLENOID, PIEZO])
-@pytest.mark.parametrize("step", [False, True])
-def test_a_stuck_sensor_trips_within_its_window(lab: StagelabClient, rig_id: str, step: bool) -> None:
+def test_a_stuck_sensor_at_rest_trips_once_its_noise_should_have_moved_it(
+    lab: StagelabClient, rig_id: str
+) -> None:
     lab.arm(rig_id)
     status = lab.rig(rig_id)
-    check, rate = status["stuck_check"], status["sample_rate"]
-    # slow motion (a block of 10 ms takes 1 s), so that the step and the fault take effect together
-    try:
-        for _ in range(5):
-            lab.time_scale(rig_id, 100.0 if step else 1.0)
-            target = REST[rig_id] + 0.2 * (status["travel"][1] - REST[rig_id])
-            moved = lab.setpoint(rig_id, target)["sample"] if step else None
-            since = lab.fault(rig_id, "sensor_stuck", 1.5)["sample"]
-            if moved in (None, since):
-                break
-            lab.time_scale(rig_id, 1.0)  # they took effect blocks apart: end the fault, try again
-            lab.fault(rig_id, "sensor_stuck", 1e-4)
-            _restore(lab, rig_id, status["controller"]["name"])
-            lab.arm(rig_id)
-        trip = wait_for(lambda: lab.rig(rig_id)["trip"], 60.0, "the trip")
-    finally:
-        lab.time_scale(rig_id, 1.0)
-    assert trip["cause"] == "sensor_stuck", trip
-    # a step drives the outputs: the window; at rest the sensor's noise tells, once a repeat is unlikely
-    window = check["window"] if step else check["quiet"]
-    assert 0 <= trip["sample"] - since <= round(window * rate), (trip, since, check)
-    _restore(lab, rig_id, status["controller"]["name"])
+    since = lab.fault(rig_id, "sensor_stuck", 1.5)["sample"]
+    trip = wait_for(lambda: lab.rig(rig_id)["trip"], 20.0, "the trip")
+    assert trip["cause"] == "sensor_stuck" and "its noise should have moved it" in trip["reason"], trip
+    quiet = status["stuck_check"]["quiet"]  # a healthy reading repeats this long with a chance below 1e-12
+    assert 0 <= trip["sample"] - since <= round(quiet * status["sample_rate"]), (
+        trip,
+        since,
+        status["stuck_check"],
+    )
+
+
+@pytest.mark.parametrize("rig_id", [SOLENOID, PIEZO])
+def test_a_stuck_sensor_under_a_step_trips_within_its_window(lab: StagelabClient, rig_id: str) -> None:
+    lab.disturbance(rig_id, noise_std=0.0)  # a noiseless sensor: only the outputs' motion tells
+    lab.arm(rig_id)
+    status = lab.rig(rig_id)
+    lab.fault(rig_id, "sensor_stuck", 1.5)
+    step = lab.setpoint(rig_id, REST[rig_id] + 0.5 * (status["travel"][1] - REST[rig_id]))
+    trip = wait_for(lambda: lab.rig(rig_id)["trip"], 20.0, "the trip")
+    assert trip["cause"] == "sensor_stuck" and "the outputs moved" in trip["reason"], trip
+    window = status["stuck_check"]["window"]
+    assert 0 <= trip["sample"] - step["sample"] <= round(window * status["sample_rate"]), (trip, step)
 
 
 def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(
@@ -194,7 +196,6 @@ def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(
     ]
     assert lab.patch_params(SOLENOID, unstable, force=True)["forced"] is True
     assert lab.rig(SOLENOID)["controller"]["params"]["k"] == 11250.0
-    _restore(lab, SOLENOID, "mrzvb")
 
 
 def test_a_refused_retune_names_the_field_changed_in_its_terms(
@@ -216,7 +217,6 @@ def test_a_refused_retune_names_the_field_changed_in_its_terms(
     # the catalog's JSON Schema tells the truth about the sign
     schema = lab.catalog()["plants"]["dual_solenoid"]["controllers"]["zvb"]["schema"]["properties"]
     assert schema["k"]["exclusiveMinimum"] == 0.0 and schema["bal"]["exclusiveMinimum"] == 0.0
-    _restore(lab, SOLENOID, "mrzvb")
 
 
 def test_concurrent_retunes_of_different_parameters_are_all_applied(server: RunningServer) -> None:
@@ -299,7 +299,6 @@ def test_undo_and_redo_walk_the_parameter_history(server: RunningServer, lab: St
     lab.undo_params(SOLENOID)
     lab.patch_params(SOLENOID, {"k_mp": 0.15})  # a new change drops what could be redone
     assert lab.rig(SOLENOID)["param_history"]["redo"] == 0
-    _restore(lab, SOLENOID, "mrzvb")
 
 
 @pytest.mark.parametrize(
@@ -327,4 +326,3 @@ def test_a_refusal_by_the_rig_state_is_a_409_on_the_experiment_route_too(
     spec = {"controller": {"name": "zvb", "params": {"k": 11250.0}}, "setpoints": [0.3e-3], "repeats": 1}
     error = _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/experiments", spec), 409)
     assert error["loc"] == ["body", "controller", "controller"] and "unstable" in error["msg"]
-    _restore(lab, SOLENOID, "mrzvb")
