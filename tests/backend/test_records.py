@@ -310,7 +310,11 @@ def test_recorder_writes_commands_and_captures_off_the_loop_thread(store: Store)
     assert writers == {"records-writer"}
     entries = {e.command: e for e in store.audit("solenoid-x")}
     assert set(entries) == {"arm", "controller", "setpoint"}
-    assert entries["arm"].who == "alice" and entries["arm"].old_value == {"armed": False, "trip": None}
+    assert entries["arm"].who == "alice" and entries["arm"].old_value == {
+        "armed": False,
+        "trip": None,
+        "setpoint": -0.65e-3,
+    }
     assert entries["controller"].new_value["params"]["k_mp"] == 0.25
     assert (entries["setpoint"].who, entries["setpoint"].old_value, entries["setpoint"].new_value) == (
         "bob",

@@ -1,6 +1,7 @@
 // A thin wrapper over uPlot: series with labels, units and colours, optional second y axis, measurement
 // cursors A/B drawn as vertical lines, and resizing with its container.
 import uPlot from "uplot";
+import { axisTicks } from "../units";
 import { paddedRange } from "./range";
 import { CURSOR_COLORS } from "./traces";
 
@@ -17,6 +18,9 @@ export interface ChartSpec {
   title?: string;
   xLabel: string;
   yLabel: string;
+  /** The y values' unit: the axis then shows them in its fitted multiple (units.axisTicks), named in its
+   * label as `yLabel [unit]`. Without it, yLabel is the whole label and the ticks are uPlot's. */
+  yUnit?: string;
   y2Label?: string;
   series: SeriesSpec[];
   height?: number;
@@ -34,6 +38,18 @@ export interface ChartSpec {
   ariaLabel?: string;
   /** Keep an empty right axis so the plot area lines up with a chart that has a second y axis. */
   reserveRight?: boolean;
+}
+
+/** A y axis whose ticks are shown in the unit fitted to their magnitude, the label naming it. */
+function fittedAxis(name: string, unit: string): Partial<uPlot.Axis> {
+  return {
+    label: `${name} [${unit}]`,
+    values: (u, splits, axisIdx) => {
+      const fitted = axisTicks(splits, unit);
+      u.axes[axisIdx].label = `${name} [${fitted.label}]`;
+      return fitted.values;
+    },
+  };
 }
 
 export const PALETTE = ["#1f6feb", "#d1242f", "#1a7f37", "#8250df", "#bf8700", "#0a7ea4", "#cf222e", "#57606a"];
@@ -58,7 +74,7 @@ export class Chart {
     const grid = { stroke: "#d8dee4", width: 1 };
     const axes: uPlot.Axis[] = [
       { label: spec.xLabel, stroke: axisColor, grid, ticks: grid },
-      { label: spec.yLabel, stroke: axisColor, grid, ticks: grid, scale: "y", size: 70 },
+      { label: spec.yLabel, stroke: axisColor, grid, ticks: grid, scale: "y", size: 70, ...(spec.yUnit === undefined ? {} : fittedAxis(spec.yLabel, spec.yUnit)) },
     ];
     if (spec.y2Label) axes.push({ label: spec.y2Label, stroke: axisColor, scale: "y2", side: 1, grid: { show: false }, size: 70 });
     else if (spec.reserveRight) axes.push({ scale: "y", side: 1, grid: { show: false }, ticks: { show: false }, values: () => [], size: 70, label: "" });

@@ -174,7 +174,8 @@ export class LiveScope {
     const unitText = [...new Set(units)].join(", ");
     this.ctl = new Chart(this.chartsBox, {
       xLabel: "time [s]",
-      yLabel: `control [${unitText}]`,
+      yLabel: "control",
+      ...(units.every((x) => x === units[0]) ? { yUnit: units[0] ?? "" } : { yLabel: `control [${unitText}]` }),
       series: this.ctlChannels.map((i, k) => ({ label: `${ch[i].replace("control_", "")} [${units[k]}]`, color: PALETTE[4 + (k % 4)], width: 1 })),
       height: 180,
       syncKey: "live",
