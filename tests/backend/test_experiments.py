@@ -178,9 +178,9 @@ def test_experiment_completes_with_runs_table_exports_and_audit(server: Server) 
     commands = [a["command"] for a in reversed(mine)]
     assert commands[:2] == ["controller", "arm"] and commands.count("setpoint") >= 4
     arm = next(a for a in mine if a["command"] == "arm")
-    assert arm["old"] == {"armed": False, "trip": None} and arm["new"] == {
-        "armed": True
-    }  # first test: cold rig
+    # first test: a cold rig; the arm holds the stage where it is (set point: the measured position)
+    assert arm["old"] == {"armed": False, "trip": None, "setpoint": arm["old"]["setpoint"]}
+    assert arm["new"] == {"armed": True, "setpoint": arm["new"]["setpoint"]}
     controller = next(a for a in mine if a["command"] == "controller")
     assert controller["new"]["name"] == "mrzvb" and "params" in controller["old"]
     steps = [(a["old"], a["new"]) for a in reversed(mine) if a["command"] == "setpoint"]
