@@ -244,7 +244,7 @@ class ExperimentRunner:
         refuses (its loop process is down) is logged and announced."""
         name, params = self.before["name"], self.before["params"]
         try:
-            self.rig.set_controller(name, params, self.who)
+            self.rig.set_controller(name, params, self.who, restore=True)
         except CommandError as e:
             log.warning("experiment %d: the rig's controller %s was not restored: %s", self.id, name, e)
             self.rig.announce("experiment_restore_failed", experiment=self.id, controller=name, reason=str(e))
@@ -407,7 +407,7 @@ class ExperimentManager:
             except CommandError as e:
                 rig.exclusive.release(experiment.id)
                 self.store.delete_experiment(experiment.id)
-                raise CommandError(f"controller.{e.field}", e.detail, kind=e.kind, cause=e.cause) from None
+                raise e.at(f"controller.{e.field}") from None
             runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial, before)
             self._runners = {k: r for k, r in self._runners.items() if r.alive}
             self._runners[experiment.id] = runner

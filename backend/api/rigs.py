@@ -175,7 +175,7 @@ async def set_disturbance(rig: RigDep, body: DisturbanceBody, who: Operator) -> 
         result: dict[str, Any] = await run_in_threadpool(rig.set_disturbance, changes, who)
     except CommandError as e:  # a plant parameter is a field of the body's ``plant``
         field = f"plant.{e.field}" if e.field.split(".")[0] in body.plant else e.field
-        raise refused(CommandError(field, e.detail, kind=e.kind, cause=e.cause)) from None
+        raise refused(e.at(field)) from None
     return result
 
 

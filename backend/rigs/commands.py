@@ -63,6 +63,10 @@ class CommandError(ValueError):
         self.cause = cause
         self.details = details or {}
 
+    def at(self, field: str) -> CommandError:
+        """The same refusal naming ``field`` (its place in a request's body)."""
+        return CommandError(field, self.detail, kind=self.kind, cause=self.cause, details=self.details)
+
 
 def not_taken(command_id: int, status: str, message: str) -> CommandError:
     """The 409 of a command the loop did not carry out: ``status`` 'cancelled' or 'pending'."""

@@ -614,10 +614,10 @@ class RigProcess:
         return dict(self._request("trigger", who))
 
     def set_controller(
-        self, name: str, params: dict[str, Any], who: str, force: bool = False
+        self, name: str, params: dict[str, Any], who: str, force: bool = False, *, restore: bool = False
     ) -> dict[str, Any]:
         """See :meth:`Rig.set_controller`."""
-        return dict(self._request("set_controller", name, params, who, force=force))
+        return dict(self._request("set_controller", name, params, who, force=force, restore=restore))
 
     def patch_params(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
         """See :meth:`Rig.patch_params`."""
@@ -694,7 +694,8 @@ def _serve(
         return
     if trip is not None:
         rig.latch(*trip)  # before the loop starts: at once
-    rig.subscribe(_Forwarder(rig, outlet))
+    forwarder = _Forwarder(rig, outlet)
+    rig.subscribe(forwarder)
     outlet.send(
         (
             "hello",
@@ -722,7 +723,7 @@ def _serve(
             if method == "stop":
                 break
             value, error = _answer(rig, Ticket(ident, deadline), method, args, kwargs)
-            outlet.send(("reply", ident, value, error, rig.samples, _state(rig), rig.status()))
+            forwarder.reply(ident, value, error)
     finally:
         rig.stop()
 
@@ -769,6 +770,10 @@ class _Forwarder:
         self.rig = rig
         self.outlet = outlet
         self._state: dict[str, Any] | None = None
+        self._order = threading.Lock()
+        """Held from reading the state to sending it, by the loop thread (blocks) and the main thread
+        (replies): the service gets the states in the order they were read, so a reply read before a
+        trip never lands after the block that tripped (and stays)."""
 
     def __call__(self, block: BlockData) -> None:
         rig = self.rig
@@ -776,21 +781,29 @@ class _Forwarder:
         data = block.data
         if self.outlet.full:  # the service has not read for minutes: keep the events, drop the samples
             data = data[:0]
-        state = _state(rig)
-        changed = state if state != self._state else None
-        self._state = state
         raw = np.ascontiguousarray(data, dtype=np.float64).tobytes()
-        message = (
-            block.first,
-            data.shape[0],
-            raw,
-            block.events,
-            block.armed,
-            block.tripped,
-            captures,
-            changed,
-        )
-        self.outlet.send(("block", *message))
+        with self._order:
+            state = _state(rig)
+            changed = state if state != self._state else None
+            self._state = state
+            message = (
+                block.first,
+                data.shape[0],
+                raw,
+                block.events,
+                block.armed,
+                block.tripped,
+                captures,
+                changed,
+            )
+            self.outlet.send(("block", *message))
+
+    def reply(self, ident: int, value: Any, error: Any) -> None:
+        """Main thread: the answer to request ``ident``, with the rig's state and status after it."""
+        status = self.rig.status()  # the service lays its own copy of the state over the status's
+        with self._order:
+            self._state = _state(self.rig)
+            self.outlet.send(("reply", ident, value, error, self.rig.samples, self._state, status))
 
 
 def main() -> None:

@@ -720,15 +720,16 @@ class Rig:
         *,
         retune: bool,
         undo: Direction | None,
+        restore: bool = False,
     ) -> dict[str, Any]:
         """Caller's thread, holding ``_tuning``: check and prepare ``design``, then (loop thread) refuse
-        it while tripped (a switch) or when it would make the armed loop unstable, apply it, keep the
-        history and audit it."""
+        it while tripped (a switch, unless it ``restore``s) or when it would make the armed loop
+        unstable, apply it, keep the history and audit it."""
         check = self._sampled_check(design)
         prepared = self._prepare_controller(design)
 
         def apply() -> dict[str, Any]:
-            if not retune:
+            if not (retune or restore):
                 self._refuse_while_tripped("a controller switch")
             forced = self._refuse_unstable(design, check, force) if self.armed else False
             old = self._controller()
@@ -747,13 +748,17 @@ class Rig:
         return self._submit(apply)
 
     def set_controller(
-        self, name: str, params: dict[str, Any], who: str, force: bool = False
+        self, name: str, params: dict[str, Any], who: str, force: bool = False, *, restore: bool = False
     ) -> dict[str, Any]:
         """Switch controller (bumpless) at the next sample; parameters are validated first. Refused
-        while tripped, and (unless ``force``) when the armed loop would be unstable at the rig's rate."""
+        while tripped, and (unless ``force``) when the armed loop would be unstable at the rig's rate.
+        A ``restore`` (the service's return to the controller an experiment replaced) is taken while
+        tripped too: it moves nothing, the outputs stay safe until an arm."""
         with self._tuning:
             design = self._design(name, params)
-            return self._change_controller("controller", design, who, force, retune=False, undo=None)
+            return self._change_controller(
+                "controller", design, who, force, retune=False, undo=None, restore=restore
+            )
 
     def patch_params(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
         """Retune the active controller at the next sample; invalid values leave the old ones in place
