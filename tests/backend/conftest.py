@@ -37,7 +37,9 @@ import pytest
 from tests.backend.postgres import postgres_cluster, postgres_url  # noqa: F401 (fixtures)
 
 REPO = Path(__file__).resolve().parents[2]
-START_TIMEOUT = 90.0
+START_TIMEOUT = 240.0
+"""s a test server may take to be ready: each loop process compiles its kernels (tens of s of CPU each,
+minutes on a loaded 2-core machine)."""
 STOP_TIMEOUT = 15.0
 SNDBUF = 32 * 1024
 
