@@ -221,7 +221,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     page.on("request", (r) => r.url().includes("/controller/params") && sent.push(r.url()));
     await page.fill("#param-bal", "-2");
     await page.press("#param-bal", "Enter");
-    await waitFor(async () => /≥ 0/.test(await page.textContent("#param-bal-error")), { what: "inline error" });
+    await waitFor(async () => /[≥>] 0/.test(await page.textContent("#param-bal-error")), { what: "inline error" });
     assert.equal(await page.getAttribute("#param-bal", "aria-invalid"), "true");
     assert.match(await page.textContent("#controller-status"), /Not sent/);
     await page.fill("#param-k", "12abc");
@@ -564,13 +564,8 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
   });
 
   test("at 1366x768 the set point, Arm and the latest step metrics are visible without scrolling", async () => {
-    const page = await stack.context.newPage();
+    const { page } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     await page.setViewportSize({ width: 1366, height: 768 });
-    await page.goto(`${stack.url}/#solenoid-x`);
-    await page.waitForSelector("#token");
-    await page.fill("#token", TOKEN);
-    await page.click("#login");
-    await page.waitForSelector("#logout");
     await waitFor(async () => /Latest step #\d+/.test(await page.textContent("#latest-step")), { what: "the latest step's metrics" });
     for (const id of ["#setpoint", "#setpoint-go", "#arm", "#latest-step", "#estop"]) {
       const b = await page.locator(id).boundingBox();

@@ -19,13 +19,13 @@ MODE_3 = Mode(omega_n=10264.0, zeta=0.0046)
 class PParams(Params):
     """The identification loop u = r - kp y of (5.4)/(5.12)."""
 
-    kp: float = quantity(0.3, "1", "Proportional feedback gain (a negative one is positive feedback)", ge=0.0)
+    kp: float = quantity(0.3, "1", "Proportional feedback gain")
 
 
 class PiParams(Params):
     """PI control (5.6): u = kp (r - y) + ki integral(r - y), the gains of Table 7.7."""
 
-    kp: float = quantity(0.3, "1", "Proportional gain K_p", ge=0.0)
+    kp: float = quantity(0.3, "1", "Proportional gain K_p (Table 5.2 tries -0.5 too)")
     ki: float = quantity(
         333.0, "1/s", "Integral gain K_i (the simulated optimum of 5.2.1; 1000 is unstable on (5.4))", ge=0.0
     )
