@@ -260,13 +260,18 @@ def under_requests(server: Server, seconds: float) -> dict[str, Any]:
         threading.Thread(target=send, args=(0, "/api/simulations", SIMULATION)),
         threading.Thread(target=send, args=(1, "/api/analysis/linearize", LINEARIZE)),
     ]
+    _run_for(threads, seconds, stop)
+    return {**server.status()["loop"], "requests": sum(answered)}
+
+
+def _run_for(threads: list[threading.Thread], seconds: float, stop: threading.Event) -> None:
+    """Run ``threads`` for ``seconds``, then set ``stop`` and wait for them."""
     for t in threads:
         t.start()
     time.sleep(seconds)
     stop.set()
     for t in threads:
         t.join()
-    return {**server.status()["loop"], "requests": sum(answered)}
 
 
 def under_polling(server: Server, seconds: float, clients: int = 16) -> dict[str, Any]:
@@ -281,13 +286,7 @@ def under_polling(server: Server, seconds: float, clients: int = 16) -> dict[str
                 counts[http.get("/api/rigs").status_code] += 1
 
     server.reset_loop_stats()
-    threads = [threading.Thread(target=poll) for _ in range(clients)]
-    for t in threads:
-        t.start()
-    time.sleep(seconds)
-    stop.set()
-    for t in threads:
-        t.join()
+    _run_for([threading.Thread(target=poll) for _ in range(clients)], seconds, stop)
     return {**server.status()["loop"], "answered": counts[200], "limited": counts[429]}
 
 

@@ -49,14 +49,7 @@ class ParamSetOut(BaseModel):
 
 
 def _out(row: ParamSetRow) -> ParamSetOut:
-    return ParamSetOut(
-        rig=row.rig,
-        name=row.name,
-        controller=row.controller,
-        params=row.params,
-        who=row.who,
-        created=row.created,
-    )
+    return ParamSetOut.model_validate(row, from_attributes=True)
 
 
 def validated(rig: RigDep, body: ParamSetBody) -> dict[str, Any]:
