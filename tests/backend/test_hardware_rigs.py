@@ -312,7 +312,7 @@ def test_simulation_only_commands_are_refused_naming_the_field(daq_server: Runni
     (error,) = fault.json()["detail"]
     assert error["loc"] == ["body", "kind"] and "simulation library" in error["msg"]
     noise = _post(daq_server, "/api/rigs/solenoid-daq/disturbances", {"plant": {"coulomb": 1.0}})
-    assert noise.status_code == 409 and noise.json()["detail"][0]["loc"] == ["body", "coulomb"]
+    assert noise.status_code == 409 and noise.json()["detail"][0]["loc"] == ["body", "plant", "coulomb"]
 
 
 def test_an_invalid_retune_is_refused_and_a_valid_one_applies(daq_server: RunningServer) -> None:
