@@ -324,7 +324,8 @@ def test_an_invalid_retune_is_refused_and_a_valid_one_applies(daq_server: Runnin
         )
         assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "params", "k_mp"]
         record = lab.patch_params("solenoid-daq", {"k_mp": 0.3})
-        assert record["new"]["k_mp"] == 0.3 and lab.rig("solenoid-daq")["controller"]["params"]["k_mp"] == 0.3
+        assert record["new"]["params"]["k_mp"] == 0.3
+        assert lab.rig("solenoid-daq")["controller"]["params"]["k_mp"] == 0.3
         lab.undo_params("solenoid-daq")
 
 
@@ -459,7 +460,7 @@ def test_target_rig_streams_telemetry_and_a_setpoint_round_trips(target_server: 
 
 def _arm(lab: StagelabClient, rig_id: str) -> bool:
     try:
-        lab.arm(rig_id)
+        lab.arm(rig_id, force=True)  # the thesis's piezo design: unstable when sampled at the rig's rate
     except Exception:
         return False
     return True
@@ -476,9 +477,9 @@ def test_killing_the_target_trips_the_rig_with_the_link_cause(
         trip = wait_for(lambda: lab.rig(rig_id)["trip"], 10.0, "the link trip")
         assert trip["cause"] in ("link_closed", "link_timeout"), trip
         t0 = time.monotonic()
-        rearm = _post(target_server, f"/api/rigs/{rig_id}/arm")
+        rearm = _post(target_server, f"/api/rigs/{rig_id}/arm", {"force": True})
         assert time.monotonic() - t0 < 5.0
-        assert rearm.status_code == 409 and "link" in rearm.json()["detail"][0]["msg"]
+        assert rearm.status_code == 503 and "link" in rearm.json()["detail"][0]["msg"]  # the link is down
         status = lab.rig(rig_id)
         assert status["link"]["alive"] is False and not status["armed"]
         assert lab.health()["rigs"][rig_id]["running"] is True  # the loop thread survived
