@@ -351,8 +351,8 @@ def test_client_rest_api_round_trips(api: StagelabClient, anonymous: StagelabCli
         anonymous.arm(PIEZO)
     assert observer.value.status == 401
     kp = status["controller"]["params"]["kp"]
-    assert api.patch_params(PIEZO, {"kp": kp / 2})["new"]["kp"] == kp / 2
-    assert api.undo_params(PIEZO)["new"]["kp"] == kp
+    assert api.patch_params(PIEZO, {"kp": kp / 2})["new"]["params"]["kp"] == kp / 2
+    assert api.undo_params(PIEZO)["new"]["params"]["kp"] == kp
     assert api.set_controller(PIEZO, "mrzv")["new"]["name"] == "mrzv"
     with api.stream(PIEZO, decimation=100) as s:
         api.fault(PIEZO, "sensor_stuck", 0.02)
