@@ -4,7 +4,8 @@
 rigs are live and shared, so a test that arms, moves or trips a rig puts it back (disarm, set point
 back) before it ends. ``stagelab_process`` gives the same server with its data folder and log;
 ``stagelab_server_factory`` starts further servers with other settings (e.g. ``STAGELAB_ANONYMOUS=none``),
-all stopped at the end of the session.
+stopped at the end of the test (``module_server_factory``: of the module), since every live server's
+loops take CPU time from the rest of the run.
 
 The server runs the built-in simulated rigs from a temporary data folder with ``STAGELAB_TOKEN``
 set, ``ws_per_message_deflate=False`` (as in production) and a small stream queue
@@ -27,6 +28,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -161,11 +163,9 @@ def _wait_ready(server: RunningServer) -> None:
             time.sleep(0.05)
 
 
-@pytest.fixture(scope="session")
-def stagelab_server_factory(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> Iterator[Callable[..., RunningServer]]:
-    """Start servers with extra ``STAGELAB_*`` settings: ``factory(STAGELAB_ANONYMOUS="none")``."""
+@contextmanager
+def _servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Callable[..., RunningServer]]:
+    """A server factory whose servers are all stopped when the block ends."""
     servers: list[RunningServer] = []
 
     def factory(**env: str) -> RunningServer:
@@ -180,10 +180,29 @@ def stagelab_server_factory(
             server.stop()
 
 
+@pytest.fixture
+def stagelab_server_factory(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[Callable[..., RunningServer]]:
+    """Start servers with extra ``STAGELAB_*`` settings for one test: ``factory(STAGELAB_ANONYMOUS="none")``."""
+    with _servers(tmp_path_factory) as factory:
+        yield factory
+
+
+@pytest.fixture(scope="module")
+def module_server_factory(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[Callable[..., RunningServer]]:
+    """Like ``stagelab_server_factory``, for the module's tests: stopped after the module's last test."""
+    with _servers(tmp_path_factory) as factory:
+        yield factory
+
+
 @pytest.fixture(scope="session")
-def stagelab_process(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+def stagelab_process(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningServer]:
     """The session's shared server, with its data folder, log and process."""
-    return stagelab_server_factory()
+    with _servers(tmp_path_factory) as factory:
+        yield factory()
 
 
 @pytest.fixture(scope="session")

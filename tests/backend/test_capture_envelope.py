@@ -33,11 +33,11 @@ TOLERANCE = 1e-4 * STEP
 
 @pytest.fixture(scope="module")
 def lab(
-    stagelab_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
+    module_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[httpx.Client]:
     config = Path(tmp_path_factory.mktemp("rigs")) / "rigs.toml"
     config.write_text(RIGS)
-    server = stagelab_server_factory(STAGELAB_CONFIG=str(config))
+    server = module_server_factory(STAGELAB_CONFIG=str(config))
     headers = {"Authorization": f"Bearer {server.token}"}
     with httpx.Client(
         base_url=f"{server.base_url}/api/rigs/piezo-linear", headers=headers, timeout=30

@@ -25,9 +25,9 @@ DEFAULT = {SOLENOID: ("mrzvb", 0.5e-6), PIEZO: ("mrzv", 0.5e-9)}  # backend/rigs
 
 
 @pytest.fixture(scope="module")
-def server(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+def server(module_server_factory: Callable[..., RunningServer]) -> RunningServer:
     """A server of this module's own: its tests trip, fault and retune the rigs."""
-    return stagelab_server_factory()
+    return module_server_factory()
 
 
 @pytest.fixture

@@ -221,7 +221,7 @@ def test_a_target_backlog_and_a_telemetry_gap_keep_the_blocks_contiguous_and_the
 
 @pytest.fixture(scope="module")
 def daq_server(
-    stagelab_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
+    module_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
 ) -> RunningServer:
     """Three hardware rigs on simulated I/O: the thesis's solenoid file at its 500 Hz, a user's copy of
     it (a path) whose sensor is valid only up to about +0.9 mm, and the example stage at 2 kHz."""
@@ -234,7 +234,7 @@ def daq_server(
         '[[rigs]]\nfile = "thesis-solenoid"\nio = "simulated"\nid = "solenoid-daq"\n\n'
         '[[rigs]]\nfile = "narrow.toml"\nio = "simulated"\n\n[[rigs]]\nfile = "example-stage"\n'
     )
-    return stagelab_server_factory(STAGELAB_CONFIG=str(config))
+    return module_server_factory(STAGELAB_CONFIG=str(config))
 
 
 def test_hardware_rigs_are_listed_with_their_io(daq_server: RunningServer) -> None:
@@ -408,14 +408,14 @@ def emulator() -> Iterator[tuple[subprocess.Popen[bytes], str]]:
 
 @pytest.fixture(scope="module")
 def target_server(
-    stagelab_server_factory: Callable[..., RunningServer],
+    module_server_factory: Callable[..., RunningServer],
     tmp_path_factory: pytest.TempPathFactory,
     emulator: tuple[subprocess.Popen[bytes], str],
 ) -> RunningServer:
     """The thesis's piezo file, its target address pointed at the emulator."""
     config = tmp_path_factory.mktemp("target-rigs") / "rigs.toml"
     config.write_text(f'[[rigs]]\nfile = "thesis-piezo"\naddress = "{emulator[1]}"\ndisplay_unit = "um"\n')
-    return stagelab_server_factory(STAGELAB_CONFIG=str(config))
+    return module_server_factory(STAGELAB_CONFIG=str(config))
 
 
 def test_target_rig_streams_telemetry_and_a_setpoint_round_trips(target_server: RunningServer) -> None:

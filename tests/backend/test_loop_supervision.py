@@ -55,18 +55,18 @@ def _audit(http: httpx.Client, rig: str = RIG) -> list[dict[str, Any]]:
 
 
 @pytest.fixture(scope="module")
-def unwatched(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+def unwatched(module_server_factory: Callable[..., RunningServer]) -> RunningServer:
     """A server without a watchdog (only the commands' deadlines stand between a frozen loop and a late
     command) that answers 5 requests per second without a token."""
-    return stagelab_server_factory(
+    return module_server_factory(
         STAGELAB_SCENE="false", STAGELAB_LOOP_WATCHDOG_BLOCKS="0", STAGELAB_ANONYMOUS_READ_RATE="5"
     )
 
 
 @pytest.fixture(scope="module")
-def watched(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+def watched(module_server_factory: Callable[..., RunningServer]) -> RunningServer:
     """A server with the default watchdog (a rig trips after 100 silent block periods, 1 s)."""
-    return stagelab_server_factory(STAGELAB_SCENE="false")
+    return module_server_factory(STAGELAB_SCENE="false")
 
 
 def test_a_command_answered_as_not_carried_out_never_takes_effect_when_the_loop_resumes(

@@ -16,9 +16,9 @@ from tests.backend.conftest import RunningServer
 
 
 @pytest.fixture(scope="module")
-def fuzzed_server(stagelab_server_factory: Callable[..., RunningServer]) -> RunningServer:
+def fuzzed_server(module_server_factory: Callable[..., RunningServer]) -> RunningServer:
     """A server of its own: the fuzzing moves set points, switches controllers and trips rigs."""
-    return stagelab_server_factory()
+    return module_server_factory()
 
 
 def _checker(strategy: Any, name: str, headers: dict[str, str], failures: list[str]) -> Callable[[], None]:
