@@ -15,10 +15,21 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend import stream
-from backend.api import estop, experiments, offline, paramsets, rigs, scene, session, shapers
+from backend.api import (
+    estop,
+    experiments,
+    identifications,
+    offline,
+    paramsets,
+    rigs,
+    scene,
+    session,
+    shapers,
+)
 from backend.auth import Throttle, load_token
 from backend.experiments import ExperimentManager
 from backend.guard import Gate
+from backend.identifications import IdentificationManager
 from backend.outbox import ExposeTransport
 from backend.ratelimit import RateLimiter
 from backend.records import Recorder, Store
@@ -69,6 +80,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     store = Store(settings.db_url)
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)
+    jobs = IdentificationManager(store)
     stage_scene = StageScene(manager.rigs.values(), settings.scene_port) if settings.scene else None
 
     @asynccontextmanager
@@ -82,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             lab.stop()
+            jobs.stop()
             if stage_scene is not None:
                 stage_scene.stop()
             manager.stop()
@@ -101,6 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = store
     app.state.recorder = recorder
     app.state.experiments = lab
+    app.state.identifications = jobs
     app.state.scene = stage_scene
     app.state.stream = stream.StreamHub(manager, settings)
 
@@ -135,6 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(offline.router)
     app.include_router(shapers.router)
     app.include_router(experiments.router)
+    app.include_router(identifications.router)
     app.include_router(paramsets.router)
     app.include_router(stream.router)
     app.include_router(scene.router)

@@ -358,6 +358,43 @@ class StagelabClient:
         """Who is watching ``rig_id``: each stream client's decimation, queue, frames sent and dropped."""
         return cast(dict[str, Any], self._call("GET", f"/api/rigs/{rig_id}/stream"))
 
+    # ---- identification ------------------------------------------------------------------------------
+
+    def identify(self, rig_id: str, spec: dict[str, Any]) -> int:
+        """Start an identification on an armed rig (``{"excitation": {...}, "fit": {...}, "points": n}``,
+        as ``stagelab identify`` without the plant, controller and sensor); its id."""
+        return int(self._call("POST", f"/api/rigs/{rig_id}/identifications", spec)["id"])
+
+    def identification(self, identification_id: int) -> dict[str, Any]:
+        """An identification's state and progress, and once estimated its ``result`` (the identify
+        contract: frequencies in Hz, responses, coherence, fit, margins)."""
+        return cast(dict[str, Any], self._call("GET", f"/api/identifications/{identification_id}"))
+
+    def cancel_identification(self, identification_id: int) -> dict[str, Any]:
+        """End an identification's excitation now (what was measured is kept)."""
+        return cast(dict[str, Any], self._call("POST", f"/api/identifications/{identification_id}/cancel"))
+
+    def identification_data(self, identification_id: int, fmt: str = "csv") -> bytes:
+        """What an identification recorded (excitation, set point, position, plant inputs at the loop
+        rate) as ``csv`` (units in the header) or ``mat`` (MATLAB 5) bytes."""
+        response = self._http.get(f"/api/identifications/{identification_id}/data.{fmt}")
+        if response.status_code >= 400:
+            raise ApiError(response.status_code, response.text)
+        return response.content
+
+    def wait_identification(
+        self, identification_id: int, timeout: float = 600.0, poll: float = 0.25
+    ) -> dict[str, Any]:
+        """Poll an identification until it ends (TimeoutError after ``timeout`` s); its final state."""
+        deadline = time.monotonic() + timeout
+        while True:
+            state = self.identification(identification_id)
+            if state["status"] != "running":
+                return state
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"identification {identification_id} still runs after {timeout} s")
+            time.sleep(poll)
+
     # ---- offline ---------------------------------------------------------------------------------------
 
     def simulate(self, scenario: dict[str, Any]) -> dict[str, Any]:

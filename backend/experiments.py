@@ -208,7 +208,7 @@ class ExperimentRunner:
     # ---- the experiment's thread -------------------------------------------------------------------
 
     def _main(self) -> None:
-        with acting_for(self.id):
+        with acting_for(("experiment", self.id)):
             self._run()
 
     def _run(self) -> None:
@@ -231,7 +231,7 @@ class ExperimentRunner:
         finally:
             self._unsubscribe()
             self._restore()
-            self.rig.exclusive.release(self.id)
+            self.rig.exclusive.release(("experiment", self.id))
             self.status, self.message, self.current = status, message, None
             self.rig.announce("experiment_finished", experiment=self.id, status=status, message=message)
             try:
@@ -397,15 +397,15 @@ class ExperimentManager:
             experiment = self.store.create_experiment(rig.id, who, stored, len(plan(spec)))
             tag = f"{who} (experiment {experiment.id})"
             try:
-                rig.exclusive.hold(experiment.id)
+                rig.exclusive.hold(("experiment", experiment.id))
             except CommandError as e:
                 self.store.delete_experiment(experiment.id)
                 raise ExperimentConflictError(e.detail) from None
             try:
-                with acting_for(experiment.id):
+                with acting_for(("experiment", experiment.id)):
                     rig.set_controller(spec.controller.name, dict(spec.controller.params), tag)
             except CommandError as e:
-                rig.exclusive.release(experiment.id)
+                rig.exclusive.release(("experiment", experiment.id))
                 self.store.delete_experiment(experiment.id)
                 raise e.at(f"controller.{e.field}") from None
             runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial, before)

@@ -298,11 +298,11 @@ def _audit(row: AuditRow) -> dict[str, Any]:
     }
 
 
-def _not_found(what: str) -> HTTPException:
+def not_found(what: str) -> HTTPException:
     return HTTPException(status.HTTP_404_NOT_FOUND, what)
 
 
-def _download(content: str | bytes, media_type: str, filename: str) -> Response:
+def download(content: str | bytes, media_type: str, filename: str) -> Response:
     return Response(
         content, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'}
     )
@@ -310,14 +310,14 @@ def _download(content: str | bytes, media_type: str, filename: str) -> Response:
 
 def _trace(trace: Trace | None, what: str) -> Trace:
     if trace is None:
-        raise _not_found(what)
+        raise not_found(what)
     return trace
 
 
 def _run_trace(store: Store, run_id: int) -> Trace:
     row = store.run(run_id)
     if row is None:
-        raise _not_found(f"no run {run_id}")
+        raise not_found(f"no run {run_id}")
     return _trace(store.run_trace(run_id), f"run {run_id} holds no samples (status {row.status})")
 
 
@@ -364,7 +364,7 @@ def get_experiment(
     """Status, progress (fraction, current run and phase), each run with its metrics and the summary table."""
     row = store.experiment(experiment_id)
     if row is None:
-        raise _not_found(f"no experiment {experiment_id}")
+        raise not_found(f"no experiment {experiment_id}")
     runs = store.runs(experiment_id)
     table = summary_table(runs, str(row.spec.get("controller", {}).get("name", "")))
     return ExperimentDetail.model_validate(
@@ -381,7 +381,7 @@ def cancel_experiment(
     """Stop at the next motion (a run whose step was commanded completes first); status then 'cancelled'."""
     row = store.experiment(experiment_id)
     if row is None:
-        raise _not_found(f"no experiment {experiment_id}")
+        raise not_found(f"no experiment {experiment_id}")
     try:
         lab.cancel(experiment_id, who)
     except ExperimentConflictError:
@@ -401,9 +401,9 @@ def experiment_table_csv(experiment_id: RecordId, store: StoreDep, who: Reader) 
     """The summary table as CSV: a row per set point, means and population std deviations, with units."""
     row = store.experiment(experiment_id)
     if row is None:
-        raise _not_found(f"no experiment {experiment_id}")
+        raise not_found(f"no experiment {experiment_id}")
     table = summary_table(store.runs(experiment_id), str(row.spec.get("controller", {}).get("name", "")))
-    return _download(table_csv(table), CSV, f"experiment-{experiment_id}-table.csv")
+    return download(table_csv(table), CSV, f"experiment-{experiment_id}-table.csv")
 
 
 # ---- runs ------------------------------------------------------------------------------------------
@@ -414,7 +414,7 @@ def get_run(run_id: RecordId, store: StoreDep, who: Reader) -> RunOut:
     """A run's metadata and metrics (samples: ``data.csv`` or ``data.mat``)."""
     row = store.run(run_id)
     if row is None:
-        raise _not_found(f"no run {run_id}")
+        raise not_found(f"no run {run_id}")
     return RunOut.model_validate(_run(row))
 
 
@@ -426,7 +426,7 @@ def get_run(run_id: RecordId, store: StoreDep, who: Reader) -> RunOut:
 )
 def run_csv(run_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """A completed run's samples as CSV (``t [s]`` from the step, then every channel with its unit)."""
-    return _download(trace_csv(_run_trace(store, run_id)), CSV, f"run-{run_id}.csv")
+    return download(trace_csv(_run_trace(store, run_id)), CSV, f"run-{run_id}.csv")
 
 
 @router.get(
@@ -437,7 +437,7 @@ def run_csv(run_id: RecordId, store: StoreDep, who: Reader) -> Response:
 )
 def run_mat(run_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """A completed run's samples as a MATLAB .mat file."""
-    return _download(trace_mat(_run_trace(store, run_id)), MAT, f"run-{run_id}.mat")
+    return download(trace_mat(_run_trace(store, run_id)), MAT, f"run-{run_id}.mat")
 
 
 # ---- captures --------------------------------------------------------------------------------------
@@ -456,7 +456,7 @@ def get_stored_capture(capture_id: RecordId, store: StoreDep, who: Reader) -> Ca
     """One stored capture's metadata and metrics."""
     row = store.capture(capture_id)
     if row is None:
-        raise _not_found(f"no stored capture {capture_id}")
+        raise not_found(f"no stored capture {capture_id}")
     return CaptureOut.model_validate(_capture(row))
 
 
@@ -469,7 +469,7 @@ def get_stored_capture(capture_id: RecordId, store: StoreDep, who: Reader) -> Ca
 def capture_csv(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """A stored capture's samples as CSV."""
     trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
-    return _download(trace_csv(trace), CSV, f"capture-{capture_id}.csv")
+    return download(trace_csv(trace), CSV, f"capture-{capture_id}.csv")
 
 
 @router.get(
@@ -481,7 +481,7 @@ def capture_csv(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
 def capture_mat(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """A stored capture's samples as a MATLAB .mat file."""
     trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
-    return _download(trace_mat(trace), MAT, f"capture-{capture_id}.mat")
+    return download(trace_mat(trace), MAT, f"capture-{capture_id}.mat")
 
 
 # ---- audit -----------------------------------------------------------------------------------------

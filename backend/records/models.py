@@ -1,4 +1,5 @@
-"""The records schema (SQLAlchemy 2.0 typed models): audit log, captures, experiments and their runs.
+"""The records schema (SQLAlchemy 2.0 typed models): audit log, captures, experiments and their runs,
+parameter sets, identifications.
 
 Portable SQL only (SQLite and PostgreSQL): JSON columns for structured values, ``LargeBinary`` for traces
 (see :mod:`backend.records.traces`), UTC timestamps. Column names avoid SQL keywords. Units are SI.
@@ -26,6 +27,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 EXPERIMENT_STATUSES = ("running", "completed", "cancelled", "failed", "interrupted")
+IDENTIFICATION_STATUSES = ("running", "completed", "tripped", "cancelled", "failed", "interrupted")
 RUN_STATUSES = ("running", "completed", "interrupted")
 
 
@@ -177,3 +179,29 @@ class ParamSetRow(Base):
     params: Mapped[dict[str, Any]] = mapped_column(JSON, doc="Every parameter, validated, SI units")
     who: Mapped[str] = mapped_column(String(200))
     created: Mapped[datetime] = mapped_column(UTCDateTime, doc="When it was last saved, UTC")
+
+
+class IdentificationRow(Base):
+    """An identification on a live rig: its spec, its end, the recorded excitation and the estimates."""
+
+    __tablename__ = "identifications"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rig: Mapped[str] = mapped_column(String(64), index=True)
+    who: Mapped[str] = mapped_column(ClippedString(200))
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    message: Mapped[str | None] = mapped_column(Text, nullable=True, doc="Why it ended other than completed")
+    created: Mapped[datetime] = mapped_column(UTCDateTime)
+    finished: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    controller: Mapped[dict[str, Any]] = mapped_column(JSON, doc="The controller in the loop (name, params)")
+    total_samples: Mapped[int] = mapped_column(BigInteger, doc="Samples of the whole excitation")
+    result: Mapped[dict[str, Any] | None] = mapped_column(
+        JSON, nullable=True, doc="The estimates, fit and margins (the identify contract's answer)"
+    )
+    start_sample: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    sample_rate: Mapped[float | None] = mapped_column(Float, nullable=True)
+    samples: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    channels: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
+    units: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
+    trace: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)

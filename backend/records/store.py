@@ -24,7 +24,16 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker, undefer
 
-from backend.records.models import AuditRow, Base, CaptureRow, ExperimentRow, ParamSetRow, RunRow, utcnow
+from backend.records.models import (
+    AuditRow,
+    Base,
+    CaptureRow,
+    ExperimentRow,
+    IdentificationRow,
+    ParamSetRow,
+    RunRow,
+    utcnow,
+)
 from backend.records.traces import decode_trace, encode_trace
 
 INTERRUPTED_AT_STARTUP = "the service stopped while it ran (found running at startup)"
@@ -86,7 +95,7 @@ def _private_file(path: Path) -> None:
 
 
 class Store:
-    """The records database: audit log, captures, experiments and runs."""
+    """The records database: audit log, captures, experiments and runs, parameter sets, identifications."""
 
     def __init__(self, url: str) -> None:
         self.url = url
@@ -366,13 +375,98 @@ class Store:
                 },
             )
 
+    # ---- identifications ------------------------------------------------------------------------------
+
+    def create_identification(
+        self, rig: str, who: str, spec: dict[str, Any], controller: dict[str, Any], total_samples: int
+    ) -> IdentificationRow:
+        """A new identification of an excitation of ``total_samples``, status 'running'."""
+        row = IdentificationRow(
+            rig=rig,
+            who=who,
+            spec=jsonable(spec),
+            status="running",
+            created=utcnow(),
+            controller=jsonable(controller),
+            total_samples=total_samples,
+        )
+        with self._sessions.begin() as s:
+            s.add(row)
+        return row
+
+    def delete_identification(self, identification_id: int) -> None:
+        """Forget an identification that never started (the rig refused its excitation)."""
+        with self._sessions.begin() as s:
+            row = s.get(IdentificationRow, identification_id)
+            if row is not None:
+                s.delete(row)
+
+    def finish_identification(
+        self,
+        identification_id: int,
+        status: str,
+        message: str | None,
+        result: dict[str, Any] | None,
+        recording: Trace | None,
+    ) -> None:
+        """Store an identification's end, its estimates and its recorded excitation, in one transaction."""
+        with self._sessions.begin() as s:
+            row = s.get(IdentificationRow, identification_id)
+            if row is None:
+                raise KeyError(identification_id)
+            row.status, row.message, row.finished = status, message, utcnow()
+            row.result = jsonable(result) if result is not None else None
+            if recording is not None:
+                row.trace, row.samples = encode_trace(recording.data), int(recording.data.shape[0])
+                row.channels, row.units = list(recording.channels), list(recording.units)
+                row.sample_rate, row.start_sample = float(recording.sample_rate), int(recording.start)
+
+    def identification(self, identification_id: int) -> IdentificationRow | None:
+        """One identification with its result (without samples)."""
+        with self.session() as s:
+            return s.get(IdentificationRow, identification_id)
+
+    def identifications(self, rig: str | None = None, limit: int = 100) -> list[IdentificationRow]:
+        """The latest identifications, newest first (optionally of one rig)."""
+        query = select(IdentificationRow).order_by(IdentificationRow.id.desc()).limit(limit)
+        if rig is not None:
+            query = query.where(IdentificationRow.rig == rig)
+        with self.session() as s:
+            return list(s.scalars(query))
+
+    def identification_trace(self, identification_id: int) -> Trace | None:
+        """One identification's recorded excitation; ``t`` is 0 at its first sample (None: none)."""
+        with self.session() as s:
+            row = s.get(IdentificationRow, identification_id, options=[undefer(IdentificationRow.trace)])
+            if row is None or row.trace is None:
+                return None
+            assert row.sample_rate is not None and row.start_sample is not None
+            return Trace(
+                "identification",
+                row.id,
+                row.rig,
+                row.sample_rate,
+                row.start_sample,
+                row.start_sample,
+                list(row.channels or []),
+                list(row.units or []),
+                decode_trace(row.trace),
+                {"status": row.status, "spec": row.spec, "controller": row.controller},
+            )
+
     def recover(self) -> tuple[int, int]:
-        """At startup: experiments and runs still 'running' belong to a dead process; mark them 'interrupted'.
+        """At startup: experiments, runs and identifications still 'running' belong to a dead process;
+        mark them 'interrupted'.
 
         Returns the numbers of experiments and runs marked.
         """
         now = utcnow()
         with self._sessions.begin() as s:
+            s.execute(
+                update(IdentificationRow)
+                .where(IdentificationRow.status == "running")
+                .values(status="interrupted", finished=now, message=INTERRUPTED_AT_STARTUP)
+            )
             experiments = s.execute(
                 update(ExperimentRow)
                 .where(ExperimentRow.status == "running")

@@ -12,8 +12,9 @@ says which of three it was:
   is still the safe direction) and takes effect as soon as the loop runs again. The outcome is
   published later as a ``command_outcome`` event with the same id.
 
-While an experiment holds a rig (:class:`Exclusive`), only the experiment's own commands, e-stop and
-the statistics reset get through; every other command is refused naming ``experiment``.
+While a job (an experiment, an identification) holds a rig (:class:`Exclusive`), only the job's own
+commands, e-stop and the statistics reset get through; every other command is refused naming the
+job's kind (``experiment``, ``identification``).
 """
 
 from __future__ import annotations
@@ -34,7 +35,10 @@ as pending."""
 NO_DEADLINE = frozenset({"estop", "latch"})
 """Commands that never expire: stopping late is still the safe direction."""
 UNGUARDED = frozenset({"estop", "reset_stats", "latch"})
-"""Commands that pass while an experiment holds the rig (e-stop, the statistics reset, a service latch)."""
+"""Commands that pass while a job holds the rig (e-stop, the statistics reset, a service latch)."""
+
+Job = tuple[str, int]
+"""A job that may hold a rig: its kind (``experiment``, ``identification``) and its id."""
 
 
 CommandKind = Literal["invalid", "conflict", "unavailable"]
@@ -86,8 +90,8 @@ class Ticket:
 
 TICKET: contextvars.ContextVar[Ticket | None] = contextvars.ContextVar("command_ticket", default=None)
 """The ticket of the command being submitted in this context (a loop process sets the service's)."""
-ACTING_FOR: contextvars.ContextVar[int | None] = contextvars.ContextVar("acting_for", default=None)
-"""The experiment on whose behalf this context sends commands."""
+ACTING_FOR: contextvars.ContextVar[Job | None] = contextvars.ContextVar("acting_for", default=None)
+"""The job on whose behalf this context sends commands."""
 
 
 class Reply:
@@ -152,24 +156,24 @@ class Reply:
 
 
 class Exclusive:
-    """Which experiment holds a rig: while one does, other commands are refused naming ``experiment``."""
+    """Which job holds a rig: while one does, other commands are refused naming the job's kind."""
 
     def __init__(self, rig: str) -> None:
         self.rig = rig
-        self.holder: int | None = None
+        self.holder: Job | None = None
         self._lock = threading.Lock()
 
-    def hold(self, experiment_id: int) -> None:
-        """Hold the rig for ``experiment_id`` (CommandError naming ``experiment`` if another holds it)."""
+    def hold(self, job: Job) -> None:
+        """Hold the rig for ``job`` (CommandError naming the holder's kind if another holds it)."""
         with self._lock:
             if self.holder is not None:
                 raise self._refusal()
-            self.holder = experiment_id
+            self.holder = job
 
-    def release(self, experiment_id: int) -> None:
-        """End ``experiment_id``'s hold (if it holds the rig)."""
+    def release(self, job: Job) -> None:
+        """End ``job``'s hold (if it holds the rig)."""
         with self._lock:
-            if self.holder == experiment_id:
+            if self.holder == job:
                 self.holder = None
 
     def check(self, command: str) -> None:
@@ -180,19 +184,20 @@ class Exclusive:
 
     def _refusal(self) -> CommandError:
         holder = self.holder
+        kind, ident = holder if holder is not None else ("experiment", 0)
         return CommandError(
-            "experiment",
-            f"experiment {holder} is running on rig {self.rig}: only e-stop and cancelling the "
-            "experiment are allowed until it ends",
+            kind,
+            f"{kind} {ident} is running on rig {self.rig}: only e-stop and cancelling the "
+            f"{kind} are allowed until it ends",
             kind="conflict",
-            details={"experiment": holder},
+            details={kind: ident},
         )
 
 
 @contextlib.contextmanager
-def acting_for(experiment_id: int) -> Iterator[None]:
-    """Send this context's commands on behalf of ``experiment_id`` (they pass its hold)."""
-    token = ACTING_FOR.set(experiment_id)
+def acting_for(job: Job) -> Iterator[None]:
+    """Send this context's commands on behalf of ``job`` (they pass its hold)."""
+    token = ACTING_FOR.set(job)
     try:
         yield
     finally:

@@ -69,6 +69,7 @@ from backend.rigs.commands import (
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import SWITCH_INTERVAL
 from backend.rigs.rig import CAPTURES_KEPT, BlockData, Capture, Rig, Subscribers
+from simulation.identify.excitation import Signal
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
 
@@ -99,12 +100,17 @@ REQUESTS = frozenset(
         "set_disturbance",
         "set_time_scale",
         "reset_stats",
+        "excite",
+        "stop_excitation",
+        "excitation_record",
         "latch",
         "announce",
     }
 )
 """The rig methods the service may call in the loop process."""
-WHILE_TRIPPED = frozenset({"arm", "disarm", "estop", "latch", "reset_stats"})
+WHILE_TRIPPED = frozenset(
+    {"arm", "disarm", "estop", "latch", "reset_stats", "stop_excitation", "excitation_record"}
+)
 """Commands that pass the service's own latch (``loop_stalled``, ``process_exit``)."""
 WHILE_STALLED = frozenset({"estop", "latch", "reset_stats"})
 """Commands sent to a loop that does not answer (they wait there for it)."""
@@ -665,6 +671,18 @@ class RigProcess:
     def reset_stats(self, who: str) -> dict[str, Any]:
         """See :meth:`Rig.reset_stats`."""
         return dict(self._request("reset_stats", who))
+
+    def excite(self, excitation: Signal, who: str) -> dict[str, Any]:
+        """See :meth:`Rig.excite`."""
+        return dict(self._request("excite", excitation, who))
+
+    def stop_excitation(self, who: str) -> dict[str, Any]:
+        """See :meth:`Rig.stop_excitation`."""
+        return dict(self._request("stop_excitation", who))
+
+    def excitation_record(self) -> dict[str, Any]:
+        """See :meth:`Rig.excitation_record`."""
+        return dict(self._request("excitation_record"))
 
 
 # ---- the loop process ------------------------------------------------------------------------------

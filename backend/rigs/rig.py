@@ -38,10 +38,12 @@ from backend.rigs.commands import CommandError as CommandError  # where the rigs
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.history import Direction, ParamHistory
 from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
+from backend.rigs.playback import Playback
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
 from simulation.envelope import check_envelope, error_envelope, unit_envelope
+from simulation.identify.excitation import Limits, Signal, check
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
@@ -210,6 +212,9 @@ class Rig:
         self._stop = threading.Event()
         self.ready = threading.Event()  # set once the loop runs paced (after its first block)
         self._lock = threading.Lock()
+        self._playback: Playback | None = None
+        """The excitation the loop plays (loop thread); the last one played stays in ``_played``."""
+        self._played: Playback | None = None
 
     # ---- what a subclass provides ------------------------------------------------------------------
 
@@ -267,6 +272,13 @@ class Rig:
     def _paced_by_io(self) -> bool:
         """True when the I/O's own sample clock paces the loop (no wall-clock wait between blocks)."""
         return False
+
+    plays_excitation = False
+    """Whether :meth:`_run_block` plays :attr:`_playback` (:meth:`excite`); the others refuse it."""
+
+    def _excitation_limits(self) -> Limits:
+        """What an excitation must respect at the present operating point (a rig that plays one)."""
+        raise NotImplementedError
 
     # ---- lifecycle ---------------------------------------------------------------------------------
 
@@ -414,6 +426,7 @@ class Rig:
             first, data = self.samples, np.zeros((0, len(self.channels)))
         if data.shape[0]:
             self._ring.push(first, data)
+        self._finish_playback()
         self._finish_captures()
         with self._lock:
             announced, self._announced = self._announced, []
@@ -423,6 +436,13 @@ class Rig:
         )
         self._subscribers.publish(out)  # an empty block too (a target's silent link): the loop's heartbeat
         return out
+
+    def _finish_playback(self) -> None:
+        """Loop thread: announce an excitation that ended (``excitation_finished``) and keep its record."""
+        playback = self._playback
+        if playback is not None and playback.outcome is not None:
+            self._playback, self._played = None, playback
+            self._event("excitation_finished", **playback.summary())
 
     def _apply_estop_quietly(self) -> None:
         try:
@@ -436,6 +456,9 @@ class Rig:
         if self.trip is None:
             self.trip = {"reason": reason, "sample": sample, "time": sample / self.rate, **details}
         self.armed = False
+        playback = self._playback
+        if playback is not None:
+            playback.end("tripped", str(self.trip["reason"]))
         if self._thread is None or threading.current_thread() is self._thread:
             self._event("trip", **self.trip)
         else:
@@ -840,6 +863,8 @@ class Rig:
             old = self.armed
             self._apply_disarm()
             self.armed = False
+            if self._playback is not None:
+                self._playback.end("disarmed", f"disarmed by {who}")
             self._event("disarmed")
             return self._accepted("disarm", who, old, False)
 
@@ -853,6 +878,70 @@ class Rig:
             self._apply_estop()
             self._trip("e-stop", self.samples, cause="estop")
             return self._accepted("estop", who, old, False)
+
+        return self._submit(apply)
+
+    def excite(self, excitation: Signal, who: str) -> dict[str, Any]:
+        """Play ``excitation`` (an identification's) from the next sample on, recording the raw
+        set point, the plant's inputs and the measured position of every sample (:meth:`excitation_record`).
+        Refused (``rig``, unavailable) by a rig whose loop cannot play one; when it cannot fit the
+        travel, the clamps or the slew limits at the operating point (naming ``excitation.amplitude``);
+        while tripped, disarmed, or while another excitation plays. A trip or a disarm ends it early."""
+        if not self.plays_excitation:
+            raise CommandError(
+                "rig", f"rig {self.id} cannot play an excitation (simulated rigs can)", kind="unavailable"
+            )
+        if excitation.sample_rate != self.rate:
+            raise CommandError(
+                "excitation", f"generated at {excitation.sample_rate:.6g} Hz for a rig at {self.rate:.6g} Hz"
+            )
+        try:
+            check(excitation, self._excitation_limits())
+        except ScenarioError as e:
+            raise CommandError(e.field, e.detail) from None
+        params = excitation.params
+
+        def apply() -> dict[str, Any]:
+            self._refuse_while_tripped("an excitation")
+            if not self.armed:
+                raise CommandError("armed", "an excitation needs an armed rig: arm it first", kind="conflict")
+            if self._playback is not None:
+                raise CommandError("excitation", "an excitation is already playing", kind="conflict")
+            self._playback = Playback(excitation, self.samples, self.setpoint, len(self.plant.inputs))
+            self._event("excitation_started", **self._playback.summary())
+            new = {
+                "kind": params.kind,
+                "injection": params.injection,
+                "amplitude": params.amplitude,
+                "band": [params.f_min, params.f_max],
+                "duration": excitation.values.size / self.rate,
+            }
+            return self._accepted("excite", who, None, new, start=self.samples)
+
+        return self._submit(apply)
+
+    def stop_excitation(self, who: str) -> dict[str, Any]:
+        """End the excitation that plays at the next sample (409 naming ``excitation`` if none does);
+        what it recorded is kept."""
+
+        def apply() -> dict[str, Any]:
+            playback = self._playback
+            if playback is None or playback.outcome is not None:
+                raise CommandError("excitation", "no excitation is playing", kind="conflict")
+            playback.end("stopped", f"stopped by {who}")
+            return self._accepted("excitation_stop", who, None, playback.summary())
+
+        return self._submit(apply)
+
+    def excitation_record(self) -> dict[str, Any]:
+        """The playing (or last played) excitation's record: :meth:`Playback.recorded` (409 naming
+        ``excitation`` before any)."""
+
+        def apply() -> dict[str, Any]:
+            playback = self._playback or self._played
+            if playback is None:
+                raise CommandError("excitation", "no excitation has been played", kind="conflict")
+            return playback.recorded()
 
         return self._submit(apply)
 

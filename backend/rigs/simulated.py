@@ -28,6 +28,8 @@ from pydantic import ValidationError
 from backend.rigs.config import RigConfig
 from backend.rigs.rig import CommandError, FloatArray, Rig, channel_block
 from simulation.controllers import ControllerDesign
+from simulation.identify.excitation import Limits
+from simulation.identify.experiment import input_direction, limits_of
 from simulation.loop import Loop, Measurement
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
@@ -60,6 +62,7 @@ class SimulatedRig(Rig):
         self._reading = math.nan
         self._unchanged = 0
         self._motion = np.zeros(self._stuck_window)  # the outputs' motion in the window's last samples
+        self._direction = input_direction(plant)
 
     @property
     def plant(self) -> PlantModel:
@@ -80,6 +83,14 @@ class SimulatedRig(Rig):
     def _close(self) -> None:
         self.loop.hold(self.safe)
 
+    plays_excitation = True
+
+    def _excitation_limits(self) -> Limits:
+        """The loop's clamps and the rig's travel about the set point and the present outputs."""
+        return dataclasses.replace(
+            limits_of(self.loop), operating_position=self.setpoint, travel=self.config.travel
+        )
+
     # ---- the loop ----------------------------------------------------------------------------------
 
     def _run_block(self) -> tuple[int, FloatArray]:
@@ -87,8 +98,18 @@ class SimulatedRig(Rig):
         first = self.loop.samples
         noise = np.full(n, np.nan) if "sensor_nan" in self._faults else None
         before = self.loop.outputs
-        block = self.loop.run(np.full(n, self.setpoint), noise)
+        setpoints, injection = np.full(n, self.setpoint), None
+        playback = self._playback
+        if playback is not None:
+            values = playback.take(n)
+            if playback.signal.params.injection == "setpoint":
+                setpoints += values
+            else:
+                injection = np.outer(values, self._direction)
+        block = self.loop.run(setpoints, noise, injection)
         done = len(block.t)
+        if playback is not None:
+            playback.record(block.setpoint, block.control, block.measured)
         if block.tripped:
             self.loop.hold(self.safe)
             self.loop.tripped = False

@@ -15,14 +15,17 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 
+from simulation.controllers import ControllerDesign
+from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode
 from simulation.identify.estimate import Estimate, FrequencyResponse, estimate
-from simulation.identify.excitation import ExcitationParams, generate
-from simulation.identify.experiment import input_direction, run_excitation
+from simulation.identify.excitation import ExcitationParams, Signal, generate
+from simulation.identify.experiment import Recording, input_direction, run_excitation
 from simulation.identify.margins import margins
 from simulation.identify.modal_fit import ModalModel, fit_modes
 from simulation.identify.sampled import controller_response
 from simulation.loop import Loop, Measurement
 from simulation.params import Params, quantity
+from simulation.plants.base import PlantModel
 from simulation.scenario import (
     MAX_SAMPLES,
     ControllerChoice,
@@ -45,19 +48,24 @@ class FitRequest(Params):
     )
 
 
-class IdentifyRequest(Params):
-    """What ``stagelab identify`` reads."""
+class IdentificationSpec(Params):
+    """An identification on any loop: the excitation, the fit, and the reported frequencies."""
+
+    excitation: ExcitationParams
+    fit: FitRequest = Field(default_factory=FitRequest, description="Model fit")
+    points: int = quantity(
+        200, "1", "Log-spaced frequencies of the reported responses (chirp, prbs)", ge=2, le=5000
+    )
+
+
+class IdentifyRequest(IdentificationSpec):
+    """What ``stagelab identify`` reads: the spec, on a simulated plant and controller."""
 
     plant: PlantSpec
     controller: ControllerChoice
     sample_rate: float | None = quantity(None, "Hz", "Loop sample rate (default per plant)", gt=0.0)
     sensor: SensorSpec = Field(default_factory=SensorSpec, description="Sensor in the loop")
     initial_position: float = quantity(0.0, "m", "Operating point: the set point the excitation is about")
-    excitation: ExcitationParams
-    fit: FitRequest = Field(default_factory=FitRequest, description="Model fit")
-    points: int = quantity(
-        200, "1", "Log-spaced frequencies of the reported responses (chirp, prbs)", ge=2, le=5000
-    )
 
 
 def _number(v: float | None) -> float | None:
@@ -68,26 +76,21 @@ def _numbers(a: np.ndarray) -> list[float | None]:
     return [_number(float(v)) for v in a]
 
 
-def _bode(r: FrequencyResponse) -> dict[str, list[float | None]]:
-    return {"magnitude_db": _numbers(r.magnitude_db()), "phase_deg": _numbers(r.phase_deg())}
+def _bode(r: FrequencyResponse) -> Bode:
+    return Bode(magnitude_db=_numbers(r.magnitude_db()), phase_deg=_numbers(r.phase_deg()))
 
 
-def _fit(model: ModalModel, of: str) -> dict[str, Any]:
-    return {
-        "of": of,
-        "dc_gain": _number(model.dc_gain),
-        "delay": _number(model.delay),
-        "error": _number(model.error),
-        "modes": [
-            {
-                "omega_n": _number(m.omega_n),
-                "zeta": _number(m.zeta),
-                "gain": _number(m.gain),
-                "rate": _number(m.rate),
-            }
+def _fit(model: ModalModel, of: str) -> Fit:
+    return Fit(
+        of=of,
+        dc_gain=_number(model.dc_gain),
+        delay=_number(model.delay),
+        error=_number(model.error),
+        modes=[
+            Mode(omega_n=_number(m.omega_n), zeta=_number(m.zeta), gain=_number(m.gain), rate=_number(m.rate))
             for m in model.modes
         ],
-    }
+    )
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,29 @@ class Identification:
     of: str
     tripped: bool
     input_unit: str
+
+
+def analyse(
+    recording: Recording,
+    signal: Signal,
+    plant: PlantModel,
+    design: ControllerDesign,
+    spec: IdentificationSpec,
+) -> Identification:
+    """Estimate the responses from a recorded excitation of ``design`` on ``plant`` and fit the model."""
+    rate = recording.sample_rate
+    ex = spec.excitation
+    grid = np.geomspace(ex.f_min, ex.f_max, spec.points)
+    lines = grid if signal.lines is None else signal.lines
+    direction = input_direction(plant)
+    controller = controller_response(plant, design, rate, direction, np.union1d(grid, lines))
+    est = estimate(recording, signal, controller, grid)
+    of = spec.fit.of or ("closed_loop" if ex.injection == "setpoint" else "plant")
+    try:
+        model = fit_modes(est.fine_plant if of == "plant" else est.fine_closed_loop, spec.fit.modes, rate)
+    except ValueError as e:
+        raise ScenarioError("fit", str(e).removeprefix("fit: ")) from None
+    return Identification(est, model, of, recording.tripped, plant.input_units[0])
 
 
 def run(request: IdentifyRequest) -> Identification:
@@ -120,42 +146,29 @@ def run(request: IdentifyRequest) -> Identification:
     recording = run_excitation(loop, signal)
     if recording.excitation.size < signal.values.size // 2:
         raise ScenarioError("excitation.amplitude", "the loop tripped before half of the excitation had run")
-    direction = input_direction(plant)
-    ex = request.excitation
-    grid = np.geomspace(ex.f_min, ex.f_max, request.points)
-    lines = grid if signal.lines is None else signal.lines
-    controller = controller_response(plant, design, rate, direction, np.union1d(grid, lines))
-    est = estimate(recording, signal, controller, grid)
-    of = request.fit.of or ("closed_loop" if ex.injection == "setpoint" else "plant")
-    try:
-        model = fit_modes(est.fine_plant if of == "plant" else est.fine_closed_loop, request.fit.modes, rate)
-    except ValueError as e:
-        raise ScenarioError("fit", str(e).removeprefix("fit: ")) from None
-    return Identification(est, model, of, recording.tripped, plant.input_units[0])
+    return analyse(recording, signal, plant, design, request)
 
 
-def identify(data: Any) -> dict[str, Any]:
-    """Validate, run and summarise one identification (the public JSON contract)."""
-    request = validate_request(IdentifyRequest, data, "request")
-    done = run(request)
+def summary(done: Identification) -> IdentifyResult:
+    """The contract's answer: responses, coherence, fitted model, margins, units."""
     est = done.estimate
     m = margins(est.loop_gain.frequencies, est.loop_gain.response)
-    return {
-        "frequencies": _numbers(est.plant.frequencies),
-        "plant": _bode(est.plant),
-        "closed_loop": _bode(est.closed_loop),
-        "loop_gain": _bode(est.loop_gain),
-        "sensitivity": _bode(est.sensitivity),
-        "coherence": _numbers(est.closed_loop.coherence),
-        "fit": _fit(done.model, done.of),
-        "margins": {
-            "gain_margin_db": _number(m.gain_margin_db),
-            "phase_margin_deg": _number(m.phase_margin_deg),
-            "crossover_hz": _number(m.crossover_hz),
-            "modulus_margin": _number(m.modulus_margin),
-        },
-        "tripped": done.tripped,
-        "units": {
+    return IdentifyResult(
+        frequencies=_numbers(est.plant.frequencies),
+        plant=_bode(est.plant),
+        closed_loop=_bode(est.closed_loop),
+        loop_gain=_bode(est.loop_gain),
+        sensitivity=_bode(est.sensitivity),
+        coherence=_numbers(est.closed_loop.coherence),
+        fit=_fit(done.model, done.of),
+        margins=Margins(
+            gain_margin_db=_number(m.gain_margin_db),
+            phase_margin_deg=_number(m.phase_margin_deg),
+            crossover_hz=_number(m.crossover_hz),
+            modulus_margin=_number(m.modulus_margin),
+        ),
+        tripped=done.tripped,
+        units={
             "frequencies": "Hz",
             "magnitude_db": "dB",
             "phase_deg": "deg",
@@ -172,4 +185,9 @@ def identify(data: Any) -> dict[str, Any]:
             "phase_margin_deg": "deg",
             "modulus_margin": "1",
         },
-    }
+    )
+
+
+def identify(data: Any) -> dict[str, Any]:
+    """Validate, run and summarise one identification (the public JSON contract)."""
+    return summary(run(validate_request(IdentifyRequest, data, "request"))).model_dump(mode="json")

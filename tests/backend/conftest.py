@@ -184,7 +184,7 @@ def _servers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Callable[...,
 def stagelab_server_factory(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Iterator[Callable[..., RunningServer]]:
-    """Start servers with extra ``STAGELAB_*`` settings for one test: ``factory(STAGELAB_ANONYMOUS="none")``."""
+    """Start servers with extra ``STAGELAB_*`` settings for one test (``factory(STAGELAB_SCENE="false")``)."""
     with _servers(tmp_path_factory) as factory:
         yield factory
 

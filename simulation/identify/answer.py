@@ -1,0 +1,58 @@
+"""The identify contract's answer as typed models: ``stagelab identify`` prints it, a live rig's
+identification (``GET /api/identifications/{id}``) carries it. Values that are not finite are None."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+Numbers = list[float | None]
+
+
+class Bode(BaseModel):
+    """A response on the answer's frequencies."""
+
+    magnitude_db: Numbers = Field(description="20 log10 |H|, dB")
+    phase_deg: Numbers = Field(description="Unwrapped phase, deg")
+
+
+class Mode(BaseModel):
+    """One fitted second-order mode (or, with ``omega_n`` None, a real pole at ``rate``)."""
+
+    omega_n: float | None = Field(description="Natural frequency, rad/s")
+    zeta: float | None = Field(description="Damping ratio, 1")
+    gain: float | None = Field(description="Static gain of the mode, unit of the fitted response")
+    rate: float | None = Field(description="Time constant of a real pole, s")
+
+
+class Fit(BaseModel):
+    """The modal model fitted to one measured response."""
+
+    of: str = Field(description="plant or closed_loop")
+    dc_gain: float | None = Field(description="Unit of the fitted response")
+    delay: float | None = Field(description="s")
+    error: float | None = Field(description="Relative rms misfit over the band, 1")
+    modes: list[Mode]
+
+
+class Margins(BaseModel):
+    """Stability margins of the measured loop gain."""
+
+    gain_margin_db: float | None = Field(description="dB")
+    phase_margin_deg: float | None = Field(description="deg")
+    crossover_hz: float | None = Field(description="Hz")
+    modulus_margin: float | None = Field(description="min |1 + L|, 1")
+
+
+class IdentifyResult(BaseModel):
+    """Measured responses on log-spaced frequencies, coherence, the fitted model and the margins."""
+
+    frequencies: Numbers = Field(description="Hz")
+    plant: Bode = Field(description="Position per scalar plant input (m per input unit)")
+    closed_loop: Bode = Field(description="Position per set point, m/m")
+    loop_gain: Bode
+    sensitivity: Bode
+    coherence: Numbers = Field(description="Of the closed loop, 0-1")
+    fit: Fit
+    margins: Margins
+    tripped: bool = Field(description="The loop tripped during the excitation (what ran was used)")
+    units: dict[str, str] = Field(description="The unit of each quantity")
