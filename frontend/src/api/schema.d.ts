@@ -807,6 +807,133 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/identifications": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Start Identification
+         * @description Excite the armed rig about its set point, record it at the loop rate, then estimate the plant's,
+         *     the closed loop's, the loop gain's and the sensitivity's frequency responses, fit the modal model
+         *     and compute the margins (in the background; ``identification_progress`` events on the rig's
+         *     stream). ``excitation.amplitude`` is in the unit of the injection point: m at the set point, the
+         *     plant input's unit at the plant input. 422 names the field that cannot fit (the band above the
+         *     Nyquist frequency, an amplitude beyond the travel, a clamp or a slew limit); 409 if the rig is
+         *     disarmed, tripped or held by another job; 503 if its I/O cannot play an excitation.
+         */
+        post: operations["start_identification_api_rigs__rig_id__identifications_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Identifications
+         * @description The latest identifications, newest first (optionally of one rig).
+         */
+        get: operations["list_identifications_api_identifications_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications/{identification_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Identification
+         * @description State, progress and (once estimated) the responses, coherence, fit and margins.
+         */
+        get: operations["get_identification_api_identifications__identification_id__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications/{identification_id}/cancel": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Cancel Identification
+         * @description End the excitation now; what was measured is kept (and estimated if at least half of it ran).
+         */
+        post: operations["cancel_identification_api_identifications__identification_id__cancel_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications/{identification_id}/data.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Identification Csv
+         * @description The recorded excitation as CSV: ``t [s]`` from its first sample, excitation, set point, position
+         *     and each plant input, with units.
+         */
+        get: operations["identification_csv_api_identifications__identification_id__data_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications/{identification_id}/data.mat": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Identification Mat
+         * @description The recorded excitation as a MATLAB .mat file.
+         */
+        get: operations["identification_mat_api_identifications__identification_id__data_mat_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/paramsets": {
         parameters: {
             query?: never;
@@ -957,6 +1084,22 @@ export interface components {
              * @description UTC time it was published
              */
             wall_time: string;
+        };
+        /**
+         * Bode
+         * @description A response on the answer's frequencies.
+         */
+        Bode: {
+            /**
+             * Magnitude Db
+             * @description 20 log10 |H|, dB
+             */
+            magnitude_db: (number | null)[];
+            /**
+             * Phase Deg
+             * @description Unwrapped phase, deg
+             */
+            phase_deg: (number | null)[];
         };
         /**
          * CaptureOut
@@ -1117,6 +1260,57 @@ export interface components {
             rigs: {
                 [key: string]: components["schemas"]["RigStop"];
             };
+        };
+        /**
+         * ExcitationParams
+         * @description One excitation: what, where, how strong, over which band, for how long.
+         */
+        ExcitationParams: {
+            /**
+             * Kind
+             * @description Signal: chirp (log swept sine), multisine, prbs or stepped_sine
+             * @enum {string}
+             */
+            kind: "chirp" | "multisine" | "prbs" | "stepped_sine";
+            /**
+             * Injection
+             * @description Where it is added: the set point (closed-loop response) or the controller's output (the plant input, loop closed)
+             * @default setpoint
+             * @enum {string}
+             */
+            injection: "setpoint" | "plant_input";
+            /**
+             * Amplitude
+             * @description Peak amplitude, in the unit of the injection point: m at the set point, the plant input's unit (V for the solenoid's differential drive, m for the input-referred drives) at the plant input
+             */
+            amplitude: number;
+            /**
+             * F Min
+             * @description Lowest frequency of the band
+             */
+            f_min: number;
+            /**
+             * F Max
+             * @description Highest frequency of the band (at most the loop's Nyquist)
+             */
+            f_max: number;
+            /**
+             * Duration
+             * @description Length of the excitation
+             */
+            duration: number;
+            /**
+             * Periods
+             * @description Repetitions: chirp sweeps, multisine or PRBS periods (multisine: at least 2)
+             * @default 4
+             */
+            periods: number;
+            /**
+             * Points
+             * @description Frequencies of a stepped sine
+             * @default 30
+             */
+            points: number;
         };
         /**
          * ExperimentController
@@ -1287,10 +1481,211 @@ export interface components {
              */
             duration: number;
         };
+        /**
+         * Fit
+         * @description The modal model fitted to one measured response.
+         */
+        Fit: {
+            /**
+             * Of
+             * @description plant or closed_loop
+             */
+            of: string;
+            /**
+             * Dc Gain
+             * @description Unit of the fitted response
+             */
+            dc_gain: number | null;
+            /**
+             * Delay
+             * @description s
+             */
+            delay: number | null;
+            /**
+             * Error
+             * @description Relative rms misfit over the band, 1
+             */
+            error: number | null;
+            /** Modes */
+            modes: components["schemas"]["Mode"][];
+        };
+        /**
+         * FitRequest
+         * @description Which measured response to fit, with how many modes.
+         */
+        FitRequest: {
+            /**
+             * Modes
+             * @description Number of second-order modes (1-8), or auto
+             * @default auto
+             */
+            modes: number | "auto";
+            /**
+             * Of
+             * @description Response to fit (default: closed_loop at the set point, plant at the plant input)
+             */
+            of?: ("plant" | "closed_loop") | null;
+        };
         /** HTTPValidationError */
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /**
+         * IdentificationCreated
+         * @description A started identification.
+         */
+        IdentificationCreated: {
+            /** Id */
+            id: number;
+            /** Status */
+            status: string;
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * IdentificationOut
+         * @description An identification: its state, and (once estimated) the identify contract's answer.
+         */
+        IdentificationOut: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /** Who */
+            who: string;
+            /**
+             * Status
+             * @description running, completed, tripped, cancelled, failed or interrupted
+             */
+            status: string;
+            /**
+             * Message
+             * @description Why it ended other than completed
+             */
+            message: string | null;
+            /**
+             * Spec
+             * @description The excitation, fit and points requested
+             */
+            spec: {
+                [key: string]: unknown;
+            };
+            /**
+             * Controller
+             * @description The controller in the loop (name, params)
+             */
+            controller: {
+                [key: string]: unknown;
+            };
+            /**
+             * Created
+             * Format: date-time
+             */
+            created: string;
+            /** Finished */
+            finished: string | null;
+            progress: components["schemas"]["IdentificationProgress"];
+            /** @description Frequencies (Hz), responses, coherence, fit and margins; None until estimated */
+            result: components["schemas"]["IdentifyResult"] | null;
+            /**
+             * Sample Rate
+             * @description Hz of the recording
+             */
+            sample_rate?: number | null;
+            /**
+             * Samples
+             * @description Samples recorded
+             */
+            samples?: number | null;
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * IdentificationProgress
+         * @description How far the excitation got.
+         */
+        IdentificationProgress: {
+            /**
+             * Fraction
+             * @description Samples played / samples of the excitation, 0..1
+             */
+            fraction: number;
+            /**
+             * Played
+             * @description Samples played
+             */
+            played: number;
+            /**
+             * Total
+             * @description Samples of the excitation
+             */
+            total: number;
+            /**
+             * Phase
+             * @description starting, exciting, estimating or done
+             */
+            phase: string;
+            /**
+             * Cancelling
+             * @default false
+             */
+            cancelling: boolean;
+        };
+        /**
+         * IdentificationSpec
+         * @description An identification on any loop: the excitation, the fit, and the reported frequencies.
+         */
+        IdentificationSpec: {
+            excitation: components["schemas"]["ExcitationParams"];
+            /** @description Model fit */
+            fit?: components["schemas"]["FitRequest"];
+            /**
+             * Points
+             * @description Log-spaced frequencies of the reported responses (chirp, prbs)
+             * @default 200
+             */
+            points: number;
+        };
+        /**
+         * IdentifyResult
+         * @description Measured responses on log-spaced frequencies, coherence, the fitted model and the margins.
+         */
+        IdentifyResult: {
+            /**
+             * Frequencies
+             * @description Hz
+             */
+            frequencies: (number | null)[];
+            /** @description Position per scalar plant input (m per input unit) */
+            plant: components["schemas"]["Bode"];
+            /** @description Position per set point, m/m */
+            closed_loop: components["schemas"]["Bode"];
+            loop_gain: components["schemas"]["Bode"];
+            sensitivity: components["schemas"]["Bode"];
+            /**
+             * Coherence
+             * @description Of the closed loop, 0-1
+             */
+            coherence: (number | null)[];
+            fit: components["schemas"]["Fit"];
+            margins: components["schemas"]["Margins"];
+            /**
+             * Tripped
+             * @description The loop tripped during the excitation (what ran was used)
+             */
+            tripped: boolean;
+            /**
+             * Units
+             * @description The unit of each quantity
+             */
+            units: {
+                [key: string]: string;
+            };
         };
         /**
          * LoginBody
@@ -1302,6 +1697,32 @@ export interface components {
              * @description Operator token
              */
             token: string;
+        };
+        /**
+         * Margins
+         * @description Stability margins of the measured loop gain.
+         */
+        Margins: {
+            /**
+             * Gain Margin Db
+             * @description dB
+             */
+            gain_margin_db: number | null;
+            /**
+             * Phase Margin Deg
+             * @description deg
+             */
+            phase_margin_deg: number | null;
+            /**
+             * Crossover Hz
+             * @description Hz
+             */
+            crossover_hz: number | null;
+            /**
+             * Modulus Margin
+             * @description min |1 + L|, 1
+             */
+            modulus_margin: number | null;
         };
         /**
          * Metrics
@@ -1343,6 +1764,32 @@ export interface components {
              * @description 10 % to 90 % rise time, s
              */
             rise_time?: number | null;
+        };
+        /**
+         * Mode
+         * @description One fitted second-order mode (or, with ``omega_n`` None, a real pole at ``rate``).
+         */
+        Mode: {
+            /**
+             * Omega N
+             * @description Natural frequency, rad/s
+             */
+            omega_n: number | null;
+            /**
+             * Zeta
+             * @description Damping ratio, 1
+             */
+            zeta: number | null;
+            /**
+             * Gain
+             * @description Static gain of the mode, unit of the fitted response
+             */
+            gain: number | null;
+            /**
+             * Rate
+             * @description Time constant of a real pole, s
+             */
+            rate: number | null;
         };
         /**
          * ModeOut
@@ -3071,6 +3518,201 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AuditOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    start_identification_api_rigs__rig_id__identifications_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["IdentificationSpec"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["IdentificationCreated"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_identifications_api_identifications_get: {
+        parameters: {
+            query?: {
+                rig?: string | null;
+                limit?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["IdentificationOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_identification_api_identifications__identification_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["IdentificationOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    cancel_identification_api_identifications__identification_id__cancel_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["IdentificationOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    identification_csv_api_identifications__identification_id__data_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv; charset=utf-8": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    identification_mat_api_identifications__identification_id__data_mat_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/x-matlab-data": unknown;
                 };
             };
             /** @description Validation Error */
