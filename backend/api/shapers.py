@@ -1,5 +1,6 @@
 """Shaper design: impulses and predicted residual vibration for a mode taken from the model, from a step's
-overshoot and peak time, or from a capture of a rig (refused when the capture's step was itself shaped)."""
+overshoot and peak time, from a capture of a rig (refused when the capture's step was itself shaped), or
+from the closed-loop modes an identification fitted (the measured model)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import numpy as np
 from fastapi import APIRouter, status
 
 from backend.api.deps import RigsDep, unprocessable
+from backend.api.experiments import StoreDep
 from backend.auth import Reader
+from backend.records.store import Store
 from backend.rigs.live import LiveRig
 from simulation.analysis import closed_loop, modes, shaped_modes
 from simulation.controllers import CONTROLLERS
@@ -24,11 +27,13 @@ SOURCE_FIELDS = {
     "model": ("plant", "controller", "sample_rate"),
     "step": ("overshoot", "peak_time"),
     "capture": ("rig", "capture"),
+    "identification": ("identification",),
 }
 REQUIRED = {
     "model": ("plant", "controller"),
     "step": ("overshoot", "peak_time"),
     "capture": ("rig", "capture"),
+    "identification": ("identification",),
 }
 Kind = Literal["zv", "zvd", "ei"]
 
@@ -37,11 +42,12 @@ class ShaperRequest(Params):
     """What to design: a shaper kind for the modes of a model, or for the mode of a measured step."""
 
     kind: Kind = quantity("zv", "", "Zero vibration (3.17)-(3.20), ZV and derivative, or extra-insensitive")
-    source: Literal["model", "step", "capture"] = quantity(
+    source: Literal["model", "step", "capture", "identification"] = quantity(
         ...,
         "",
         "model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and"
-        " peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step)",
+        " peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step);"
+        " identification: the lightly damped modes an identification fitted to the measured closed loop",
     )
     plant: PlantSpec | None = quantity(None, "", "Plant of the loop (source model)")
     controller: ControllerChoice | None = quantity(None, "", "Controller of the loop (source model)")
@@ -57,6 +63,13 @@ class ShaperRequest(Params):
     rig: str | None = quantity(None, "", "Rig whose capture to design from (source capture)", max_length=64)
     capture: int | None = quantity(
         None, "", "The rig's capture id (source capture); its step must not be shaped", ge=1, le=2**63 - 1
+    )
+    identification: int | None = quantity(
+        None,
+        "",
+        "An identification's id (source identification); its fit must be of the closed loop",
+        ge=1,
+        le=2**63 - 1,
     )
 
 
@@ -123,6 +136,42 @@ def capture_mode(rig: LiveRig, capture_id: int) -> tuple[float, float]:
     return mode_from_step(overshoot / 100, peak)
 
 
+def identified_modes(store: Store, identification_id: int) -> list[tuple[float, float]]:
+    """``(omega_n, zeta)`` of the lightly damped modes (0 <= zeta < 0.5, a static gain at least 5 % of
+    the largest) an identification fitted to the closed loop, the largest first. 422 naming
+    ``identification`` when there is none or it holds no estimate; 409 when its fit is of the plant
+    (a shaper cancels the closed loop's modes)."""
+    row = store.identification(identification_id)
+    if row is None:
+        raise unprocessable("identification", f"there is no identification {identification_id}")
+    if row.result is None:
+        raise unprocessable(
+            "identification", f"identification {identification_id} holds no estimate (status {row.status})"
+        )
+    fit = row.result["fit"]
+    if fit["of"] != "closed_loop":
+        error = unprocessable(
+            "identification",
+            f"identification {identification_id} fitted the plant: a shaper cancels the closed loop's "
+            "modes; identify with set-point injection (or fit of: closed_loop)",
+        )
+        error.status_code = status.HTTP_409_CONFLICT
+        raise error
+    found = [m for m in fit["modes"] if m["omega_n"] is not None and m["zeta"] is not None]
+    found.sort(key=lambda m: -abs(m["gain"] or 0.0))
+    largest = abs(found[0]["gain"] or 0.0) if found else 0.0
+    chosen = [
+        (float(m["omega_n"]), float(m["zeta"]))
+        for m in found
+        if 0 <= m["zeta"] < 0.5 and abs(m["gain"] or 0.0) >= 0.05 * largest
+    ]
+    if not chosen:
+        raise unprocessable(
+            "identification", f"identification {identification_id} fitted no lightly damped mode to shape"
+        )
+    return chosen
+
+
 def _checked(request: ShaperRequest) -> None:
     """422 for a field of the other source, or a missing one of this source."""
     for source, names in SOURCE_FIELDS.items():
@@ -135,7 +184,7 @@ def _checked(request: ShaperRequest) -> None:
 
 
 @router.post("/design")
-def design_shaper(request: ShaperRequest, rigs: RigsDep, who: Reader) -> ShaperDesign:
+def design_shaper(request: ShaperRequest, rigs: RigsDep, store: StoreDep, who: Reader) -> ShaperDesign:
     """Design a shaper from the model's modes, a measured step's overshoot and peak time, or a capture.
 
     A pure computation (no rig is touched), so readers may call it; 422 names a bad field, 409 a capture
@@ -148,6 +197,9 @@ def design_shaper(request: ShaperRequest, rigs: RigsDep, who: Reader) -> ShaperD
         elif request.source == "capture":
             assert request.rig is not None and request.capture is not None
             found = [capture_mode(rigs.get(request.rig), request.capture)]
+        elif request.source == "identification":
+            assert request.identification is not None
+            found = identified_modes(store, request.identification)
         else:
             assert request.overshoot is not None and request.peak_time is not None
             found = [mode_from_step(request.overshoot, request.peak_time)]

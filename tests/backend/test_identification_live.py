@@ -250,3 +250,31 @@ def test_a_trip_ends_the_excitation_and_keeps_the_recording(armed: StagelabClien
     rig = lab.rig("oscillator")
     assert rig["tripped"] and not rig["armed"]
     lab.arm("oscillator")  # the explicit re-arm; the hold ended with the job
+
+
+def test_a_shaper_is_designed_from_the_measured_closed_loop(armed: StagelabClient) -> None:
+    lab = armed
+    spec = {"excitation": {**OSCILLATOR_SPEC["excitation"], "injection": "setpoint", "amplitude": 2e-3}}
+    state = lab.wait_identification(lab.identify("oscillator", spec))
+    assert state["status"] == "completed" and state["result"]["fit"]["of"] == "closed_loop"
+    headers = {"Authorization": f"Bearer {lab.token}"}
+    url = f"{lab.base_url}/api/shapers/design"
+    body = {"kind": "zv", "source": "identification", "identification": state["id"]}
+    designed = httpx.post(url, json=body, headers=headers).json()
+    exact = {
+        "plant": {"model": "friction_oscillator", "params": FO},
+        "controller": {"name": "mrc", "params": {"k_mp": 1.0}},
+    }
+    modeled = httpx.post(url, json={"kind": "zv", "source": "model", "sample_rate": 1000.0, **exact}).json()
+    omega, zeta = modeled["omega_n"], modeled["zeta"]  # the exact closed loop's shaped mode
+    assert len(designed["modes"]) == len(modeled["modes"]) == 1
+    assert designed["omega_n"] == pytest.approx(omega, rel=0.005)
+    assert designed["zeta"] == pytest.approx(zeta, rel=0.10)
+    assert designed["times"][1] == pytest.approx(np.pi / (omega * np.sqrt(1 - zeta**2)), rel=0.005)
+
+    short = {"excitation": {**OSCILLATOR_SPEC["excitation"], "duration": 2.0, "periods": 2}}
+    plant_fit = lab.wait_identification(lab.identify("oscillator", short))
+    refused = httpx.post(url, json={**body, "identification": plant_fit["id"]}, headers=headers)
+    assert refused.status_code == 409 and refused.json()["detail"][0]["loc"] == ["body", "identification"]
+    missing = httpx.post(url, json={**body, "identification": 10**9}, headers=headers)
+    assert missing.status_code == 422 and "no identification" in missing.json()["detail"][0]["msg"]

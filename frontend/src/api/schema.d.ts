@@ -2155,10 +2155,10 @@ export interface components {
             kind: "zv" | "zvd" | "ei";
             /**
              * Source
-             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step)
+             * @description model: the lightly damped modes of the linearised closed loop; step: a measured step's overshoot and peak time; capture: the overshoot and peak time of a rig's capture (of an unshaped step); identification: the lightly damped modes an identification fitted to the measured closed loop
              * @enum {string}
              */
-            source: "model" | "step" | "capture";
+            source: "model" | "step" | "capture" | "identification";
             /** @description Plant of the loop (source model) */
             plant?: components["schemas"]["PlantSpec"] | null;
             /** @description Controller of the loop (source model) */
@@ -2188,6 +2188,11 @@ export interface components {
              * @description The rig's capture id (source capture); its step must not be shaped
              */
             capture?: number | null;
+            /**
+             * Identification
+             * @description An identification's id (source identification); its fit must be of the closed loop
+             */
+            identification?: number | null;
         };
         /**
          * SummaryOut
