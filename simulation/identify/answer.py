@@ -43,6 +43,14 @@ class Margins(BaseModel):
     modulus_margin: float | None = Field(description="min |1 + L|, 1")
 
 
+class Nominal(BaseModel):
+    """The model's exact responses of the sampled loop (the rig's model of its plant; offline, the
+    simulated plant itself), for comparison with the measured ones."""
+
+    plant: Bode
+    closed_loop: Bode
+
+
 class IdentifyResult(BaseModel):
     """Measured responses on log-spaced frequencies, coherence, the fitted model and the margins."""
 
@@ -53,6 +61,8 @@ class IdentifyResult(BaseModel):
     sensitivity: Bode
     coherence: Numbers = Field(description="Of the closed loop, 0-1")
     fit: Fit
+    fitted: Bode = Field(description="The fitted model's response (of the response ``fit.of``)")
+    nominal: Nominal
     margins: Margins
     tripped: bool = Field(description="The loop tripped during the excitation (what ran was used)")
     units: dict[str, str] = Field(description="The unit of each quantity")

@@ -43,11 +43,21 @@ class FrequencyResponse:
 
     def magnitude_db(self) -> FloatArray:
         """``20 log10 |H|`` (dB)."""
-        return np.asarray(20 * np.log10(np.abs(self.response)))
+        return magnitude_db(self.response)
 
     def phase_deg(self) -> FloatArray:
         """Unwrapped phase (degrees)."""
-        return np.asarray(np.degrees(np.unwrap(np.angle(self.response))))
+        return phase_deg(self.response)
+
+
+def magnitude_db(response: ComplexArray) -> FloatArray:
+    """``20 log10 |H|`` of a response (dB)."""
+    return np.asarray(20 * np.log10(np.abs(response)))
+
+
+def phase_deg(response: ComplexArray) -> FloatArray:
+    """The unwrapped phase of a response along its frequencies (degrees)."""
+    return np.asarray(np.degrees(np.unwrap(np.angle(response))))
 
 
 @dataclass(frozen=True)

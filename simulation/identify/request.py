@@ -16,13 +16,18 @@ import numpy as np
 from pydantic import Field
 
 from simulation.controllers import ControllerDesign
-from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode
-from simulation.identify.estimate import Estimate, FrequencyResponse, estimate
+from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode, Nominal
+from simulation.identify.estimate import Estimate, estimate
 from simulation.identify.excitation import ExcitationParams, Signal, generate
 from simulation.identify.experiment import Recording, input_direction, run_excitation
 from simulation.identify.margins import margins
 from simulation.identify.modal_fit import ModalModel, fit_modes
-from simulation.identify.sampled import controller_response
+from simulation.identify.sampled import (
+    ComplexArray,
+    closed_loop_response,
+    controller_response,
+    plant_response,
+)
 from simulation.loop import Loop, Measurement
 from simulation.params import Params, quantity
 from simulation.plants.base import PlantModel
@@ -76,8 +81,11 @@ def _numbers(a: np.ndarray) -> list[float | None]:
     return [_number(float(v)) for v in a]
 
 
-def _bode(r: FrequencyResponse) -> Bode:
-    return Bode(magnitude_db=_numbers(r.magnitude_db()), phase_deg=_numbers(r.phase_deg()))
+def _bode(response: ComplexArray) -> Bode:
+    magnitude_db = 20 * np.log10(np.abs(response))
+    return Bode(
+        magnitude_db=_numbers(magnitude_db), phase_deg=_numbers(np.degrees(np.unwrap(np.angle(response))))
+    )
 
 
 def _fit(model: ModalModel, of: str) -> Fit:
@@ -95,12 +103,15 @@ def _fit(model: ModalModel, of: str) -> Fit:
 
 @dataclass(frozen=True)
 class Identification:
-    """One offline identification: the estimates, the fitted model of response ``of``, whether the
-    loop tripped during the excitation, and the unit of the plant's input."""
+    """One identification: the estimates, the fitted model of response ``of``, the model's exact
+    sampled plant and closed-loop responses on the estimates' frequencies, whether the loop tripped
+    during the excitation, and the unit of the plant's input."""
 
     estimate: Estimate
     model: ModalModel
     of: str
+    nominal_plant: ComplexArray
+    nominal_closed_loop: ComplexArray
     tripped: bool
     input_unit: str
 
@@ -125,7 +136,16 @@ def analyse(
         model = fit_modes(est.fine_plant if of == "plant" else est.fine_closed_loop, spec.fit.modes, rate)
     except ValueError as e:
         raise ScenarioError("fit", str(e).removeprefix("fit: ")) from None
-    return Identification(est, model, of, recording.tripped, plant.input_units[0])
+    f = est.plant.frequencies
+    return Identification(
+        est,
+        model,
+        of,
+        plant_response(plant, design, rate, direction, f),
+        closed_loop_response(plant, design, rate, f),
+        recording.tripped,
+        plant.input_units[0],
+    )
 
 
 def run(request: IdentifyRequest) -> Identification:
@@ -155,12 +175,14 @@ def summary(done: Identification) -> IdentifyResult:
     m = margins(est.loop_gain.frequencies, est.loop_gain.response)
     return IdentifyResult(
         frequencies=_numbers(est.plant.frequencies),
-        plant=_bode(est.plant),
-        closed_loop=_bode(est.closed_loop),
-        loop_gain=_bode(est.loop_gain),
-        sensitivity=_bode(est.sensitivity),
+        plant=_bode(est.plant.response),
+        closed_loop=_bode(est.closed_loop.response),
+        loop_gain=_bode(est.loop_gain.response),
+        sensitivity=_bode(est.sensitivity.response),
         coherence=_numbers(est.closed_loop.coherence),
         fit=_fit(done.model, done.of),
+        fitted=_bode(done.model.response(est.plant.frequencies)),
+        nominal=Nominal(plant=_bode(done.nominal_plant), closed_loop=_bode(done.nominal_closed_loop)),
         margins=Margins(
             gain_margin_db=_number(m.gain_margin_db),
             phase_margin_deg=_number(m.phase_margin_deg),

@@ -1673,6 +1673,9 @@ export interface components {
              */
             coherence: (number | null)[];
             fit: components["schemas"]["Fit"];
+            /** @description The fitted model's response (of the response ``fit.of``) */
+            fitted: components["schemas"]["Bode"];
+            nominal: components["schemas"]["Nominal"];
             margins: components["schemas"]["Margins"];
             /**
              * Tripped
@@ -1806,6 +1809,15 @@ export interface components {
              * @description Damping ratio
              */
             zeta: number;
+        };
+        /**
+         * Nominal
+         * @description The model's exact responses of the sampled loop (the rig's model of its plant; offline, the
+         *     simulated plant itself), for comparison with the measured ones.
+         */
+        Nominal: {
+            plant: components["schemas"]["Bode"];
+            closed_loop: components["schemas"]["Bode"];
         };
         /**
          * ParamSetBody
