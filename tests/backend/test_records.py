@@ -26,7 +26,7 @@ from sqlalchemy.dialects import postgresql
 from sqlalchemy.schema import CreateIndex, CreateTable
 
 from backend.experiments import summary_table
-from backend.records import Recorder, Store
+from backend.records import Recorder, Store, Trace
 from backend.records.export import table_csv, trace_csv, trace_mat
 from backend.records.models import AuditRow, Base
 from backend.records.traces import decode_trace, encode_trace
@@ -119,7 +119,14 @@ def test_schema_is_portable_to_postgresql() -> None:
         assert "BYTEA" in ddl or table.name in ("audit", "experiments", "paramsets")
         for index in table.indexes:
             str(CreateIndex(index).compile(dialect=dialect))
-    assert set(Base.metadata.tables) == {"audit", "captures", "experiments", "runs", "paramsets"}
+    assert set(Base.metadata.tables) == {
+        "audit",
+        "captures",
+        "experiments",
+        "runs",
+        "paramsets",
+        "identifications",
+    }
 
 
 def test_timestamps_read_back_as_utc(store: Store) -> None:
@@ -193,6 +200,39 @@ def test_recover_marks_running_experiments_and_runs_interrupted(store: Store, ur
         finished = reopened.experiment(done_id)
         assert finished is not None and finished.status == "completed"
         assert reopened.recover() == (0, 0)
+    finally:
+        reopened.close()
+
+
+def test_an_identification_keeps_its_recording_and_a_dead_one_is_interrupted(store: Store, url: str) -> None:
+    spec = {"excitation": {"kind": "prbs", "duration": 1.0}}
+    controller = {"name": "mrc", "params": {"k_mp": 1.0}}
+    done = store.create_identification("piezo-x", "tester", spec, controller, 4)
+    data = np.array([[1e-7, 0.0, 2e-9, 0.5], [-1e-7, 0.0, -3e-9, -0.25], [1e-7, 0.0, 1e-9, 0.125]])
+    channels, units = ["excitation", "setpoint", "position", "control_u"], ["m", "m", "m", "m"]
+    recording = Trace("identification", done.id, "piezo-x", 10_000.0, 500, 500, channels, units, data)
+    store.finish_identification(done.id, "tripped", "e-stop", {"fit": {"of": "plant"}}, recording)
+    running = store.create_identification("piezo-x", "tester", spec, controller, 4)
+    store.close()
+    reopened = Store(url)  # as after a restart
+    try:
+        reopened.recover()
+        row = reopened.identification(done.id)
+        assert row is not None and (row.status, row.message, row.samples, row.total_samples) == (
+            "tripped",
+            "e-stop",
+            3,
+            4,
+        )
+        assert row.result == {"fit": {"of": "plant"}} and row.controller == controller
+        trace = reopened.identification_trace(done.id)
+        assert trace is not None and trace.channels == channels and trace.start == trace.trigger == 500
+        np.testing.assert_allclose(trace.data, data, rtol=1e-6)
+        assert trace.t[0] == 0.0 and trace.t[-1] == pytest.approx(2e-4)
+        dead = reopened.identification(running.id)
+        assert dead is not None and dead.status == "interrupted" and dead.finished is not None
+        assert reopened.identification_trace(running.id) is None
+        assert [r.id for r in reopened.identifications("piezo-x")] == [running.id, done.id]
     finally:
         reopened.close()
 
