@@ -21,6 +21,7 @@ from backend.api import (
     identifications,
     offline,
     paramsets,
+    replays,
     rigs,
     scene,
     session,
@@ -150,6 +151,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(shapers.router)
     app.include_router(experiments.router)
     app.include_router(identifications.router)
+    app.include_router(replays.router)
     app.include_router(paramsets.router)
     app.include_router(stream.router)
     app.include_router(scene.router)

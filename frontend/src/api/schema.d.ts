@@ -934,6 +934,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/replays": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Replay Record
+         * @description Re-run a stored capture's or run's step in simulation with the controller that ran it, on the
+         *     rig's model (``plant_params`` laid over it: an identified model's, say), and answer both traces from
+         *     the step on (s, m), the model error (measured minus simulated, m) and both traces' step metrics. A
+         *     pure computation (no rig moves), so readers may call it; 422 names a bad field.
+         */
+        post: operations["replay_record_api_replays_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/paramsets": {
         parameters: {
             query?: never;
@@ -1929,6 +1952,104 @@ export interface components {
             cancelling: boolean;
         };
         /**
+         * ReplayOut
+         * @description A record and its replay in simulation, from the step (t = 0) on.
+         */
+        ReplayOut: {
+            /**
+             * Source
+             * @description capture or run
+             */
+            source: string;
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /** @description The model the replay ran (parameters SI) */
+            plant: components["schemas"]["PlantSpec"];
+            controller: components["schemas"]["ControllerChoice"];
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            /**
+             * T
+             * @description s from the step
+             */
+            t: number[];
+            /**
+             * Measured
+             * @description Measured position, m
+             */
+            measured: number[];
+            /**
+             * Simulated
+             * @description Simulated position, m
+             */
+            simulated: number[];
+            /**
+             * Model Error
+             * @description Measured minus simulated, m
+             */
+            model_error: number[];
+            /**
+             * Rms Error
+             * @description RMS of the model error after the step, m
+             */
+            rms_error: number;
+            /**
+             * Max Error
+             * @description Largest |model error| after the step, m
+             */
+            max_error: number;
+            /**
+             * Metrics
+             * @description measured and simulated
+             */
+            metrics: {
+                [key: string]: components["schemas"]["StepSummary"];
+            };
+            /**
+             * Tripped
+             * @description The simulation tripped (diverged) before the record's end
+             */
+            tripped: boolean;
+        };
+        /**
+         * ReplayRequest
+         * @description Which record to replay, and on which model.
+         */
+        ReplayRequest: {
+            /**
+             * Capture
+             * @description A stored capture's id (/api/captures)
+             */
+            capture?: number | null;
+            /**
+             * Run
+             * @description An experiment run's id (/api/runs)
+             */
+            run?: number | null;
+            /**
+             * Plant Params
+             * @description Plant parameters laid over the rig's model (SI units; e.g. an identified model's)
+             */
+            plant_params?: {
+                [key: string]: unknown;
+            };
+        };
+        /**
          * RigStop
          * @description What became of one rig's e-stop.
          */
@@ -2205,6 +2326,32 @@ export interface components {
              * @description An identification's id (source identification); its fit must be of the closed loop
              */
             identification?: number | null;
+        };
+        /**
+         * StepSummary
+         * @description Step metrics of one trace (None where not defined).
+         */
+        StepSummary: {
+            /**
+             * Overshoot Percent
+             * @description %
+             */
+            overshoot_percent: number | null;
+            /**
+             * Settling Time
+             * @description s
+             */
+            settling_time: number | null;
+            /**
+             * Steady State Error
+             * @description m
+             */
+            steady_state_error: number | null;
+            /**
+             * Rmse
+             * @description m
+             */
+            rmse: number | null;
         };
         /**
          * SummaryOut
@@ -3730,6 +3877,39 @@ export interface operations {
                 };
                 content: {
                     "application/x-matlab-data": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    replay_record_api_replays_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ReplayRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReplayOut"];
                 };
             };
             /** @description Validation Error */

@@ -1,0 +1,113 @@
+"""POST /api/replays (issue 12): a stored capture re-executed in simulation beside the measurement, on a
+real server whose piezo rig is linear and noise-free, so that its own model must replay it exactly and a
+wrong model must show its error."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.backend.conftest import RunningServer
+
+RIGS = """
+[[rigs]]
+id = "piezo-linear"
+sample_rate = 10000.0
+display_unit = "um"
+travel = [-5e-6, 5e-6]
+safe_outputs = [0.0]
+capture_post = 0.05
+controller = { name = "mrzv", params = {} }
+plant = { model = "piezo_cruciform", params = { zeta_2 = 0.05, gain_1 = 0.7692, gain_2 = 0.2309 } }
+"""
+STEP = 1e-6  # m
+
+
+@pytest.fixture(scope="module")
+def api(
+    module_server_factory: Callable[..., RunningServer], tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[httpx.Client]:
+    config = Path(tmp_path_factory.mktemp("replay-rigs")) / "rigs.toml"
+    config.write_text(RIGS)
+    server = module_server_factory(STAGELAB_CONFIG=str(config), STAGELAB_SCENE="false")
+    headers = {"Authorization": f"Bearer {server.token}"}
+    with httpx.Client(base_url=f"{server.base_url}/api", headers=headers, timeout=30) as client:
+        yield client
+
+
+def stored_capture(api: httpx.Client, position: float) -> dict[str, Any]:
+    """Step the rig from rest to ``position``; the stored capture of that step."""
+    time.sleep(0.3)  # rest: the previous motion has settled
+    trigger = api.post("/rigs/piezo-linear/setpoint", json={"position": position}).json()["sample"]
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        found = [
+            c
+            for c in api.get("/captures", params={"rig": "piezo-linear"}).json()
+            if c["trigger_sample"] == trigger
+        ]
+        if found:
+            return found[0]
+        time.sleep(0.1)
+    raise AssertionError(f"no stored capture of the step at sample {trigger}")
+
+
+@pytest.fixture(scope="module")
+def capture(api: httpx.Client) -> dict[str, Any]:
+    """The stored capture of a step of STEP from rest."""
+    assert api.post("/rigs/piezo-linear/arm").status_code == 200
+    try:
+        return stored_capture(api, STEP)
+    finally:
+        api.post("/rigs/piezo-linear/disarm")
+
+
+def test_a_capture_replays_on_its_own_model_and_a_wrong_model_shows_its_error(
+    api: httpx.Client, capture: dict[str, Any]
+) -> None:
+    same = api.post("/replays", json={"capture": capture["id"]})
+    assert same.status_code == 200, same.text
+    body = same.json()
+    assert (body["source"], body["id"], body["rig"], body["setpoint"]) == (
+        "capture",
+        capture["id"],
+        "piezo-linear",
+        STEP,
+    )
+    assert body["controller"]["name"] == "mrzv" and body["plant"]["model"] == "piezo_cruciform"
+    assert body["t"][0] == 0.0 and len(body["t"]) == len(body["measured"]) == len(body["simulated"])
+    assert len(body["t"]) == round(0.05 * 10_000) and not body["tripped"]
+    # the rig's loop is the simulation's: its own model replays the capture to float32 storage precision
+    assert body["max_error"] < 1e-5 * STEP
+    measured, simulated = body["metrics"]["measured"], body["metrics"]["simulated"]
+    assert simulated["overshoot_percent"] == pytest.approx(measured["overshoot_percent"], abs=1e-3)
+    assert measured["overshoot_percent"] == pytest.approx(capture["metrics"]["overshoot_percent"], abs=1e-3)
+
+    omega_1 = body["plant"]["params"]["omega_1"]
+    wrong = api.post(
+        "/replays", json={"capture": capture["id"], "plant_params": {"omega_1": 0.8 * omega_1}}
+    ).json()
+    assert wrong["plant"]["params"]["omega_1"] == pytest.approx(0.8 * omega_1)
+    assert wrong["max_error"] > 0.01 * STEP and wrong["rms_error"] > 100 * body["rms_error"]
+    assert wrong["metrics"]["measured"] == body["metrics"]["measured"]
+    assert wrong["metrics"]["simulated"] != body["metrics"]["simulated"]
+
+
+def test_a_replay_that_cannot_run_names_the_field(api: httpx.Client, capture: dict[str, Any]) -> None:
+    def loc(body: dict[str, Any]) -> list[Any]:
+        response = api.post("/replays", json=body)
+        assert response.status_code == 422, response.text
+        return list(response.json()["detail"][0]["loc"])
+
+    assert loc({}) == ["body", "capture"]
+    assert loc({"capture": 1, "run": 1}) == ["body", "capture"]
+    assert loc({"capture": 10**9}) == ["body", "capture"]
+    assert loc({"run": 10**9}) == ["body", "run"]
+    bad = {"capture": capture["id"], "plant_params": {"omega_1": -1.0}}
+    assert loc(bad) == ["body", "plant_params", "omega_1"]
+    assert loc({**bad, "plant_params": {"no_such": 1.0}})[:2] == ["body", "plant_params"]
