@@ -947,8 +947,8 @@ export interface paths {
          * Replay Record
          * @description Re-run a stored capture's or run's step in simulation with the controller that ran it, on the
          *     rig's model (``plant_params`` laid over it: an identified model's, say), and answer both traces from
-         *     the step on (s, m), the model error (measured minus simulated, m) and both traces' step metrics. A
-         *     pure computation (no rig moves), so readers may call it; 422 names a bad field.
+         *     the step on (s, m), the model error (measured minus simulated, m) and both traces' step metrics. No rig
+         *     moves; like a simulation, it takes the operator token (it costs CPU time). 422 names a bad field.
          */
         post: operations["replay_record_api_replays_post"];
         delete?: never;
