@@ -31,7 +31,7 @@ from backend.rigs.rig import BlockData
 from simulation.controllers import CONTROLLERS, build_controller
 from simulation.identify.excitation import Signal, generate
 from simulation.identify.experiment import Recording, input_direction
-from simulation.identify.request import IdentificationSpec, analyse, summary
+from simulation.identify.request import IdentificationSpec, analyse, check_parameters, summary
 from simulation.scenario import ScenarioError
 
 log = logging.getLogger(__name__)
@@ -298,6 +298,7 @@ class IdentificationManager:
                 "rig records",
             )
         try:
+            check_parameters(spec.fit, rig.plant)
             signal = generate(ex, rig.rate)
         except ScenarioError as e:
             raise CommandError(e.field, e.detail) from None

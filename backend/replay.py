@@ -2,10 +2,10 @@
 
 The replay runs the step the record measured (from its initial position to its set point at its
 trigger sample, the same number of samples at the same rate) with the controller that ran it, on the
-rig's model as it is now (``plant``: a simulated rig's disturbances included) with any parameters of
-``plant_params`` laid over it (an identified model's, for instance), behind the rig's sensor model
-without noise. The answer holds both traces from the trigger on, the model error (measured minus
-simulated), and the step metrics of both: how well does the model describe the stage?
+rig's model as it is now (``plant``: a simulated rig's disturbances included) with the parameters an
+identification fitted (``identification``) and those of ``plant_params`` laid over it, behind the
+rig's sensor model without noise. The answer holds both traces from the trigger on, the model error
+(measured minus simulated), and the step metrics of both: how well does the model describe the stage?
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from backend.rigs.manager import RigManager
 from simulation.loop import Loop, Measurement
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
+from simulation.plants import PLANTS
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 MAX_POINTS = 20_000
@@ -33,9 +34,16 @@ class ReplayRequest(Params):
 
     capture: int | None = quantity(None, "", "A stored capture's id (/api/captures)", ge=1, le=2**63 - 1)
     run: int | None = quantity(None, "", "An experiment run's id (/api/runs)", ge=1, le=2**63 - 1)
+    identification: int | None = quantity(
+        None,
+        "",
+        "Replay on the plant parameters this identification fitted in the time domain (fit.parameters)",
+        ge=1,
+        le=2**63 - 1,
+    )
     plant_params: dict[str, Any] = Field(
         default_factory=dict,
-        description="Plant parameters laid over the rig's model (SI units; e.g. an identified model's)",
+        description="Plant parameters laid over the rig's model (and the identification's), SI units",
     )
 
 
@@ -100,6 +108,24 @@ def _record(store: Store, request: ReplayRequest) -> tuple[str, int, Trace]:
     return "run", request.run, trace
 
 
+def _identified(store: Store, identification_id: int | None, plant: str) -> dict[str, float]:
+    """The plant parameters an identification fitted in the time domain ({} for None)."""
+    if identification_id is None:
+        return {}
+    row = store.identification(identification_id)
+    if row is None:
+        raise CommandError("identification", f"there is no identification {identification_id}")
+    fitted = (row.result or {}).get("parameters")
+    if not fitted:
+        raise CommandError(
+            "identification",
+            f"identification {identification_id} fitted no plant parameters (its spec's fit.parameters)",
+        )
+    if fitted["params"].keys() != set(PLANTS[plant][0].model_fields):
+        raise CommandError("identification", f"identification {identification_id} is not of a {plant} plant")
+    return dict(fitted["values"])
+
+
 def replay(store: Store, rigs: RigManager, request: ReplayRequest) -> ReplayOut:
     """Replay the record of ``request``; CommandError names the field that cannot be replayed."""
     source, record_id, trace = _record(store, request)
@@ -109,7 +135,11 @@ def replay(store: Store, rigs: RigManager, request: ReplayRequest) -> ReplayOut:
     rig = rigs.rigs.get(trace.rig)
     if rig is None:
         raise CommandError(source, f"its rig {trace.rig!r} is not on this service")
-    params = {**rig.plant.params.model_dump(mode="json"), **request.plant_params}
+    params = {
+        **rig.plant.params.model_dump(mode="json"),
+        **_identified(store, request.identification, rig.plant.name),
+        **request.plant_params,
+    }
     plant_spec = PlantSpec(model=rig.plant.name, params=params)
     choice = ControllerChoice(name=controller["name"], params=controller["params"])
     try:

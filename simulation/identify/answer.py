@@ -43,6 +43,18 @@ class Margins(BaseModel):
     modulus_margin: float | None = Field(description="min |1 + L|, 1")
 
 
+class PlantParameters(BaseModel):
+    """The plant's own parameters fitted to the recorded time traces (time-domain least squares)."""
+
+    values: dict[str, float] = Field(description="The fitted parameters, SI units (the plant's)")
+    uncertainty: dict[str, float | None] = Field(description="Standard uncertainty of each, same unit")
+    params: dict[str, object] = Field(
+        description="Every plant parameter with the fitted ones: a scenario's or a rig file's plant.params"
+    )
+    residual_rms: float | None = Field(description="RMS of measured minus simulated position, m")
+    signal_rms: float | None = Field(description="RMS of the measured position about its mean, m")
+
+
 class Nominal(BaseModel):
     """The model's exact responses of the sampled loop (the rig's model of its plant; offline, the
     simulated plant itself), for comparison with the measured ones."""
@@ -62,6 +74,9 @@ class IdentifyResult(BaseModel):
     coherence: Numbers = Field(description="Of the closed loop, 0-1")
     fit: Fit
     fitted: Bode = Field(description="The fitted model's response (of the response ``fit.of``)")
+    parameters: PlantParameters | None = Field(
+        description="The plant's own parameters fitted in the time domain (None unless fit.parameters)"
+    )
     nominal: Nominal
     margins: Margins
     tripped: bool = Field(description="The loop tripped during the excitation (what ran was used)")

@@ -16,12 +16,13 @@ import numpy as np
 from pydantic import Field
 
 from simulation.controllers import ControllerDesign
-from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode, Nominal
+from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode, Nominal, PlantParameters
 from simulation.identify.estimate import Estimate, estimate
 from simulation.identify.excitation import ExcitationParams, Signal, generate
 from simulation.identify.experiment import Recording, input_direction, run_excitation
 from simulation.identify.margins import margins
 from simulation.identify.modal_fit import ModalModel, fit_modes
+from simulation.identify.parameter_fit import ParameterFit, fit_parameters
 from simulation.identify.sampled import (
     ComplexArray,
     closed_loop_response,
@@ -43,13 +44,23 @@ from simulation.scenario import (
 
 
 class FitRequest(Params):
-    """Which measured response to fit, with how many modes."""
+    """Which measured response to fit, with how many modes; which of the plant's own parameters to fit
+    to the recorded time traces, from where."""
 
     modes: Annotated[int, Field(ge=1, le=8)] | Literal["auto"] = quantity(
         "auto", "1", "Number of second-order modes (1-8), or auto"
     )
     of: Literal["plant", "closed_loop"] | None = quantity(
         None, "", "Response to fit (default: closed_loop at the set point, plant at the plant input)"
+    )
+    parameters: list[str] = Field(
+        default_factory=list,
+        max_length=8,
+        description="Numeric plant parameters to fit by time-domain least squares (e.g. coulomb, omega_n)",
+    )
+    start: dict[str, float] = Field(
+        default_factory=dict,
+        description="Starting values of fitted parameters (SI; default: the loop's plant model's)",
     )
 
 
@@ -101,6 +112,19 @@ def _fit(model: ModalModel, of: str) -> Fit:
     )
 
 
+def _parameters(fit: ParameterFit | None) -> PlantParameters | None:
+    if fit is None:
+        return None
+    names = list(fit.uncertainty)
+    return PlantParameters(
+        values={n: float(getattr(fit.params, n)) for n in names},
+        uncertainty={n: _number(v) for n, v in fit.uncertainty.items()},
+        params=fit.params.model_dump(mode="json"),
+        residual_rms=_number(fit.residual_rms),
+        signal_rms=_number(fit.signal_rms),
+    )
+
+
 @dataclass(frozen=True)
 class Identification:
     """One identification: the estimates, the fitted model of response ``of``, the model's exact
@@ -110,10 +134,33 @@ class Identification:
     estimate: Estimate
     model: ModalModel
     of: str
+    parameters: ParameterFit | None
     nominal_plant: ComplexArray
     nominal_closed_loop: ComplexArray
     tripped: bool
     input_unit: str
+
+
+def check_parameters(fit: FitRequest, plant: PlantModel) -> None:
+    """Refuse (ScenarioError naming the field) parameters to fit that ``plant`` does not have as
+    numbers, a name given twice, or a starting value of a parameter not fitted: before any run."""
+    if len(set(fit.parameters)) < len(fit.parameters):
+        raise ScenarioError("fit.parameters", "name each parameter once")
+    for i, name in enumerate(fit.parameters):
+        if not isinstance(getattr(plant.params, name, None), float):
+            raise ScenarioError(f"fit.parameters.{i}", f"{name}: not a numeric parameter of {plant.name}")
+    unknown = sorted(set(fit.start) - set(fit.parameters))
+    if unknown:
+        raise ScenarioError(f"fit.start.{unknown[0]}", "not among fit.parameters")
+
+
+def _fit_parameters(recording: Recording, plant: PlantModel, fit: FitRequest) -> ParameterFit | None:
+    """The time-domain fit of ``fit.parameters`` to the recording (None when none are asked for)."""
+    if not fit.parameters:
+        return None
+    start = plant.params.model_copy(update=fit.start)
+    control, measured = recording.control, recording.measured
+    return fit_parameters(plant.name, start, fit.parameters, control, measured, recording.sample_rate)
 
 
 def analyse(
@@ -141,6 +188,7 @@ def analyse(
         est,
         model,
         of,
+        _fit_parameters(recording, plant, spec.fit),
         plant_response(plant, design, rate, direction, f),
         closed_loop_response(plant, design, rate, f),
         recording.tripped,
@@ -151,6 +199,7 @@ def analyse(
 def run(request: IdentifyRequest) -> Identification:
     """Simulate the excitation on the loop, estimate, and fit."""
     plant, design = resolve(request.plant, request.controller)
+    check_parameters(request.fit, plant)
     rate = request.sample_rate or plant.default_sample_rate
     if request.excitation.duration * rate > MAX_SAMPLES:
         raise ScenarioError("excitation.duration", f"duration x sample_rate exceeds {MAX_SAMPLES} samples")
@@ -182,6 +231,7 @@ def summary(done: Identification) -> IdentifyResult:
         coherence=_numbers(est.closed_loop.coherence),
         fit=_fit(done.model, done.of),
         fitted=_bode(done.model.response(est.plant.frequencies)),
+        parameters=_parameters(done.parameters),
         nominal=Nominal(plant=_bode(done.nominal_plant), closed_loop=_bode(done.nominal_closed_loop)),
         margins=Margins(
             gain_margin_db=_number(m.gain_margin_db),

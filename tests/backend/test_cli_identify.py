@@ -83,6 +83,9 @@ def test_identify_prints_the_contract(tmp_path: Path) -> None:
         ({"excitation": {**REQUEST["excitation"], "f_max": 0.5}}, "excitation.f_max"),  # below f_min
         ({"excitation": {**REQUEST["excitation"], "amplitude": -1.0}}, "excitation.amplitude"),
         ({"fit": {"modes": 0}}, "fit.modes"),
+        ({"fit": {"parameters": ["zeta", "mass"]}}, "fit.parameters.1"),  # not a parameter of the plant
+        ({"fit": {"parameters": ["zeta", "zeta"]}}, "fit.parameters"),
+        ({"fit": {"parameters": ["zeta"], "start": {"omega_n": 1.0}}}, "fit.start.omega_n"),
         ({"controller": {"name": "pi", "params": {}}}, "controller.name"),
         ({"plant": {"model": "dual_solenoid", "params": {}}, "controller": {"name": "balance", "params": {}},
           "sample_rate": 10000.0, "excitation": {**REQUEST["excitation"], "amplitude": 6.0}},

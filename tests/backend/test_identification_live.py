@@ -26,6 +26,15 @@ from tests.simulation.helpers import make
 FO = {"omega_n": 130.0, "zeta": 0.05, "coulomb": 0.0}  # nominal: 100 rad/s, 0.03, 1.5 m/s^2
 PIEZO = {"omega_1": 3600.0, "zeta_1": 0.07, "omega_2": 9800.0, "zeta_2": 0.02, "gain_1": 0.8, "gain_2": 0.25}
 PIEZO_PI = {"kp": 0.01, "ki": 150.0}
+FRICTION = {"omega_n": 120.0, "zeta": 0.04, "coulomb": 2.0}  # Coulomb friction on, F_c m/s^2
+NOMINAL = {"omega_n": 100.0, "zeta": 0.03, "coulomb": 1.5}  # the friction oscillator's thesis values
+
+
+def toml(params: dict[str, float]) -> str:
+    """An inline TOML table of ``params``."""
+    return "{ " + ", ".join(f"{k} = {v}" for k, v in params.items()) + " }"
+
+
 RIGS = f"""
 [[rigs]]
 id = "oscillator"
@@ -33,7 +42,7 @@ sample_rate = 1000.0
 travel = [-0.05, 0.05]
 safe_outputs = [0.0]
 controller = {{ name = "mrc", params = {{ k_mp = 1.0 }} }}
-plant = {{ model = "friction_oscillator", params = {{ {", ".join(f"{k} = {v}" for k, v in FO.items())} }} }}
+plant = {{ model = "friction_oscillator", params = {toml(FO)} }}
 sensor = {{ noise_std = 1e-6, seed = 1 }}
 
 [[rigs]]
@@ -42,8 +51,18 @@ sample_rate = 10000.0
 travel = [-5e-6, 5e-6]
 safe_outputs = [0.0]
 controller = {{ name = "pi", params = {{ kp = {PIEZO_PI["kp"]}, ki = {PIEZO_PI["ki"]} }} }}
-plant = {{ model = "piezo_cruciform", params = {{ {", ".join(f"{k} = {v}" for k, v in PIEZO.items())} }} }}
+plant = {{ model = "piezo_cruciform", params = {toml(PIEZO)} }}
 sensor = {{ noise_std = 0.5e-9, seed = 2 }}
+
+[[rigs]]
+id = "friction"
+sample_rate = 2000.0
+travel = [-0.05, 0.05]
+safe_outputs = [0.0]
+capture_post = 0.5
+controller = {{ name = "mrc", params = {{ k_mp = 1.0 }} }}
+plant = {{ model = "friction_oscillator", params = {toml(FRICTION)} }}
+sensor = {{ noise_std = 2e-6, seed = 3 }}
 """
 OSCILLATOR_SPEC: dict[str, Any] = {
     "excitation": {
@@ -72,11 +91,12 @@ def lab(
 
 @pytest.fixture
 def armed(lab: StagelabClient) -> Iterator[StagelabClient]:
-    """Both rigs armed at rest; disarmed afterwards."""
-    for rig in ("oscillator", "piezo"):
+    """Every rig armed at rest; disarmed afterwards."""
+    rigs = ("oscillator", "piezo", "friction")
+    for rig in rigs:
         lab.arm(rig)
     yield lab
-    for rig in ("oscillator", "piezo"):
+    for rig in rigs:
         lab.disarm(rig)
 
 
@@ -199,6 +219,8 @@ def test_an_excitation_that_cannot_fit_is_refused_naming_the_field(lab: Stagelab
         assert start("oscillator", injection="setpoint", amplitude=0.1) == (422, ["excitation", "amplitude"])
         assert start("oscillator", duration=7200.0) == (422, ["excitation", "duration"])
         assert start("oscillator", kind="sweep") == (422, ["excitation", "kind"])
+        unfit = {"excitation": OSCILLATOR_SPEC["excitation"], "fit": {"parameters": ["zeta", "mass"]}}
+        assert refusal(lambda: lab.identify("oscillator", unfit)) == (422, ["fit", "parameters", 1])
         raw = json.dumps({"excitation": {**OSCILLATOR_SPEC["excitation"], "amplitude": float("nan")}})
         headers = {"Authorization": f"Bearer {lab.token}", "Content-Type": "application/json"}
         url = f"{lab.base_url}/api/rigs/oscillator/identifications"
@@ -278,3 +300,55 @@ def test_a_shaper_is_designed_from_the_measured_closed_loop(armed: StagelabClien
     assert refused.status_code == 409 and refused.json()["detail"][0]["loc"] == ["body", "identification"]
     missing = httpx.post(url, json={**body, "identification": 10**9}, headers=headers)
     assert missing.status_code == 422 and "no identification" in missing.json()["detail"][0]["msg"]
+
+
+def test_coulomb_friction_is_fitted_in_the_time_domain_and_a_replay_verifies_it(
+    armed: StagelabClient,
+) -> None:
+    """Measure, fit, verify: a chirp at the set point, the plant's own parameters (F_c included) fitted
+    from the nominal ones, then a step replayed on the fitted model and on the nominal one."""
+    lab = armed
+    spec = {
+        "excitation": {
+            "kind": "chirp",
+            "injection": "setpoint",
+            "amplitude": 1e-3,
+            "f_min": 2.0,
+            "f_max": 100.0,
+            "duration": 4.0,
+            "periods": 1,
+        },
+        "fit": {"modes": 1, "parameters": ["omega_n", "zeta", "coulomb"], "start": NOMINAL},
+    }
+    state = lab.wait_identification(lab.identify("friction", spec))
+    assert state["status"] == "completed", state["message"]
+    fitted = state["result"]["parameters"]
+    assert fitted["values"]["coulomb"] == pytest.approx(FRICTION["coulomb"], rel=0.10)
+    assert fitted["values"]["omega_n"] == pytest.approx(FRICTION["omega_n"], rel=0.005)
+    assert fitted["values"]["zeta"] == pytest.approx(FRICTION["zeta"], rel=0.10)
+    assert 0 < fitted["uncertainty"]["coulomb"] < 0.05
+    assert fitted["residual_rms"] < 2 * 2e-6  # down to the sensor noise
+    assert fitted["params"]["coulomb"] == fitted["values"]["coulomb"]  # a rig file's plant.params
+
+    step = lab.setpoint("friction", 2e-3)
+    headers = {"Authorization": f"Bearer {lab.token}"}
+    deadline = time.monotonic() + 30
+    captures: list[dict[str, Any]] = []
+    while not captures:
+        assert time.monotonic() < deadline, "the step was not stored"
+        time.sleep(0.2)
+        stored = httpx.get(f"{lab.base_url}/api/captures", params={"rig": "friction"}, headers=headers).json()
+        captures = [c for c in stored if c["trigger_sample"] == step["sample"]]
+
+    def replayed(**body: Any) -> dict[str, Any]:
+        response = httpx.post(
+            f"{lab.base_url}/api/replays", json={"capture": captures[0]["id"], **body}, headers=headers
+        )
+        assert response.status_code == 200, response.text
+        return dict(response.json())
+
+    on_fit = replayed(identification=state["id"])
+    on_nominal = replayed(plant_params=NOMINAL)
+    assert on_fit["plant"]["params"]["coulomb"] == fitted["values"]["coulomb"]
+    assert on_fit["rms_error"] < 0.2 * on_nominal["rms_error"]  # the measured model describes the stage
+    assert on_fit["rms_error"] < 0.02 * 2e-3
