@@ -11,7 +11,8 @@ model and computes the margins (:func:`simulation.identify.request.analyse`, the
 
 It ends ``completed``; ``tripped`` (a trip or a disarm cut the excitation: what was measured is
 estimated when at least half of it ran, and kept in any case); ``cancelled`` (the same, by a cancel);
-``failed`` (the rig refused, stalled, or the estimate failed); ``interrupted`` (the service stopped).
+``failed`` (the rig refused, stalled, or the estimate failed); ``interrupted`` (the service stopped:
+its loops, and what they recorded, stop with it).
 The hold ends with the job; the rig stays armed at its set point (an excitation moves about it).
 """
 
@@ -69,18 +70,10 @@ class IdentificationJob:
         job_id: int,
         who: str,
     ) -> None:
-        self.store, self.rig, self.spec, self.signal, self.id, self.who = (
-            store,
-            rig,
-            spec,
-            signal,
-            job_id,
-            who,
-        )
+        self.store, self.rig, self.spec, self.signal = store, rig, spec, signal
+        self.id, self.who = job_id, who
         self.controller = controller
         """The controller in the loop during the excitation (``name``, ``params``)."""
-        self.status = "running"
-        self.message: str | None = None
         self.phase = "starting"
         self.start: int | None = None
         """The sample the excitation started at (set when the rig accepted it)."""
@@ -172,7 +165,7 @@ class IdentificationJob:
         finally:
             self.unsubscribe()
             self.rig.exclusive.release(self.job)
-            self.status, self.message, self.phase = status, message, "done"
+            self.phase = "done"
             try:
                 self.store.finish_identification(self.id, status, message, result, recording)
             except Exception:
@@ -194,8 +187,7 @@ class IdentificationJob:
                 stalled = time.monotonic() - self._last_block > STALL_TIMEOUT
             if finished is not None:
                 return finished
-            if self._abort.is_set():
-                self._stop_excitation()
+            if self._abort.is_set():  # the loops stop with the service: nothing to ask them for
                 raise _EndError("interrupted", "the service stopped")
             if not self.rig.running or stalled:
                 raise _EndError("failed", "the rig's loop stopped")
