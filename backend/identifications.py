@@ -45,10 +45,6 @@ PROGRESS_INTERVAL = 0.5
 """s between ``identification_progress`` events."""
 
 
-class IdentificationConflictError(Exception):
-    """The rig cannot start an identification now (busy, tripped, not running)."""
-
-
 class _EndError(Exception):
     """The job ends with this status and message."""
 
@@ -280,8 +276,8 @@ class IdentificationManager:
 
         The rig checks the excitation and starts it before this returns. Raises :class:`CommandError`
         naming the offending field (``excitation.f_max``; ``excitation.amplitude`` beyond the travel,
-        a clamp or a slew limit; ``armed``, a conflict) and :class:`IdentificationConflictError` when
-        the rig cannot run one now."""
+        a clamp or a slew limit; conflicts: ``armed``, ``trip``, the holder of the rig; ``rig``
+        unavailable when it cannot play an excitation or its loop does not run)."""
         ex = spec.excitation
         if ex.duration * rig.rate > MAX_SAMPLES:
             raise CommandError(
@@ -295,13 +291,7 @@ class IdentificationManager:
         except ScenarioError as e:
             raise CommandError(e.field, e.detail) from None
         if not rig.running:
-            raise IdentificationConflictError(f"rig {rig.id!r} is not running")
-        if rig.trip is not None:
-            raise IdentificationConflictError(
-                f"rig {rig.id!r} is tripped ({rig.trip.get('reason')}): clear it with an explicit arm first"
-            )
-        if not rig.armed:
-            raise IdentificationConflictError(f"rig {rig.id!r} is disarmed: arm it first")
+            raise CommandError("rig", f"rig {rig.id!r} is not running", kind="unavailable")
         controller = dict(rig.status()["controller"])
         with self._lock:
             spec_json = spec.model_dump(mode="json")
@@ -310,10 +300,10 @@ class IdentificationManager:
             job = IdentificationJob(self.store, rig, spec, signal, controller, row.id, tag)
             try:
                 rig.exclusive.hold(job.job)
-            except CommandError as e:
+            except CommandError:
                 job.unsubscribe()
                 self.store.delete_identification(row.id)
-                raise IdentificationConflictError(e.detail) from None
+                raise
             try:
                 with acting_for(job.job):
                     job.start = int(rig.excite(signal, tag)["start"])

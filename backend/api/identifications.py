@@ -13,7 +13,7 @@ from pydantic import BaseModel, Field
 from backend.api.deps import RecordId, RigDep, refused
 from backend.api.experiments import CSV, MAT, StoreDep, download, not_found
 from backend.auth import Operator, Reader
-from backend.identifications import IdentificationConflictError, IdentificationManager
+from backend.identifications import IdentificationManager
 from backend.records.export import trace_csv, trace_mat
 from backend.records.models import IdentificationRow
 from backend.records.store import Trace
@@ -122,8 +122,6 @@ async def start_identification(
         job_id = await run_in_threadpool(jobs.start, rig, spec, who)
     except CommandError as e:
         raise refused(e) from None
-    except IdentificationConflictError as e:
-        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from None
     response.headers["Location"] = f"/api/identifications/{job_id}"
     return IdentificationCreated(id=job_id, status="running", links=_links(job_id, False))
 

@@ -21,7 +21,7 @@ import httpx
 import numpy as np
 import pytest
 
-from backend.client import Event, Frame, StagelabClient
+from backend.client import ApiError, Event, Frame, StagelabClient
 from backend.rigs.build import build_rig
 from backend.rigs.config import ConfigError, HardwareRigConfig, RigConfig, load_rigs, parse_rigs
 from backend.rigs.rig import BlockData, CommandError
@@ -235,6 +235,16 @@ def daq_server(
         '[[rigs]]\nfile = "narrow.toml"\nio = "simulated"\n\n[[rigs]]\nfile = "example-stage"\n'
     )
     return module_server_factory(STAGELAB_CONFIG=str(config))
+
+
+def test_a_hardware_rig_refuses_an_identification_it_cannot_play(daq_server: RunningServer) -> None:
+    spec = {"excitation": {"kind": "prbs", "amplitude": 1e-5, "f_min": 1.0, "f_max": 100.0, "duration": 4.0}}
+    with _client(daq_server) as lab:
+        with pytest.raises(ApiError) as info:
+            lab.identify("solenoid-daq", spec)
+        assert info.value.status == 503 and info.value.detail[0]["loc"] == ["body", "rig"]
+        assert "cannot play an excitation" in info.value.detail[0]["msg"]
+        assert lab.rig("solenoid-daq")["armed"] is False  # nothing moved
 
 
 def test_hardware_rigs_are_listed_with_their_io(daq_server: RunningServer) -> None:

@@ -212,7 +212,7 @@ def test_an_excitation_that_cannot_fit_is_refused_naming_the_field(lab: Stagelab
         spec = {"excitation": {**OSCILLATOR_SPEC["excitation"], **excitation}}
         return refusal(lambda: lab.identify(rig, spec))
 
-    assert start("oscillator") == (409, [])  # disarmed: arm it first
+    assert start("oscillator") == (409, ["armed"])  # disarmed: arm it first
     lab.arm("oscillator")
     try:
         assert start("oscillator", f_max=600.0) == (422, ["excitation", "f_max"])  # above Nyquist
