@@ -28,12 +28,21 @@ import numpy as np
 from backend.records.store import Store, Trace
 from backend.rigs.commands import CommandError, acting_for
 from backend.rigs.live import LiveRig
+from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData
 from simulation.controllers import CONTROLLERS, build_controller
+from simulation.identify.answer import Bode, IdentifyResult, PredictedLoop, Prediction
 from simulation.identify.excitation import Signal, generate
 from simulation.identify.experiment import Recording, input_direction
-from simulation.identify.request import IdentificationSpec, analyse, check_parameters, summary
-from simulation.scenario import ScenarioError
+from simulation.identify.predict import predict
+from simulation.identify.request import (
+    IdentificationSpec,
+    analyse,
+    check_parameters,
+    predicted_answer,
+    summary,
+)
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 log = logging.getLogger(__name__)
 
@@ -329,3 +338,47 @@ class IdentificationManager:
             job.abort()
         for job in jobs:
             job.join(timeout)
+
+
+def prediction(
+    store: Store, rigs: RigManager, identification_id: int, choice: ControllerChoice
+) -> Prediction:
+    """The loop ``choice`` would make with the plant identification ``identification_id`` measured,
+    beside the loop it measured (CommandError naming ``identification`` or the controller's field)."""
+    row = store.identification(identification_id)
+    if row is None:
+        raise CommandError("identification", f"there is no identification {identification_id}")
+    if row.result is None or row.sample_rate is None:
+        raise CommandError("identification", f"identification {identification_id} holds no estimate")
+    rig = rigs.rigs.get(row.rig)
+    if rig is None:
+        raise CommandError("identification", f"its rig {row.rig!r} is not on this service")
+    result = IdentifyResult.model_validate(row.result)
+    f = np.array([np.nan if v is None else v for v in result.frequencies])
+    measured = _complex(result.plant)
+    spec = PlantSpec(model=rig.plant.name, params=rig.plant.params.model_dump(mode="json"))
+    try:
+        plant, design = resolve(spec, choice)
+        candidate = predict(f, measured, plant, design, row.sample_rate)
+    except ScenarioError as e:
+        raise CommandError(e.field, e.detail) from None
+    current = PredictedLoop(
+        loop_gain=result.loop_gain,
+        sensitivity=result.sensitivity,
+        closed_loop=result.closed_loop,
+        margins=result.margins,
+    )
+    return Prediction(
+        frequencies=result.frequencies,
+        coherence=result.coherence,
+        controller={"name": design.name, "params": design.params.model_dump(mode="json")},
+        current=current,
+        candidate=predicted_answer(candidate),
+    )
+
+
+def _complex(bode: Bode) -> np.ndarray:
+    """A response from its magnitude (dB) and phase (deg); NaN where either is None."""
+    db = np.array([np.nan if v is None else v for v in bode.magnitude_db])
+    deg = np.array([np.nan if v is None else v for v in bode.phase_deg])
+    return np.asarray(10 ** (db / 20) * np.exp(1j * np.radians(deg)))

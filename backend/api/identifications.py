@@ -10,16 +10,17 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response,
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, refused
+from backend.api.deps import RecordId, RigDep, RigsDep, refused
 from backend.api.experiments import CSV, MAT, StoreDep, download, not_found
 from backend.auth import Operator, Reader
-from backend.identifications import IdentificationManager
+from backend.identifications import IdentificationManager, prediction
 from backend.records.export import trace_csv, trace_mat
 from backend.records.models import IdentificationRow
 from backend.records.store import Trace
 from backend.rigs.commands import CommandError
-from simulation.identify.answer import IdentifyResult
+from simulation.identify.answer import IdentifyResult, Prediction
 from simulation.identify.request import IdentificationSpec
+from simulation.scenario import ControllerChoice
 
 router = APIRouter(prefix="/api", tags=["identification"])
 
@@ -164,6 +165,26 @@ def cancel_identification(
         )
     job.cancel(who)
     return _out(row, jobs)
+
+
+class PredictRequest(BaseModel):
+    """The candidate controller to predict with."""
+
+    controller: ControllerChoice
+
+
+@router.post("/identifications/{identification_id}/predict")
+async def predict_loop(
+    identification_id: RecordId, request: PredictRequest, store: StoreDep, rigs: RigsDep, who: Reader
+) -> Prediction:
+    """The loop a candidate controller would make with the measured plant (loop gain ``P C``,
+    sensitivity, closed loop from the set point, margins) beside the loop the identification measured:
+    check a design before applying it. A pure computation (no rig is touched), so readers may call
+    it; 422 names a bad field (``controller.params.k_mp``) or ``identification``."""
+    try:
+        return await run_in_threadpool(prediction, store, rigs, identification_id, request.controller)
+    except CommandError as e:
+        raise refused(e) from None
 
 
 def _recording(store: StoreDep, identification_id: int) -> Trace:

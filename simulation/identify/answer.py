@@ -81,3 +81,22 @@ class IdentifyResult(BaseModel):
     margins: Margins
     tripped: bool = Field(description="The loop tripped during the excitation (what ran was used)")
     units: dict[str, str] = Field(description="The unit of each quantity")
+
+
+class PredictedLoop(BaseModel):
+    """A loop on the measured plant: its responses on the answer's frequencies and its margins."""
+
+    loop_gain: Bode
+    sensitivity: Bode
+    closed_loop: Bode = Field(description="From the set point, m/m")
+    margins: Margins
+
+
+class Prediction(BaseModel):
+    """Today's measured loop beside the loop a candidate controller would make with the measured plant."""
+
+    frequencies: Numbers = Field(description="Hz")
+    coherence: Numbers = Field(description="Of the identification the plant was measured in, 0-1")
+    controller: dict[str, object] = Field(description="The candidate (name, params)")
+    current: PredictedLoop = Field(description="As measured, with the controller of the identification")
+    candidate: PredictedLoop

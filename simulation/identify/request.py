@@ -16,13 +16,24 @@ import numpy as np
 from pydantic import Field
 
 from simulation.controllers import ControllerDesign
-from simulation.identify.answer import Bode, Fit, IdentifyResult, Margins, Mode, Nominal, PlantParameters
+from simulation.identify.answer import (
+    Bode,
+    Fit,
+    IdentifyResult,
+    Margins,
+    Mode,
+    Nominal,
+    PlantParameters,
+    PredictedLoop,
+)
 from simulation.identify.estimate import Estimate, estimate
 from simulation.identify.excitation import ExcitationParams, Signal, generate
 from simulation.identify.experiment import Recording, input_direction, run_excitation
+from simulation.identify.margins import Margins as MarginValues
 from simulation.identify.margins import margins
 from simulation.identify.modal_fit import ModalModel, fit_modes
 from simulation.identify.parameter_fit import ParameterFit, fit_parameters
+from simulation.identify.predict import LoopPrediction
 from simulation.identify.sampled import (
     ComplexArray,
     closed_loop_response,
@@ -109,6 +120,25 @@ def _fit(model: ModalModel, of: str) -> Fit:
             Mode(omega_n=_number(m.omega_n), zeta=_number(m.zeta), gain=_number(m.gain), rate=_number(m.rate))
             for m in model.modes
         ],
+    )
+
+
+def _margins(m: MarginValues) -> Margins:
+    return Margins(
+        gain_margin_db=_number(m.gain_margin_db),
+        phase_margin_deg=_number(m.phase_margin_deg),
+        crossover_hz=_number(m.crossover_hz),
+        modulus_margin=_number(m.modulus_margin),
+    )
+
+
+def predicted_answer(loop: LoopPrediction) -> PredictedLoop:
+    """A predicted loop as the answer's typed model."""
+    return PredictedLoop(
+        loop_gain=_bode(loop.loop_gain),
+        sensitivity=_bode(loop.sensitivity),
+        closed_loop=_bode(loop.closed_loop),
+        margins=_margins(loop.margins),
     )
 
 
@@ -233,12 +263,7 @@ def summary(done: Identification) -> IdentifyResult:
         fitted=_bode(done.model.response(est.plant.frequencies)),
         parameters=_parameters(done.parameters),
         nominal=Nominal(plant=_bode(done.nominal_plant), closed_loop=_bode(done.nominal_closed_loop)),
-        margins=Margins(
-            gain_margin_db=_number(m.gain_margin_db),
-            phase_margin_deg=_number(m.phase_margin_deg),
-            crossover_hz=_number(m.crossover_hz),
-            modulus_margin=_number(m.modulus_margin),
-        ),
+        margins=_margins(m),
         tripped=done.tripped,
         units={
             "frequencies": "Hz",

@@ -14,7 +14,7 @@ from backend.settings import Settings
 
 PUBLIC_MUTATIONS = {"/api/login", "/api/logout"}
 # POST only to carry a body: pure computations that change nothing, so readers may call them
-PURE_COMPUTATIONS = {"/api/shapers/design"}
+PURE_COMPUTATIONS = {"/api/shapers/design", "/api/identifications/{identification_id}/predict"}
 
 
 def api_routes(routes: list[object]) -> list[APIRoute]:

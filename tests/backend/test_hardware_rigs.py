@@ -238,7 +238,9 @@ def daq_server(
 
 
 def test_a_hardware_rig_refuses_an_identification_it_cannot_play(daq_server: RunningServer) -> None:
-    spec = {"excitation": {"kind": "multisine", "amplitude": 1e-5, "f_min": 2.0, "f_max": 50.0, "duration": 4.0}}
+    spec = {
+        "excitation": {"kind": "multisine", "amplitude": 1e-5, "f_min": 2.0, "f_max": 50.0, "duration": 4.0}
+    }
     with _client(daq_server) as lab:
         with pytest.raises(ApiError) as info:
             lab.identify("solenoid-daq", spec)

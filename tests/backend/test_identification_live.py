@@ -19,7 +19,8 @@ import scipy.io
 
 from backend.client import ApiError, Event, StagelabClient
 from simulation.identify.experiment import input_direction
-from simulation.identify.sampled import plant_linear_model, plant_response
+from simulation.identify.margins import margins
+from simulation.identify.sampled import controller_response, plant_linear_model, plant_response
 from tests.backend.conftest import RunningServer
 from tests.simulation.helpers import make
 
@@ -167,6 +168,26 @@ def test_the_oscillator_is_identified_live_as_the_exact_sampled_plant(armed: Sta
     assert mode["zeta"] == pytest.approx(FO["zeta"], rel=0.10)
     assert result["fit"]["dc_gain"] == pytest.approx(1.0, rel=0.01)
     assert result["margins"]["crossover_hz"] > 0
+
+    # a candidate controller's loop predicted from the measured plant, against its exact sampled loop
+    candidate = {"name": "mrc", "params": {"k_mp": 0.5}}
+    url = f"{lab.base_url}/api/identifications/{job}/predict"
+    predicted = httpx.post(url, json={"controller": candidate}).json()  # a reader may ask
+    assert predicted["controller"]["params"]["k_mp"] == 0.5
+    assert predicted["current"]["margins"] == result["margins"]
+    _, other = make("friction_oscillator", "mrc", FO, {"k_mp": 0.5})
+    law = controller_response(plant, other, 1000.0, input_direction(plant), f)
+    exact_margins = margins(f, plant_response(plant, other, 1000.0, input_direction(plant), f) * law.feedback)
+    got = predicted["candidate"]["margins"]
+    assert got["phase_margin_deg"] == pytest.approx(exact_margins.phase_margin_deg, abs=1.0)
+    assert got["crossover_hz"] == pytest.approx(exact_margins.crossover_hz, rel=0.01)
+    assert got["phase_margin_deg"] != pytest.approx(result["margins"]["phase_margin_deg"], abs=1.0)
+    refused = httpx.post(url, json={"controller": {"name": "mrc", "params": {"k_mp": "x"}}})
+    assert refused.status_code == 422 and refused.json()["detail"][0]["loc"][:3] == [
+        "body",
+        "controller",
+        "params",
+    ]
 
     csv = lab.identification_data(job).decode().splitlines()
     assert csv[0] == "t [s],excitation [m],setpoint [m],position [m],control_u [m]"

@@ -893,6 +893,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/identifications/{identification_id}/predict": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Predict Loop
+         * @description The loop a candidate controller would make with the measured plant (loop gain ``P C``,
+         *     sensitivity, closed loop from the set point, margins) beside the loop the identification measured:
+         *     check a design before applying it. A pure computation (no rig is touched), so readers may call
+         *     it; 422 names a bad field (``controller.params.k_mp``) or ``identification``.
+         */
+        post: operations["predict_loop_api_identifications__identification_id__predict_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/identifications/{identification_id}/data.csv": {
         parameters: {
             query?: never;
@@ -1534,7 +1557,8 @@ export interface components {
         };
         /**
          * FitRequest
-         * @description Which measured response to fit, with how many modes.
+         * @description Which measured response to fit, with how many modes; which of the plant's own parameters to fit
+         *     to the recorded time traces, from where.
          */
         FitRequest: {
             /**
@@ -1548,6 +1572,18 @@ export interface components {
              * @description Response to fit (default: closed_loop at the set point, plant at the plant input)
              */
             of?: ("plant" | "closed_loop") | null;
+            /**
+             * Parameters
+             * @description Numeric plant parameters to fit by time-domain least squares (e.g. coulomb, omega_n)
+             */
+            parameters?: string[];
+            /**
+             * Start
+             * @description Starting values of fitted parameters (SI; default: the loop's plant model's)
+             */
+            start?: {
+                [key: string]: number;
+            };
         };
         /** HTTPValidationError */
         HTTPValidationError: {
@@ -1698,6 +1734,8 @@ export interface components {
             fit: components["schemas"]["Fit"];
             /** @description The fitted model's response (of the response ``fit.of``) */
             fitted: components["schemas"]["Bode"];
+            /** @description The plant's own parameters fitted in the time domain (None unless fit.parameters) */
+            parameters: components["schemas"]["PlantParameters"] | null;
             nominal: components["schemas"]["Nominal"];
             margins: components["schemas"]["Margins"];
             /**
@@ -1913,6 +1951,43 @@ export interface components {
             force: boolean;
         };
         /**
+         * PlantParameters
+         * @description The plant's own parameters fitted to the recorded time traces (time-domain least squares).
+         */
+        PlantParameters: {
+            /**
+             * Values
+             * @description The fitted parameters, SI units (the plant's)
+             */
+            values: {
+                [key: string]: number;
+            };
+            /**
+             * Uncertainty
+             * @description Standard uncertainty of each, same unit
+             */
+            uncertainty: {
+                [key: string]: number | null;
+            };
+            /**
+             * Params
+             * @description Every plant parameter with the fitted ones: a scenario's or a rig file's plant.params
+             */
+            params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Residual Rms
+             * @description RMS of measured minus simulated position, m
+             */
+            residual_rms: number | null;
+            /**
+             * Signal Rms
+             * @description RMS of the measured position about its mean, m
+             */
+            signal_rms: number | null;
+        };
+        /**
          * PlantSpec
          * @description Which plant, with which parameters (missing ones take the thesis's values).
          */
@@ -1929,6 +2004,50 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+        };
+        /**
+         * PredictRequest
+         * @description The candidate controller to predict with.
+         */
+        PredictRequest: {
+            controller: components["schemas"]["ControllerChoice"];
+        };
+        /**
+         * PredictedLoop
+         * @description A loop on the measured plant: its responses on the answer's frequencies and its margins.
+         */
+        PredictedLoop: {
+            loop_gain: components["schemas"]["Bode"];
+            sensitivity: components["schemas"]["Bode"];
+            /** @description From the set point, m/m */
+            closed_loop: components["schemas"]["Bode"];
+            margins: components["schemas"]["Margins"];
+        };
+        /**
+         * Prediction
+         * @description Today's measured loop beside the loop a candidate controller would make with the measured plant.
+         */
+        Prediction: {
+            /**
+             * Frequencies
+             * @description Hz
+             */
+            frequencies: (number | null)[];
+            /**
+             * Coherence
+             * @description Of the identification the plant was measured in, 0-1
+             */
+            coherence: (number | null)[];
+            /**
+             * Controller
+             * @description The candidate (name, params)
+             */
+            controller: {
+                [key: string]: unknown;
+            };
+            /** @description As measured, with the controller of the identification */
+            current: components["schemas"]["PredictedLoop"];
+            candidate: components["schemas"]["PredictedLoop"];
         };
         /**
          * Progress
@@ -2042,8 +2161,13 @@ export interface components {
              */
             run?: number | null;
             /**
+             * Identification
+             * @description Replay on the plant parameters this identification fitted in the time domain (fit.parameters)
+             */
+            identification?: number | null;
+            /**
              * Plant Params
-             * @description Plant parameters laid over the rig's model (SI units; e.g. an identified model's)
+             * @description Plant parameters laid over the rig's model (and the identification's), SI units
              */
             plant_params?: {
                 [key: string]: unknown;
@@ -3813,6 +3937,42 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["IdentificationOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    predict_loop_api_identifications__identification_id__predict_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["PredictRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Prediction"];
                 };
             };
             /** @description Validation Error */
