@@ -26,6 +26,7 @@ from backend.api import (
     scene,
     session,
     shapers,
+    spectra,
 )
 from backend.auth import Throttle, load_token
 from backend.experiments import ExperimentManager
@@ -152,6 +153,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(experiments.router)
     app.include_router(identifications.router)
     app.include_router(replays.router)
+    app.include_router(spectra.router)
     app.include_router(paramsets.router)
     app.include_router(stream.router)
     app.include_router(scene.router)

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 
 from tests.backend.conftest import RunningServer
@@ -111,3 +112,34 @@ def test_a_replay_that_cannot_run_names_the_field(api: httpx.Client, capture: di
     bad = {"capture": capture["id"], "plant_params": {"omega_1": -1.0}}
     assert loc(bad) == ["body", "plant_params", "omega_1"]
     assert loc({**bad, "plant_params": {"no_such": 1.0}})[:2] == ["body", "plant_params"]
+
+
+def test_the_spectrum_of_the_error_at_rest_holds_its_variance(api: httpx.Client) -> None:
+    """GET /api/captures/{id}/psd: with sensor noise on, the error before a step is the loop's answer to
+    the noise; its density integrates to its variance (Parseval, within the Welch estimate's scatter)."""
+    noise = 20e-9
+    assert api.post("/rigs/piezo-linear/disturbances", json={"noise_std": noise}).status_code == 200
+    assert api.post("/rigs/piezo-linear/arm").status_code == 200
+    try:
+        time.sleep(0.5)  # the pre-trigger window fills with noise at rest
+        capture = stored_capture(api, -STEP)
+    finally:
+        api.post("/rigs/piezo-linear/disarm")
+        api.post("/rigs/piezo-linear/disturbances", json={"noise_std": 0.0})
+    response = api.get(f"/captures/{capture['id']}/psd", params={"channel": "error", "part": "before"})
+    assert response.status_code == 200, response.text
+    spectrum = response.json()
+    assert spectrum["unit"] == "m^2/Hz" and spectrum["part"] == "before" and spectrum["samples"] > 100
+    f, density = np.array(spectrum["frequencies"]), np.array(spectrum["psd"])
+    assert f[0] == 0.0 and f[-1] == pytest.approx(5000.0) and spectrum["resolution"] == pytest.approx(f[1])
+    assert 0.5 * noise < spectrum["rms"] < 5 * noise
+    assert float(density.sum() * spectrum["resolution"]) == pytest.approx(spectrum["rms"] ** 2, rel=0.2)
+
+    def refused(**query: Any) -> list[Any]:
+        answer = api.get(f"/captures/{capture['id']}/psd", params=query)
+        assert answer.status_code == 422, answer.text
+        return list(answer.json()["detail"][0]["loc"])
+
+    assert refused(channel="nope") == ["query", "channel"]
+    assert refused(resolution=-1)[-1] == "resolution"
+    assert api.get("/captures/999999999/psd").status_code == 404

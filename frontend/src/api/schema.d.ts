@@ -980,6 +980,66 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/captures/{record_id}/psd": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Capture Psd
+         * @description The power spectral density of one channel of a capture's samples (default error): all of them, those before the trigger (at rest before a step) or those from it on.
+         */
+        get: operations["capture_psd_api_captures__record_id__psd_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/runs/{record_id}/psd": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Run Psd
+         * @description The power spectral density of one channel of a run's samples (default error): all of them, those before the trigger (at rest before a step) or those from it on.
+         */
+        get: operations["run_psd_api_runs__record_id__psd_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/identifications/{record_id}/psd": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Identification Psd
+         * @description The power spectral density of one channel of a identification's samples (default position): all of them, those before the trigger (at rest before a step) or those from it on.
+         */
+        get: operations["identification_psd_api_identifications__record_id__psd_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/paramsets": {
         parameters: {
             query?: never;
@@ -2450,6 +2510,51 @@ export interface components {
              * @description An identification's id (source identification); its fit must be of the closed loop
              */
             identification?: number | null;
+        };
+        /**
+         * Spectrum
+         * @description A one-sided power spectral density (Hann-windowed Welch averages).
+         */
+        Spectrum: {
+            /**
+             * Source
+             * @description capture, run or identification
+             */
+            source: string;
+            /** Id */
+            id: number;
+            /** Channel */
+            channel: string;
+            /**
+             * Part
+             * @description The samples used: all, before the trigger or from it on
+             * @enum {string}
+             */
+            part: "all" | "before" | "after";
+            /**
+             * Unit
+             * @description Unit of the density: the channel's unit squared per Hz
+             */
+            unit: string;
+            /**
+             * Frequencies
+             * @description Hz, from 0 to the Nyquist frequency
+             */
+            frequencies: number[];
+            /** Psd */
+            psd: number[];
+            /**
+             * Rms
+             * @description RMS of the samples about their mean, the channel's unit
+             */
+            rms: number;
+            /**
+             * Resolution
+             * @description Frequency spacing, Hz
+             */
+            resolution: number;
+            /** Samples */
+            samples: number;
         };
         /**
          * StepSummary
@@ -4070,6 +4175,120 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ReplayOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    capture_psd_api_captures__record_id__psd_get: {
+        parameters: {
+            query?: {
+                /** @description Channel name */
+                channel?: string;
+                part?: "all" | "before" | "after";
+                /** @description Frequency resolution to aim for, Hz (default: 8 averages) */
+                resolution?: number | null;
+            };
+            header?: never;
+            path: {
+                /** @description Record id */
+                record_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Spectrum"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    run_psd_api_runs__record_id__psd_get: {
+        parameters: {
+            query?: {
+                /** @description Channel name */
+                channel?: string;
+                part?: "all" | "before" | "after";
+                /** @description Frequency resolution to aim for, Hz (default: 8 averages) */
+                resolution?: number | null;
+            };
+            header?: never;
+            path: {
+                /** @description Record id */
+                record_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Spectrum"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    identification_psd_api_identifications__record_id__psd_get: {
+        parameters: {
+            query?: {
+                /** @description Channel name */
+                channel?: string;
+                part?: "all" | "before" | "after";
+                /** @description Frequency resolution to aim for, Hz (default: 8 averages) */
+                resolution?: number | null;
+            };
+            header?: never;
+            path: {
+                /** @description Record id */
+                record_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Spectrum"];
                 };
             };
             /** @description Validation Error */
