@@ -84,6 +84,7 @@ class AuditOut(BaseModel):
     sample: int = Field(description="Rig sample index at which it took effect")
     rig_time: float = Field(description="Rig time of that sample, s")
     wall_time: datetime = Field(description="UTC time it was published")
+    forced: bool = Field(description="Sent with force: a refusal (unstable at the rig's rate) overridden")
 
 
 class CaptureOut(BaseModel):
@@ -295,6 +296,7 @@ def _audit(row: AuditRow) -> dict[str, Any]:
         "sample": row.sample,
         "rig_time": row.rig_time,
         "wall_time": row.wall_time,
+        "forced": row.forced,
     }
 
 

@@ -13,6 +13,7 @@ from typing import Any
 from sqlalchemy import (
     JSON,
     BigInteger,
+    Boolean,
     DateTime,
     Dialect,
     Float,
@@ -91,6 +92,9 @@ class AuditRow(Base):
     rig_time: Mapped[float] = mapped_column(Float, doc="Rig time of that sample, s")
     wall_time: Mapped[datetime] = mapped_column(
         UTCDateTime, doc="UTC time the block carrying it was published"
+    )
+    forced: Mapped[bool] = mapped_column(
+        Boolean, default=False, doc="A refusal (a design unstable at the rig's rate) overridden with force"
     )
 
 

@@ -143,6 +143,7 @@ class Recorder:
                 sample=int(event.get("sample", 0)),
                 rig_time=float(event.get("time", 0.0)),
                 wall_time=wall_time,
+                forced=bool(event.get("forced", False)),
             )
         capture: Capture = payload
         rig = self.rigs[capture.rig]

@@ -19,7 +19,18 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sqlalchemy import Engine, create_engine, delete, event, func, select, update
+from sqlalchemy import (
+    Engine,
+    create_engine,
+    delete,
+    event,
+    func,
+    inspect,
+    literal,
+    select,
+    text,
+    update,
+)
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker, undefer
@@ -107,6 +118,26 @@ class Store:
             event.listen(self.engine, "connect", _sqlite_pragmas)
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
         Base.metadata.create_all(self.engine)
+        self._add_new_columns()
+
+    def _add_new_columns(self) -> None:
+        """Add the columns a newer schema has to the tables of an older database (``create_all``
+        creates missing tables only): each new column has a default, so old rows read it."""
+        known = inspect(self.engine)
+        with self.engine.begin() as conn:
+            for table in Base.metadata.sorted_tables:
+                present = {c["name"] for c in known.get_columns(table.name)}
+                for column in table.columns:
+                    if column.name in present:
+                        continue
+                    dialect = self.engine.dialect
+                    kind = column.type.compile(dialect=dialect)
+                    default = getattr(column.default, "arg", None)
+                    value = literal(default, column.type).compile(
+                        dialect=dialect, compile_kwargs={"literal_binds": True}
+                    )
+                    fill = "" if default is None else f" DEFAULT {value}"
+                    conn.execute(text(f"ALTER TABLE {table.name} ADD COLUMN {column.name} {kind}{fill}"))
 
     def close(self) -> None:
         """Close every pooled connection."""

@@ -197,6 +197,16 @@ def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(
     assert lab.patch_params(SOLENOID, unstable, force=True)["forced"] is True
     assert lab.rig(SOLENOID)["controller"]["params"]["k"] == 11250.0
 
+    def audited() -> list[dict[str, Any]] | None:
+        rows: list[dict[str, Any]] = _call(server, "GET", f"/api/audit?rig={SOLENOID}&limit=20").json()
+        latest = rows[0]
+        return rows if latest["command"] == "parameters" and latest["new"]["params"]["k"] == 11250.0 else None
+
+    audit = wait_for(audited, what="the forced retune in the audit log")
+    retunes = [r["forced"] for r in audit if r["command"] == "parameters"]
+    assert retunes[:2] == [True, False]  # the override is an audit column: k = 11250 forced, 7500 not
+    assert next(r for r in audit if r["command"] == "arm")["forced"] is True
+
 
 def test_a_refused_retune_names_the_field_changed_in_its_terms(
     server: RunningServer, lab: StagelabClient

@@ -158,6 +158,27 @@ def test_a_value_longer_than_its_column_is_clipped_not_lost(store: Store) -> Non
     assert row is not None and row.who == stored[0]
 
 
+def test_a_database_of_an_older_schema_gets_the_new_columns(url: str) -> None:
+    """An audit table written before ``forced`` existed is opened, its rows read as not forced, and the
+    new column takes new rows (``create_all`` alone creates missing tables, not missing columns)."""
+
+    def entry(sample: int, **extra: bool) -> AuditRow:
+        return AuditRow(rig="piezo-x", who="op", command="arm", old_value=None, new_value=None,
+                        sample=sample, rig_time=0.0, wall_time=datetime.now(UTC), **extra)  # fmt: skip
+
+    old = Store(url)
+    old.add_all([entry(1)])
+    with old.engine.begin() as conn:
+        conn.execute(text("ALTER TABLE audit DROP COLUMN forced"))  # as the older schema wrote it
+    old.close()
+    store = Store(url)
+    try:
+        store.add_all([entry(2, forced=True)])
+        assert {row.sample: row.forced for row in store.audit("piezo-x")} == {1: False, 2: True}
+    finally:
+        store.close()
+
+
 def test_trace_codec_round_trips_float32_and_compresses() -> None:
     data = _trace()
     blob = encode_trace(data)

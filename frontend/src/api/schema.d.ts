@@ -1190,6 +1190,11 @@ export interface components {
              * @description UTC time it was published
              */
             wall_time: string;
+            /**
+             * Forced
+             * @description Sent with force: a refusal (unstable at the rig's rate) overridden
+             */
+            forced: boolean;
         };
         /**
          * Bode
