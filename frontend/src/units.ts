@@ -129,6 +129,20 @@ export function axisTicks(ticks: number[], unit: string): { label: string; value
   return { label, values: scaled.map((v) => (Number.isFinite(v) ? (Math.abs(v) < step / 1e6 ? 0 : v).toFixed(decimals) : "")) };
 }
 
+/**
+ * Tick labels of a log axis: the ticks at 1, 2 and 5 of each decade (every tick when the axis spans less
+ * than a decade), the others blank, so that the labels never run into each other.
+ */
+export function logAxisTicks(ticks: number[]): string[] {
+  const finite = ticks.filter((t) => Number.isFinite(t) && t > 0);
+  const narrow = finite.length > 0 && Math.max(...finite) / Math.min(...finite) < 10;
+  return ticks.map((t) => {
+    if (!Number.isFinite(t) || t <= 0) return "";
+    const lead = Math.round(t / 10 ** Math.floor(Math.log10(t) + 1e-9));
+    return narrow || lead === 1 || lead === 2 || lead === 5 ? fmt(t, 3) : "";
+  });
+}
+
 const NUMBER = String.raw`[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?`;
 const METRES = new RegExp(String.raw`(${NUMBER}) m\b`, "g");
 const METRE_RANGE = new RegExp(String.raw`\[(${NUMBER}), (${NUMBER})\] m\b`, "g");

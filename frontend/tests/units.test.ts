@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { axisTicks, fmt, fmtLength, fmtSI, fmtTime, humanise, inUnit } from "../src/units";
+import { axisTicks, fmt, fmtLength, fmtSI, fmtTime, humanise, inUnit, logAxisTicks } from "../src/units";
 
 describe("engineering format with units fit to the magnitude", () => {
   it("never prints e-154 or a tiny value in a coarse unit: below the resolution is 0 in the finest unit", () => {
@@ -46,5 +46,13 @@ describe("service messages in the operator's units", () => {
     expect(humanise("the set point was moved by someone else (2e-06 m)")).toBe("the set point was moved by someone else (2 µm)");
     expect(humanise("position: must lie within the travel [-0.001, 0.0012] m")).toBe("position: must lie within the travel [-1 mm, 1.2 mm]");
     expect(humanise("k must be > 0")).toBe("k must be > 0");
+  });
+});
+
+describe("log axis ticks", () => {
+  it("a log axis labels 1, 2 and 5 of each decade, every tick when it spans less than a decade", () => {
+    expect(logAxisTicks([10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 200, 300, 1000, 2000, 5000])).toEqual(["10", "20", "", "", "50", "", "", "", "", "100", "200", "", "1000", "2000", "5000"]);
+    expect(logAxisTicks([100, 200, 300, 400])).toEqual(["100", "200", "300", "400"]);
+    expect(logAxisTicks([0.5, 1, 2, 3])).toEqual(["0.5", "1", "2", "3"]);
   });
 });

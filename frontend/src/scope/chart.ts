@@ -1,7 +1,7 @@
 // A thin wrapper over uPlot: series with labels, units and colours, optional second y axis, measurement
-// cursors A/B drawn as vertical lines, and resizing with its container.
+// cursors A/B drawn as vertical lines, an optional log x axis, and resizing with its container.
 import uPlot from "uplot";
-import { axisTicks } from "../units";
+import { axisTicks, logAxisTicks } from "../units";
 import { paddedRange } from "./range";
 import { CURSOR_COLORS } from "./traces";
 
@@ -12,6 +12,8 @@ export interface SeriesSpec {
   dash?: number[];
   width?: number;
   show?: boolean;
+  /** Mark each point (a scatter over the line), whatever the chart's ``points``. */
+  points?: boolean;
 }
 
 export interface ChartSpec {
@@ -38,6 +40,12 @@ export interface ChartSpec {
   ariaLabel?: string;
   /** Keep an empty right axis so the plot area lines up with a chart that has a second y axis. */
   reserveRight?: boolean;
+  /** A log x axis (decades, ticks labelled at 1, 2 and 5 of each); x values must be > 0. */
+  xLog?: boolean;
+  /** uPlot's legend under the chart (default true); false when the page draws its own. */
+  legend?: boolean;
+  /** Called with the data index under the pointer (null: the pointer left the chart). */
+  onCursor?: (idx: number | null) => void;
 }
 
 /** A y axis whose ticks are shown in the unit fitted to their magnitude, the label naming it. */
@@ -73,7 +81,7 @@ export class Chart {
     const axisColor = "#24292f";
     const grid = { stroke: "#d8dee4", width: 1 };
     const axes: uPlot.Axis[] = [
-      { label: spec.xLabel, stroke: axisColor, grid, ticks: grid },
+      { label: spec.xLabel, stroke: axisColor, grid, ticks: grid, ...(spec.xLog ? { values: (_u: uPlot, splits: number[]) => logAxisTicks(splits) } : {}) },
       { label: spec.yLabel, stroke: axisColor, grid, ticks: grid, scale: "y", size: 70, ...(spec.yUnit === undefined ? {} : fittedAxis(spec.yLabel, spec.yUnit)) },
     ];
     if (spec.y2Label) axes.push({ label: spec.y2Label, stroke: axisColor, scale: "y2", side: 1, grid: { show: false }, size: 70 });
@@ -86,7 +94,8 @@ export class Chart {
       scales: {
         x: {
           time: false,
-          range: (_u, min, max) => spec.xRange?.() ?? (min === max ? [min - 1, max + 1] : [min, max]),
+          ...(spec.xLog ? { distr: 3, log: 10 } : {}),
+          range: (_u, min, max) => spec.xRange?.() ?? (min !== max ? [min, max] : spec.xLog ? [min / 2, max * 2] : [min - 1, max + 1]),
         },
         y: { auto: true, range: (_u, min, max) => spec.yRange?.("y") ?? paddedRange(min, max) },
         y2: { auto: true, range: (_u, min, max) => spec.yRange?.("y2") ?? paddedRange(min, max) },
@@ -96,7 +105,7 @@ export class Chart {
         drag: { x: spec.zoom !== false, y: false, setScale: spec.zoom !== false },
         points: { show: false },
       },
-      legend: { live: true },
+      legend: { live: true, show: spec.legend !== false },
       axes,
       series: [
         { label: spec.xLabel },
@@ -107,12 +116,13 @@ export class Chart {
           dash: s.dash,
           scale: s.scale ?? "y",
           show: s.show ?? true,
-          points: spec.points ? { show: true, size: 6, fill: s.color } : { show: false },
+          points: spec.points || s.points ? { show: true, size: 6, fill: s.color } : { show: false },
           paths: spec.points ? () => null : undefined,
           spanGaps: false,
         })),
       ],
       hooks: {
+        setCursor: [(u) => spec.onCursor?.(u.cursor.idx ?? null)],
         draw: [
           (u) => {
             spec.draw?.(u);
