@@ -124,4 +124,28 @@ describe("shaper panel", () => {
     expect(root.querySelector("#shaper-step-error")?.textContent).toBe("overshoot: Input should be less than 1");
     expect(root.querySelector<HTMLButtonElement>("#shaper-apply")!.disabled).toBe(true);
   });
+
+  it("takes a design handed over from an identification; a change of kind designs again from it", async () => {
+    const api = new FakeApi(() => ({ ...DESIGN, kind: "zvd", times: [0, 0.0314, 0.0628], amplitudes: [0.27, 0.5, 0.23] }));
+    const { shaper, root, ctx } = panel(api);
+    shaper.adopt({ ...DESIGN, kind: "ei" } as never, 7);
+    expect(api.sent).toEqual([]);
+    const radio = root.querySelector<HTMLInputElement>("#shaper-from-identification")!;
+    expect(radio.checked).toBe(true);
+    expect(radio.closest("label")!.hidden).toBe(false);
+    expect(radio.closest("label")!.textContent).toBe(" from identification #7 (its fitted closed-loop modes)");
+    expect(root.querySelector<HTMLSelectElement>("#shaper-kind")!.value).toBe("ei");
+    expect(root.querySelectorAll("#shaper-impulses tbody tr").length).toBe(2);
+    expect(root.querySelector("#shaper-apply-why")?.textContent).toMatch(/Preview the predicted step first/);
+    const kind = root.querySelector<HTMLSelectElement>("#shaper-kind")!;
+    kind.value = "zvd";
+    kind.dispatchEvent(new Event("change"));
+    await settle();
+    expect(api.sent).toEqual([{ method: "post", url: "/api/shapers/design", body: { kind: "zvd", source: "identification", identification: 7 } }]);
+    expect(root.querySelectorAll("#shaper-impulses tbody tr").length).toBe(3);
+    // another rig: the identification is no source any more
+    ctx.emit("rig", { ...STATUS, id: "piezo-x" } as never);
+    expect(radio.closest("label")!.hidden).toBe(true);
+    expect(root.querySelector<HTMLInputElement>("#shaper-from-capture")!.checked).toBe(true);
+  });
 });

@@ -1,6 +1,7 @@
 // Shaper design: the service designs it (POST /api/shapers/design) from the linearised loop's modes, from a
-// capture the operator picks (refused by the service when that step was itself shaped), or from a typed
-// overshoot and peak time; the panel shows the impulses and the predicted residual vibration, simulates the
+// capture the operator picks (refused by the service when that step was itself shaped), from a typed
+// overshoot and peak time, or from an identification's fitted closed-loop modes (handed over by the
+// Identify tab, :meth:`ShaperPanel.adopt`); the panel shows the impulses and the predicted residual vibration, simulates the
 // predicted step with them (POST /api/simulations), and only after that preview applies them (operators).
 import type uPlot from "uplot";
 import { ApiError } from "../api/client";
@@ -16,12 +17,25 @@ import type { CapturePanel } from "./captures";
 type ShaperRequest = components["schemas"]["ShaperRequest"];
 type ShaperDesign = components["schemas"]["ShaperDesign"];
 
+type Source = "model" | "capture" | "step" | "identification";
+
+/** The shaper kinds the service designs, for every select that offers them. */
+export const SHAPER_KINDS: { value: ShaperRequest["kind"]; label: string }[] = [
+  { value: "zv", label: "ZV (two impulses)" },
+  { value: "zvd", label: "ZVD (robust)" },
+  { value: "ei", label: "EI (extra-insensitive)" },
+];
+
 const pct = (v: number) => (v < 0.01 ? "< 0.01 %" : `${fmt(v, 2)} %`);
 
 export class ShaperPanel {
   readonly element: HTMLElement;
   private kind: HTMLSelectElement;
-  private source: "model" | "capture" | "step" = "capture";
+  private source: Source = "capture";
+  /** The identification a design was handed over from (source identification), or null. */
+  private identification: number | null = null;
+  private fromIdentification: HTMLInputElement;
+  private identificationLabel: HTMLElement;
   private capturePick: HTMLSelectElement;
   private previewBox: HTMLElement;
   private previewText: HTMLElement;
@@ -46,12 +60,14 @@ export class ShaperPanel {
   private asked = 0;
 
   constructor(private ctx: Context, private captures: CapturePanel) {
-    this.kind = h("select", { id: "shaper-kind" }, h("option", { value: "zv" }, "ZV (two impulses)"), h("option", { value: "zvd" }, "ZVD (robust)"), h("option", { value: "ei" }, "EI (extra-insensitive)"));
+    this.kind = h("select", { id: "shaper-kind" }, ...SHAPER_KINDS.map((k) => h("option", { value: k.value }, k.label)));
     this.kind.addEventListener("change", () => void this.compute());
     const fromModel = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-model", value: "model" });
     const fromCapture = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-capture", value: "capture", checked: true });
     const fromStep = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-step", value: "step" });
-    for (const r of [fromModel, fromCapture, fromStep]) r.addEventListener("change", () => { this.source = r.value as "model" | "capture" | "step"; void this.compute(); });
+    this.fromIdentification = h("input", { type: "radio", name: "shaper-source", id: "shaper-from-identification", value: "identification" });
+    for (const r of [fromModel, fromCapture, fromStep, this.fromIdentification]) r.addEventListener("change", () => { this.source = r.value as Source; void this.compute(); });
+    this.identificationLabel = h("label", { hidden: true }, this.fromIdentification, h("span", {}));
     const analyse = h("button", { type: "button", id: "shaper-analyse" }, "Analyse the model");
     analyse.addEventListener("click", () => void this.analyse());
     this.capturePick = h("select", { id: "shaper-capture" });
@@ -61,7 +77,10 @@ export class ShaperPanel {
       void this.compute();
     });
     ctx.on("capture", () => this.listCaptures());
-    ctx.on("rig", () => this.listCaptures());
+    ctx.on("rig", () => {
+      this.listCaptures();
+      this.forgetIdentification(fromCapture);
+    });
     this.modesBox = h("ul", { class: "modes", id: "shaper-modes" });
     this.overshoot = h("input", { id: "shaper-overshoot", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
     this.peak = h("input", { id: "shaper-peak", type: "text", inputmode: "decimal", class: "num short", "aria-describedby": "shaper-step-error" });
@@ -87,6 +106,7 @@ export class ShaperPanel {
         h("label", {}, fromCapture, " from a captured step (of an unshaped controller)"),
         h("label", {}, fromStep, " from a step's overshoot and peak time"),
         h("label", {}, fromModel, " from the model (linearised closed loop)"),
+        this.identificationLabel,
       ),
       h("div", { class: "field-row" }, labelled("Capture", this.capturePick)),
       h("div", { class: "field-row" }, labelled("Overshoot [%]", this.overshoot), labelled("Peak time [ms]", this.peak)),
@@ -101,6 +121,40 @@ export class ShaperPanel {
     ctx.on("role", () => (applying.disabled = !ctx.isOperator));
     ctx.on("status", () => this.updateApply());
     applying.disabled = !ctx.isOperator;
+  }
+
+  /**
+   * Show ``design``, designed by the service from identification ``id``'s fitted closed-loop modes: it
+   * becomes the design source (a change of kind designs again from it), previewed and applied as any other.
+   */
+  adopt(design: ShaperDesign, id: number): void {
+    this.identification = id;
+    this.identificationLabel.hidden = false;
+    this.identificationLabel.lastElementChild!.textContent = ` from identification #${id} (its fitted closed-loop modes)`;
+    this.fromIdentification.checked = true;
+    this.source = "identification";
+    this.kind.value = design.kind;
+    this.asked++; // an answer still on its way for an earlier source is dropped
+    this.stepError.textContent = "";
+    this.shaper = design;
+    this.previewed = null;
+    this.previewText.textContent = "";
+    this.render(design);
+    this.updateApply();
+  }
+
+  /** Another rig: an identification of the previous one is no source any more. */
+  private forgetIdentification(fallback: HTMLInputElement): void {
+    if (this.identification === null) return;
+    this.identification = null;
+    this.identificationLabel.hidden = true;
+    if (this.source === "identification") {
+      this.source = "capture";
+      fallback.checked = true;
+      this.shaper = null;
+      this.result.textContent = "";
+      this.updateApply();
+    }
   }
 
   /** The captures to design from, newest first; the operator picks one (none is chosen for them). */
@@ -137,6 +191,10 @@ export class ShaperPanel {
       if (!s) return null;
       return { kind, source: "model", plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate };
     }
+    if (this.source === "identification") {
+      if (this.identification === null) return null;
+      return { kind, source: "identification", identification: this.identification };
+    }
     if (this.source === "capture") {
       const id = Number(this.capturePick.value);
       if (!s || !id) {
@@ -169,7 +227,7 @@ export class ShaperPanel {
     } catch (e) {
       if (ask !== this.asked) return;
       const fields = e instanceof ApiError ? e.fields : {};
-      const step = ["overshoot", "peak_time", "capture"].map((f) => fields[f] && `${f.replace("_", " ")}: ${humanise(fields[f])}`).filter(Boolean);
+      const step = ["overshoot", "peak_time", "capture", "identification"].map((f) => fields[f] && `${f.replace("_", " ")}: ${humanise(fields[f])}`).filter(Boolean);
       if (step.length) this.stepError.textContent = step.join("; ");
       this.result.textContent = step.length ? "" : `Design refused: ${(e as Error).message}`;
       return;
