@@ -10,6 +10,7 @@ import { ControllerPanel } from "./panels/controller";
 import { DisturbancePanel } from "./panels/disturb";
 import { ExperimentPanel } from "./panels/experiments";
 import { Header } from "./panels/header";
+import { IdentifyPanel } from "./panels/identify";
 import { ScenePanel } from "./panels/scene";
 import { ShaperPanel } from "./panels/shaper";
 import { LiveScope } from "./scope/live";
@@ -41,6 +42,11 @@ const shaper = new ShaperPanel(ctx, captures);
 const disturb = new DisturbancePanel(ctx);
 const experiments = new ExperimentPanel(ctx);
 const scene = new ScenePanel(ctx);
+// a shaper designed from an identification goes to the Shaper tab, to be previewed and applied there
+const identify = new IdentifyPanel(ctx, (design, id) => {
+  shaper.adopt(design, id);
+  document.getElementById("tab-shaper")?.click();
+});
 
 stream.listen({
   hello: (hello) => {
@@ -49,7 +55,7 @@ stream.listen({
   frame: (header, columns) => scope.push(header, columns),
   event: (e) => {
     ctx.emit("event", e);
-    if (e.event !== "capture") void ctx.refreshStatus();
+    if (e.event !== "capture" && e.event !== "identification_progress") void ctx.refreshStatus();
   },
 });
 
@@ -63,6 +69,7 @@ app.replaceChildren(
       { id: "captures", title: "Captures", panel: captures.element },
       { id: "shaper", title: "Shaper", panel: shaper.element },
       { id: "experiments", title: "Experiments", panel: experiments.element },
+      { id: "identify", title: "Identify", panel: identify.element },
       { id: "disturbances", title: "Disturbances & faults", panel: disturb.element },
       { id: "scene", title: "3D view", panel: scene.element },
     ])),
@@ -94,5 +101,5 @@ async function boot(): Promise<void> {
 }
 
 // for the end-to-end tests and the benchmark: read-only handles on the live objects
-(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures };
+(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures, identify };
 void boot();
