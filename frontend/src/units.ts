@@ -108,6 +108,18 @@ export function fmtTime(seconds: number | null | undefined, digits = 4): string 
   return fmtSI(seconds, "s", digits, 1e-12);
 }
 
+/** A level in dB to 0.01 dB: a log unit reads in fixed decimals, not in significant digits. */
+export function fmtDb(db: number | null | undefined): string {
+  if (db === null || db === undefined || !Number.isFinite(db)) return "–";
+  return `${(Math.abs(db) < 0.005 ? 0 : db).toFixed(2)} dB`;
+}
+
+/** An angle in degrees to 0.1°. */
+export function fmtDeg(deg: number | null | undefined): string {
+  if (deg === null || deg === undefined || !Number.isFinite(deg)) return "–";
+  return `${(Math.abs(deg) < 0.05 ? 0 : deg).toFixed(1)}°`;
+}
+
 /** A length in m as a bare number in the fixed display ``unit`` (a table column or an input's text). */
 export function inUnit(metres: number | null | undefined, unit: LengthUnit, digits = 4): string {
   if (metres === null || metres === undefined || !Number.isFinite(metres)) return "–";

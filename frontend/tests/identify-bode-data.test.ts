@@ -83,13 +83,13 @@ describe("Bode data of an identification", () => {
       ["fitted", -19, -249],
       ["nominal", -21, -251],
     ]);
-    expect(readoutText(v, r)).toBe("f = 1.712 kHz: |T| = -20 dB, ∠T = -250°, coherence 0.99 — fitted: -19 dB, -249°; nominal: -21 dB, -251°");
+    expect(readoutText(v, r)).toBe("f = 1.712 kHz: |T| = -20.00 dB, ∠T = -250.0°, coherence 0.99 — fitted: -19.00 dB, -249.0°; nominal: -21.00 dB, -251.0°");
     // a poor point says so; a missing coherence is a dash
-    expect(readoutText(v, readoutAt(v, 2)!)).toMatch(/^f = 496 Hz: \|T\| = 1\.5 dB, ∠T = -100°, coherence 0\.5 \(below 0\.9: not to be trusted\)/);
+    expect(readoutText(v, readoutAt(v, 2)!)).toMatch(/^f = 496 Hz: \|T\| = 1\.50 dB, ∠T = -100\.0°, coherence 0\.5 \(below 0\.9: not to be trusted\)/);
     expect(readoutText(v, readoutAt(v, 3)!)).toMatch(/coherence – \(below 0\.9/);
     expect(readoutAt(v, null)).toBeNull();
     expect(readoutAt(v, 5)).toBeNull();
     const loop = bodeView(result(), "loop_gain");
-    expect(readoutText(loop, readoutAt(loop, 0)!)).toBe("f = 10 Hz: |L| = 17.6 dB, ∠L = -83.7°, coherence 1");
+    expect(readoutText(loop, readoutAt(loop, 0)!)).toBe("f = 10 Hz: |L| = 17.60 dB, ∠L = -83.7°, coherence 1");
   });
 });

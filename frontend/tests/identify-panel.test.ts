@@ -166,10 +166,10 @@ describe("identify panel", () => {
     expect($("#ident-modes thead").textContent).toMatch(/gain \[m\/m\]/);
     expect($('#ident-fit [data-key="delay"] td').textContent).toBe("129.2 µs");
     expect($('#ident-fit [data-key="error"] td').textContent).toBe("0.38 %");
-    expect($('#ident-margins [data-key="gain_margin"] td').textContent).toMatch(/^2\.986 dB at 1\.068 kHz$/);
-    expect($('#ident-margins [data-key="phase_margin"] td').textContent).toBe("6.211°");
+    expect($('#ident-margins [data-key="gain_margin"] td').textContent).toMatch(/^2\.99 dB at 1\.068 kHz$/);
+    expect($('#ident-margins [data-key="phase_margin"] td').textContent).toBe("6.2°");
     expect($('#ident-margins [data-key="crossover"] td').textContent).toBe("599 Hz");
-    expect($('#ident-margins [data-key="modulus_margin"] td').textContent).toBe("0.1111, peak |S| = 19.1 dB");
+    expect($('#ident-margins [data-key="modulus_margin"] td').textContent).toBe("0.1111, peak |S| = 19.09 dB");
     expect($<HTMLAnchorElement>("#ident-csv").getAttribute("href")).toBe("/api/identifications/7/data.csv");
     expect($<HTMLAnchorElement>("#ident-mat").getAttribute("download")).toBe("identification-7.mat");
     // the Bode view is drawn only while its tab is shown, on the response the fit is of

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { axisTicks, fmt, fmtLength, fmtSI, fmtTime, humanise, inUnit, logAxisTicks } from "../src/units";
+import { axisTicks, fmt, fmtLength, fmtSI, fmtTime, humanise, inUnit, logAxisTicks, fmtDb, fmtDeg } from "../src/units";
 
 describe("engineering format with units fit to the magnitude", () => {
   it("never prints e-154 or a tiny value in a coarse unit: below the resolution is 0 in the finest unit", () => {
@@ -46,6 +46,16 @@ describe("service messages in the operator's units", () => {
     expect(humanise("the set point was moved by someone else (2e-06 m)")).toBe("the set point was moved by someone else (2 µm)");
     expect(humanise("position: must lie within the travel [-0.001, 0.0012] m")).toBe("position: must lie within the travel [-1 mm, 1.2 mm]");
     expect(humanise("k must be > 0")).toBe("k must be > 0");
+  });
+});
+
+describe("levels and angles", () => {
+  it("dB to 0.01 dB and degrees to 0.1°, never -0", () => {
+    expect(fmtDb(-3.0103)).toBe("-3.01 dB");
+    expect(fmtDb(-0.0004)).toBe("0.00 dB");
+    expect(fmtDb(null)).toBe("–");
+    expect(fmtDeg(-179.96)).toBe("-180.0°");
+    expect(fmtDeg(-0.02)).toBe("0.0°");
   });
 });
 

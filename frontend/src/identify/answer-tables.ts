@@ -2,7 +2,7 @@
 // engineering format with their units.
 import type { components } from "../api/schema";
 import { h } from "../dom";
-import { fmt, fmtSI, fmtTime } from "../units";
+import { fmt, fmtDb, fmtDeg, fmtSI, fmtTime } from "../units";
 import { RESPONSES, type MarginMarks } from "./bode-data";
 
 type Result = components["schemas"]["IdentifyResult"];
@@ -62,7 +62,7 @@ export function modelTable(r: Result): HTMLElement {
 export function marginsTable(r: Result, marks: MarginMarks | null): HTMLElement {
   const m = r.margins;
   const at = (f: number | undefined) => (f === undefined ? "" : ` at ${fmtSI(f, "Hz")}`);
-  const peak = m.modulus_margin !== null && m.modulus_margin > 0 ? `, peak |S| = ${fmt(-20 * Math.log10(m.modulus_margin), 3)} dB` : "";
+  const peak = m.modulus_margin !== null && m.modulus_margin > 0 ? `, peak |S| = ${fmtDb(-20 * Math.log10(m.modulus_margin))}` : "";
   return h(
     "table",
     { class: "data", id: "ident-margins" },
@@ -70,8 +70,8 @@ export function marginsTable(r: Result, marks: MarginMarks | null): HTMLElement 
     h(
       "tbody",
       {},
-      row("gain margin", m.gain_margin_db === null ? "– (∠L never reaches −180°)" : `${fmt(m.gain_margin_db, 4)} dB${at(marks?.phaseCrossover?.frequency)}`, "gain_margin"),
-      row("phase margin", m.phase_margin_deg === null ? "– (|L| never crosses 0 dB)" : `${fmt(m.phase_margin_deg, 4)}°`, "phase_margin"),
+      row("gain margin", m.gain_margin_db === null ? "– (∠L never reaches −180°)" : `${fmtDb(m.gain_margin_db)}${at(marks?.phaseCrossover?.frequency)}`, "gain_margin"),
+      row("phase margin", m.phase_margin_deg === null ? "– (|L| never crosses 0 dB)" : fmtDeg(m.phase_margin_deg), "phase_margin"),
       row("crossover frequency", m.crossover_hz === null ? "–" : fmtSI(m.crossover_hz, "Hz"), "crossover"),
       row("modulus margin", m.modulus_margin === null ? "–" : `${fmt(m.modulus_margin, 4)}${peak}`, "modulus_margin"),
     ),

@@ -3,7 +3,7 @@
 // (only for the response the fit is of), the rig model's nominal response (plant and closed loop), the
 // margins' marks on the loop gain, and the readout at a frequency.
 import type { components } from "../api/schema";
-import { fmt, fmtSI } from "../units";
+import { fmt, fmtDb, fmtDeg, fmtSI } from "../units";
 
 type Result = components["schemas"]["IdentifyResult"];
 type Bode = components["schemas"]["Bode"];
@@ -172,11 +172,9 @@ export function readoutAt(view: BodeView, idx: number | null): Readout | null {
 /** A readout in one line: ``f = 123.4 Hz: |T| = -3.01 dB, ∠T = -45.2°, coherence 0.998``. */
 export function readoutText(view: BodeView, r: Readout): string {
   const m = r.rows[0];
-  const db = (v: number | null) => (finite(v) ? `${fmt(v, 4)} dB` : "–");
-  const deg = (v: number | null) => (finite(v) ? `${fmt(v, 4)}°` : "–");
-  const others = r.rows.slice(1).map((o) => `${o.key}: ${db(o.magnitude)}, ${deg(o.phase)}`);
+  const others = r.rows.slice(1).map((o) => `${o.key}: ${fmtDb(o.magnitude)}, ${fmtDeg(o.phase)}`);
   return (
-    `f = ${fmtSI(r.frequency, "Hz")}: |${view.symbol}| = ${db(m.magnitude)}, ∠${view.symbol} = ${deg(m.phase)}, coherence ${fmt(r.coherence, 3)}` +
+    `f = ${fmtSI(r.frequency, "Hz")}: |${view.symbol}| = ${fmtDb(m.magnitude)}, ∠${view.symbol} = ${fmtDeg(m.phase)}, coherence ${fmt(r.coherence, 3)}` +
     (r.poor ? " (below 0.9: not to be trusted)" : "") +
     (others.length ? ` — ${others.join("; ")}` : "")
   );

@@ -5,7 +5,7 @@
 import type uPlot from "uplot";
 import { h, uid } from "../dom";
 import { COHERENCE_THRESHOLD, readoutAt, readoutText, type BodeView, type CurveKey } from "../identify/bode-data";
-import { fmt, fmtSI } from "../units";
+import { fmtDb, fmtDeg, fmtSI } from "../units";
 import { Chart, PALETTE, type SeriesSpec } from "./chart";
 
 /** How each curve is drawn. */
@@ -102,7 +102,7 @@ export class BodeChart {
             level(u, "y", 0, "0 dB");
             if (marks.crossover) mark(u, "y", marks.crossover.frequency, u.scales.y.min ?? -1, marks.crossover.frequency, u.scales.y.max ?? 1, `f_c = ${fmtSI(marks.crossover.frequency, "Hz")}`);
             const pc = marks.phaseCrossover;
-            if (pc) mark(u, "y", pc.frequency, pc.magnitude, pc.frequency, 0, `GM = ${fmt(pc.margin, 3)} dB`, []);
+            if (pc) mark(u, "y", pc.frequency, pc.magnitude, pc.frequency, 0, `GM = ${fmtDb(pc.margin)}`, []);
           }
         : undefined,
     });
@@ -118,7 +118,7 @@ export class BodeChart {
             const c = marks.crossover;
             const ref = c?.reference ?? marks.phaseCrossover?.reference;
             if (ref !== undefined) level(u, "y", ref, `${ref}°`);
-            if (c) mark(u, "y", c.frequency, c.reference, c.frequency, c.phase, c.margin === null ? undefined : `PM = ${fmt(c.margin, 3)}°`, []);
+            if (c) mark(u, "y", c.frequency, c.reference, c.frequency, c.phase, c.margin === null ? undefined : `PM = ${fmtDeg(c.margin)}`, []);
             if (marks.phaseCrossover) mark(u, "y", marks.phaseCrossover.frequency, u.scales.y.min ?? -1, marks.phaseCrossover.frequency, u.scales.y.max ?? 1);
           }
         : undefined,
