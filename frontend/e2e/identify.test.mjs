@@ -1,0 +1,145 @@
+// End-to-end: the Identify tab against a real `stagelab serve` in headless Chromium. A refused start puts
+// the service's reason at the amplitude field; a 2 s set-point multisine on piezo-x runs to completed with
+// the progress bar at 100 %, the Bode chart drawn with the measured, fitted and nominal curves, the fitted
+// model's table, the recording's CSV, and a shaper designed from it handed to the Shaper tab.
+// Every wait is for a condition with a generous deadline (busy 2-core machines), never a fixed sleep.
+import assert from "node:assert/strict";
+import { readFileSync } from "node:fs";
+import { after, before, describe, test } from "node:test";
+import { openPanel, startStack, TOKEN, waitFor } from "./harness.mjs";
+
+const status = (page) => page.evaluate(() => window.__stagelab.ctx.status);
+/** A JSON call to the service from here, with the operator token (set-ups and cleanups). */
+const service = (stack, method, url, body) =>
+  fetch(`${stack.backend.url}${url}`, {
+    method,
+    headers: { authorization: `Bearer ${TOKEN}`, ...(body === undefined ? {} : { "content-type": "application/json" }) },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+
+/** Pixels of the magnitude chart's canvas within a small distance of each colour (#rrggbb). */
+const inked = (page, colours) =>
+  page.evaluate((colours) => {
+    const c = document.querySelector(".bode-charts canvas");
+    const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+    const rgb = colours.map((h) => [1, 3, 5].map((i) => parseInt(h.slice(i, i + 2), 16)));
+    const counts = colours.map(() => 0);
+    for (let i = 0; i < d.length; i += 4) {
+      if (d[i + 3] < 200) continue;
+      rgb.forEach(([r, g, b], k) => {
+        if (Math.abs(d[i] - r) + Math.abs(d[i + 1] - g) + Math.abs(d[i + 2] - b) < 40) counts[k]++;
+      });
+    }
+    return counts;
+  }, colours);
+
+describe("identification in headless Chromium", { timeout: 900_000 }, () => {
+  let stack;
+  before(async () => {
+    stack = await startStack();
+  });
+  after(async () => {
+    await stack?.close();
+  });
+
+  test("a set-point multisine on piezo-x: refused at the amplitude, then run to its Bode chart, model, CSV and shaper", async (t) => {
+    t.after(async () => {
+      await service(stack, "POST", "/api/rigs/piezo-x/disarm");
+      await service(stack, "PUT", "/api/rigs/piezo-x/controller", { name: "mrzv", params: {} });
+    });
+    // the PI loop keeps the stage's first mode lightly damped: a shaper can be designed from its fit
+    // (asked until the rig takes it: a loop process may still be starting)
+    await waitFor(async () => (await service(stack, "PUT", "/api/rigs/piezo-x/controller", { name: "pi", params: {} })).status === 200, { what: "piezo-x on PI" });
+    const { page, errors } = await openPanel(stack, { login: true, rig: "piezo-x" });
+    await page.click("#tab-identify");
+    await waitFor(async () => /disarmed: arm it first/.test(await page.textContent("#ident-start-why")), { what: "the reason Start is disabled" });
+    assert.equal(await page.locator("#ident-start").isDisabled(), true);
+    assert.match(await page.textContent("label[for=ident-amplitude]"), /\[µm\]/);
+    await page.click("#arm");
+    await waitFor(async () => (await status(page)).armed && !(await page.locator("#ident-start").isDisabled()), { what: "armed, Start enabled" });
+
+    // 50 µm about the set point would leave the ±5 µm travel: the service's reason is shown at the field
+    await page.selectOption("#ident-kind", "multisine");
+    await page.fill("#ident-amplitude", "50");
+    await page.click("#ident-start");
+    await waitFor(async () => /outside the travel \[-5 µm, 5 µm\]/.test(await page.textContent("#ident-amplitude-error")), { what: "the refusal at the amplitude" });
+    assert.equal(await page.getAttribute("#ident-amplitude", "aria-invalid"), "true");
+    assert.match(await page.textContent("#ident-status"), /refused/);
+    assert.equal((await (await service(stack, "GET", "/api/identifications?rig=piezo-x")).json()).length, 0, "nothing was started");
+
+    // 0.5 µm, 10 Hz to 2 kHz, 2 s of 4 periods
+    await page.fill("#ident-amplitude", "0.5");
+    await page.fill("#ident-fmin", "10");
+    await page.fill("#ident-fmax", "2000");
+    await page.fill("#ident-duration", "2");
+    await page.fill("#ident-periods", "4");
+    await page.click("#ident-start");
+    await waitFor(async () => /Identification #1 started/.test(await page.textContent("#ident-status")), { what: "the start" });
+    assert.equal(await page.getAttribute("#ident-amplitude", "aria-invalid"), "false");
+    const seen = new Set();
+    await waitFor(async () => {
+      seen.add(Number(await page.getAttribute("#ident-progress", "value")));
+      return /#1: completed — 20,000 of 20,000 samples \(100 %\)/.test(await page.textContent("#ident-progress-text"));
+    }, { timeout: 120_000, interval: 100, what: "the identification to complete" });
+    assert.ok([...seen].some((v) => v > 0 && v < 1), `progress seen: ${[...seen]}`);
+    assert.equal(Number(await page.getAttribute("#ident-progress", "value")), 1);
+    assert.match(await page.textContent("#ident-status"), /^Identification #1 completed: 20,000 samples \(2 s at 10 kHz\); fit of the closed loop T: \d modes?, misfit [\d.]+ %\.$/);
+    assert.equal(await page.getAttribute("#ident-status", "data-kind"), "ok");
+
+    // the Bode chart of the closed loop: measured, fitted and nominal, drawn
+    assert.equal(await page.inputValue("#ident-response"), "closed_loop");
+    const legend = page.locator("#ident-legend li");
+    await waitFor(async () => (await legend.count()) === 4, { what: "the legend" });
+    assert.deepEqual(await legend.evaluateAll((li) => li.map((e) => e.dataset.curve)), ["measured", "poor", "fitted", "nominal"]);
+    const plots = await page.evaluate(() =>
+      window.__stagelab.identify.bode.plots.map((u) => ({ series: u.series.slice(1).map((s) => s.label), axes: u.axes.map((a) => a.label), points: u.data[0].length, distr: u.scales.x.distr })),
+    );
+    assert.equal(plots.length, 3);
+    assert.deepEqual(plots[0].series.map((s) => s.split(" ")[0]), ["measured", "measured,", "fitted", "nominal"]);
+    assert.ok(plots.every((p) => p.points > 50 && p.distr === 3), JSON.stringify(plots));
+    const [blue, red, green] = await inked(page, ["#1f6feb", "#d1242f", "#1a7f37"]);
+    assert.ok(blue > 200 && red > 50 && green > 50, `measured ${blue}, fitted ${red}, nominal ${green} pixels`);
+    assert.deepEqual(plots.map((p) => p.axes), [["frequency [Hz]", "magnitude [dB re 1 m/m]"], ["frequency [Hz]", "phase [deg]"], ["frequency [Hz]", "γ² [0…1]"]]);
+    // the frequency cursor reads out frequency, magnitude, phase and coherence at the pointer
+    const over = page.locator(".bode-charts .u-over").first();
+    const box = await over.boundingBox();
+    await over.hover({ position: { x: box.width * 0.5, y: box.height / 2 } });
+    const reading = await waitFor(async () => {
+      const text = await page.textContent("#ident-readout");
+      return text.startsWith("f = ") && text;
+    }, { what: "the cursor readout" });
+    assert.match(reading, /^f = [\d.]+ Hz: \|T\| = -?\d+\.\d\d dB, ∠T = -?\d+\.\d°, coherence [\d.]+ — fitted: .* dB, .*°; nominal: .* dB, .*°$/);
+
+    // the fitted model and the margins, in numbers
+    const modes = page.locator("#ident-modes tbody tr");
+    assert.ok((await modes.count()) >= 1);
+    assert.match(await modes.first().locator('[data-col="omega_n"]').textContent(), /^\d/);
+    assert.match(await page.textContent('#ident-fit [data-key="delay"] td'), /s$/);
+    assert.match(await page.textContent('#ident-margins [data-key="phase_margin"] td'), /^-?\d+\.\d°$/);
+    assert.match(await page.textContent('#ident-margins [data-key="crossover"] td'), /Hz$/);
+    // the loop gain: no fit nor nominal of it; the margins are marked on it
+    await page.selectOption("#ident-response", "loop_gain");
+    await waitFor(async () => (await legend.count()) === 2, { what: "the loop gain's legend" });
+
+    // the recording as CSV
+    const [csv] = await Promise.all([page.waitForEvent("download"), page.click("#ident-csv")]);
+    const lines = readFileSync(await csv.path(), "utf8").trim().split("\n");
+    assert.match(lines[0], /^t \[s\],excitation \[m\],setpoint \[m\],position \[m\]/);
+    assert.equal(lines.length, 20_001);
+    assert.equal(await page.getAttribute("#ident-mat", "href"), "/api/identifications/1/data.mat");
+
+    // a shaper from the fitted closed-loop modes, handed to the Shaper tab
+    await page.click("#ident-shaper");
+    await waitFor(async () => (await page.getAttribute("#tab-shaper", "aria-selected")) === "true", { what: "the Shaper tab" });
+    assert.equal(await page.isChecked("#shaper-from-identification"), true);
+    assert.match(await page.textContent("#shaper-modes"), /mode 1: ω = \d+/);
+    assert.ok((await page.locator("#shaper-impulses tbody tr").count()) >= 2);
+    assert.match(await page.textContent("#ident-shaper-status"), /ZV shaper designed from identification #1/);
+    // back on the Identify tab, the past identification is listed and drawn again
+    await page.click("#tab-identify");
+    await waitFor(async () => (await page.evaluate(() => window.__stagelab.identify.bode.plots.length)) === 3, { what: "the Bode chart again" });
+    assert.match(await page.textContent("#ident-history"), /#1 multisine at the set point — completed/);
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+});
