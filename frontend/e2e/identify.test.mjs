@@ -75,6 +75,10 @@ describe("identification in headless Chromium", { timeout: 900_000 }, () => {
     await page.fill("#ident-periods", "4");
     await page.click("#ident-start");
     await waitFor(async () => /Identification #1 started/.test(await page.textContent("#ident-status")), { what: "the start" });
+    // while it runs, the job holds the rig: manual motion and the controller are locked
+    await waitFor(async () => /Identification #1 runs on this rig/.test(await page.textContent("#motion-lock")), { what: "the motion lock" });
+    assert.equal(await page.locator("#setpoint-go").isDisabled(), true);
+    assert.equal(await page.locator("#controller-switch").isDisabled(), true);
     assert.equal(await page.getAttribute("#ident-amplitude", "aria-invalid"), "false");
     const seen = new Set();
     await waitFor(async () => {
@@ -85,6 +89,8 @@ describe("identification in headless Chromium", { timeout: 900_000 }, () => {
     assert.equal(Number(await page.getAttribute("#ident-progress", "value")), 1);
     assert.match(await page.textContent("#ident-status"), /^Identification #1 completed: 20,000 samples \(2 s at 10 kHz\); fit of the closed loop T: \d modes?, misfit [\d.]+ %\.$/);
     assert.equal(await page.getAttribute("#ident-status", "data-kind"), "ok");
+    await waitFor(async () => !(await page.locator("#setpoint-go").isDisabled()), { what: "manual motion unlocked" });
+    assert.equal(await page.textContent("#motion-lock"), "");
 
     // the Bode chart of the closed loop: measured, fitted and nominal, drawn
     assert.equal(await page.inputValue("#ident-response"), "closed_loop");

@@ -7,14 +7,26 @@ import { humanise, type LengthUnit } from "./units";
 
 export type Role = "operator" | "anonymous";
 
+/** A job that holds the chosen rig (the service refuses other commands, naming it): manual motion and the
+ * controller are locked while it runs. */
+export interface Hold {
+  job: "experiment" | "identification";
+  id: number;
+}
+
+/** A hold in words, and the tab it is cancelled from: ``Identification #3`` and ``Identify``. */
+export function holdText(hold: Hold): { name: string; tab: string } {
+  return hold.job === "experiment" ? { name: `Experiment #${hold.id}`, tab: "Experiments" } : { name: `Identification #${hold.id}`, tab: "Identify" };
+}
+
 interface Events {
   status: RigStatus;
   rig: RigStatus;
   role: Role;
   event: EventMessage;
   capture: CaptureSummary;
-  /** The experiment running on the chosen rig (its id), or null: manual motion is locked while one runs. */
-  experiment: number | null;
+  /** The job holding the chosen rig, or null. */
+  hold: Hold | null;
   /** The sampled-data check of the active design (null: it has no linear model). */
   stability: { stable: boolean | null; text: string };
 }
@@ -24,8 +36,8 @@ export class Context {
   status: RigStatus | null = null;
   catalog: Catalog | null = null;
   rigs: RigStatus[] = [];
-  /** The experiment running on the chosen rig, or null. */
-  experiment: number | null = null;
+  /** The job holding the chosen rig, or null. */
+  hold: Hold | null = null;
   private handlers = new Map<keyof Events, ((v: never) => void)[]>();
   private refreshing: Promise<void> | null = null;
   private queued: Promise<void> | null = null;
@@ -98,11 +110,11 @@ export class Context {
   }
 }
 
-/** Say that an experiment runs (or none does) on the chosen rig. */
-export function setExperiment(ctx: Context, id: number | null): void {
-  if (ctx.experiment === id) return;
-  ctx.experiment = id;
-  ctx.emit("experiment", id);
+/** Say that a job holds the chosen rig (or none does). */
+export function setHold(ctx: Context, hold: Hold | null): void {
+  if (ctx.hold?.job === hold?.job && ctx.hold?.id === hold?.id) return;
+  ctx.hold = hold;
+  ctx.emit("hold", hold);
 }
 
 /** Run an operator action: show what happened in ``out``; returns the result or null on refusal. */

@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { Api, ApiError } from "../src/api/client";
-import { Context } from "../src/context";
+import { Context, setHold } from "../src/context";
 import { IdentifyPanel } from "../src/panels/identify";
 import type { RigStatus } from "../src/types";
 import { identification, result } from "./identify-fixture";
@@ -78,6 +78,10 @@ describe("identify panel", () => {
     ctx.status = STATUS;
     ctx.emit("status", STATUS);
     expect($<HTMLButtonElement>("#ident-start").disabled).toBe(false);
+    setHold(ctx, { job: "experiment", id: 3 });
+    expect($("#ident-start-why").textContent).toBe("Experiment #3 runs on this rig: identify when it has ended.");
+    expect($<HTMLButtonElement>("#ident-start").disabled).toBe(true);
+    setHold(ctx, null);
     expect($<HTMLButtonElement>("#ident-cancel").disabled).toBe(true);
   });
 
@@ -137,11 +141,14 @@ describe("identify panel", () => {
       if (url === "/api/identifications/7") return state;
       return null;
     });
-    const { p, $, event } = panel(api);
+    const { ctx, p, $, event } = panel(api);
     await settle();
     $("form").dispatchEvent(new Event("submit"));
     await settle();
     expect($("#ident-status").textContent).toBe("Identification #7 started: it runs until its outcome shows here.");
+    // the job holds the rig: the other panels lock manual motion and the controller
+    expect(ctx.hold).toEqual({ job: "identification", id: 7 });
+    expect($("#ident-start-why").textContent).toBe("Identification #7 runs on this rig: wait for it, or cancel it.");
     expect($<HTMLButtonElement>("#ident-start").disabled).toBe(true);
     expect($<HTMLButtonElement>("#ident-cancel").disabled).toBe(false);
     event("identification_progress", { identification: 7, fraction: 0.5, played: 20000, total: 40000, phase: "exciting" });
@@ -157,6 +164,7 @@ describe("identify panel", () => {
     expect($("#ident-status").textContent).toBe("Identification #7 completed: 40,000 samples (4 s at 10 kHz); fit of the closed loop T: 2 modes, misfit 0.38 %.");
     expect($("#ident-status").dataset.kind).toBe("ok");
     expect($<HTMLButtonElement>("#ident-start").disabled).toBe(false);
+    expect(ctx.hold).toBeNull();
     const modes = [...p.element.querySelectorAll("#ident-modes tbody tr")].map((r) => [...r.querySelectorAll("td")].map((c) => c.textContent));
     expect(modes).toEqual([
       ["1", "second order", "3277", "521.5", "0.0958", "0.00994"],

@@ -1,5 +1,6 @@
 // An identification job in the operator's words: why it cannot start now, how far it got, how it ended.
 import type { components } from "../api/schema";
+import { holdText, type Hold } from "../context";
 import { latched } from "../panels/header";
 import type { RigStatus } from "../types";
 import { fmt, fmtSI, fmtTime, humanise } from "../units";
@@ -15,11 +16,11 @@ const PHASES: Record<string, string> = {
 };
 
 /** Why Start is disabled now (null: it is not). */
-export function startBlocked(s: RigStatus | null, operator: boolean, running: number | null, experiment: number | null): string | null {
+export function startBlocked(s: RigStatus | null, operator: boolean, hold: Hold | null): string | null {
   if (!operator) return "Read-only view: log in with the operator token to identify.";
   if (!s) return "No rig chosen.";
-  if (running !== null) return `Identification #${running} runs on this rig: wait for it, or cancel it.`;
-  if (experiment !== null) return `Experiment #${experiment} runs on this rig: identify when it has ended.`;
+  if (hold?.job === "identification") return `${holdText(hold).name} runs on this rig: wait for it, or cancel it.`;
+  if (hold) return `${holdText(hold).name} runs on this rig: identify when it has ended.`;
   const latch = latched(s);
   if (latch) return `${latch}. Re-arm the rig first (Set point panel): the excitation plays on the armed loop.`;
   if (!s.armed) return "The rig is disarmed: arm it first (Set point panel). The excitation moves the stage about its set point, loop closed.";

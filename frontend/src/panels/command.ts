@@ -1,8 +1,8 @@
 // Commanding the rig: arm/disarm (a design unstable at the rig's rate is refused, and armed only after a
 // confirmed "arm anyway"), a typed set point, preset buttons, a jog, a manual capture trigger; manual
-// motion is locked while an experiment runs on the rig.
+// motion is locked while a job (an experiment, an identification) holds the rig.
 import { ApiError } from "../api/client";
-import { act, type Context } from "../context";
+import { act, holdText, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
 import type { CaptureSummary, RigStatus } from "../types";
@@ -93,10 +93,11 @@ export class CommandPanel {
     ctx.on("rig", () => this.latest.replaceChildren("Latest step: none yet"));
     ctx.on("status", (s) => this.show(s));
     ctx.on("role", () => this.showRole());
-    ctx.on("experiment", (id) => {
-      this.motion.disabled = id !== null;
-      trigger.disabled = id !== null;
-      this.lock.textContent = id === null ? "" : `Experiment #${id} runs on this rig: manual motion is locked until it ends (cancel it under Experiments, or E-STOP).`;
+    ctx.on("hold", (hold) => {
+      this.motion.disabled = hold !== null;
+      trigger.disabled = hold !== null;
+      const job = hold && holdText(hold);
+      this.lock.textContent = job ? `${job.name} runs on this rig: manual motion is locked until it ends (cancel it under ${job.tab}, or E-STOP).` : "";
     });
     this.showRole();
   }

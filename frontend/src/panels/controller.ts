@@ -3,7 +3,7 @@
 // snaps back to the rig's, with the reason under the field), undo and redo through the rig's parameter
 // history, defaults (confirmed on an armed rig) and named parameter sets.
 import { ApiError } from "../api/client";
-import { act, type Context } from "../context";
+import { act, holdText, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { SchemaForm, type FormResult } from "../form/schema-form";
 import type { Linearized, RigStatus } from "../types";
@@ -62,11 +62,11 @@ export class ControllerPanel {
     ctx.on("status", (s) => this.show(s));
     const lock = h("p", { class: "experiment-lock", id: "controller-lock", role: "status" });
     this.fieldset.before(lock);
-    const enable = () => (this.fieldset.disabled = !ctx.isOperator || ctx.experiment !== null);
+    const enable = () => (this.fieldset.disabled = !ctx.isOperator || ctx.hold !== null);
     ctx.on("role", enable);
-    ctx.on("experiment", (id) => {
+    ctx.on("hold", (hold) => {
       enable();
-      lock.textContent = id === null ? "" : `Experiment #${id} runs on this rig: its controller is locked until it ends.`;
+      lock.textContent = hold ? `${holdText(hold).name} runs on this rig: its controller is locked until it ends.` : "";
     });
     enable();
   }

@@ -2,7 +2,7 @@
 // means and standard deviations (Tables 7.2-7.7); run overlays across experiments; CSV and .mat exports.
 import type { components } from "../api/schema";
 import { ApiError } from "../api/client";
-import { act, setExperiment, type Context } from "../context";
+import { act, setHold, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
@@ -109,7 +109,7 @@ export class ExperimentPanel {
       this.builtFor = s.id;
       clearTimeout(this.polling);
       this.current = null;
-      setExperiment(ctx, null);
+      setHold(ctx, null);
       this.controller.replaceChildren(...s.controllers.map((n) => h("option", { value: n }, n)));
       this.controller.value = s.controller.name;
       this.buildForm();
@@ -200,7 +200,7 @@ export class ExperimentPanel {
   private follow(id: number): void {
     this.current = id;
     this.cancel.disabled = false;
-    if (this.ctx.rigId) setExperiment(this.ctx, id);
+    if (this.ctx.rigId) setHold(this.ctx, { job: "experiment", id });
     clearTimeout(this.polling);
     const poll = async () => {
       let d: Detail | null = null;
@@ -215,7 +215,7 @@ export class ExperimentPanel {
         if (d.status !== "running") {
           this.current = null;
           this.cancel.disabled = true;
-          setExperiment(this.ctx, null);
+          setHold(this.ctx, null);
           this.showOutcome(d);
           void this.loadHistory(id);
           void this.ctx.refreshStatus();

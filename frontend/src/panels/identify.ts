@@ -6,7 +6,7 @@
 // handed to the Shaper tab). The Bode charts exist only while the tab is shown.
 import { ApiError } from "../api/client";
 import type { components } from "../api/schema";
-import { act, type Context } from "../context";
+import { act, setHold, type Context } from "../context";
 import { h, labelled, say } from "../dom";
 import { marginsTable, modelTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
@@ -180,7 +180,7 @@ export class IdentifyPanel {
     };
     ctx.on("role", enable);
     ctx.on("status", () => this.updateStart());
-    ctx.on("experiment", () => this.updateStart());
+    ctx.on("hold", () => this.updateStart());
     ctx.on("rig", (s) => {
       if (this.builtFor === s.id) return;
       this.builtFor = s.id;
@@ -260,7 +260,7 @@ export class IdentifyPanel {
   }
 
   private updateStart(): void {
-    const why = startBlocked(this.ctx.status, this.ctx.isOperator, this.current, this.ctx.experiment);
+    const why = startBlocked(this.ctx.status, this.ctx.isOperator, this.ctx.hold);
     this.startButton.disabled = why !== null;
     this.cancelButton.disabled = this.current === null || !this.ctx.isOperator;
     const s = this.ctx.status;
@@ -304,6 +304,7 @@ export class IdentifyPanel {
     this.current = id;
     this.lastHeard = Date.now();
     this.progress.value = 0;
+    setHold(this.ctx, { job: "identification", id });
     this.updateStart();
     clearTimeout(this.polling);
     const poll = async () => {
@@ -347,6 +348,7 @@ export class IdentifyPanel {
   private finished(d: Identification): void {
     clearTimeout(this.polling);
     this.current = null;
+    setHold(this.ctx, null);
     this.updateStart();
     this.showProgress(d.id, d.status, d.progress);
     const outcome = outcomeText(d);
@@ -373,6 +375,7 @@ export class IdentifyPanel {
   private reset(): void {
     clearTimeout(this.polling);
     this.current = null;
+    setHold(this.ctx, null);
     this.shown = null;
     this.answered = null;
     this.bode.clear();
