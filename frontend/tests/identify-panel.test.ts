@@ -221,6 +221,20 @@ describe("identify panel", () => {
     expect($("#ident-bode-note").textContent).toMatch(/tripped during the excitation/);
   });
 
+  it("says who cancelled, once", async () => {
+    const cancelled = identification({ status: "cancelled", message: "cancelled by operator@127.0.0.1", progress: { fraction: 0.6, played: 24000, total: 40000, phase: "done", cancelling: false }, result: null });
+    const api = new FakeApi((method, url) => (url === "/api/identifications" ? [identification({ status: "running", result: null })] : url === "/api/identifications/7" ? cancelled : null));
+    const { $, event } = panel(api);
+    await settle();
+    event("identification_finished", { identification: 7, status: "cancelled", message: cancelled.message });
+    await settle();
+    expect($("#ident-status").textContent).toBe(
+      "Identification #7 cancelled by operator@127.0.0.1. What was measured is kept (24,000 samples over 2.4 s) and can be downloaded below, but too little ran to estimate the responses.",
+    );
+    expect($("#ident-bode-note").textContent).toBe("No responses: too little was measured to estimate them.");
+    expect($<HTMLAnchorElement>("#ident-csv").href).toMatch(/\/api\/identifications\/7\/data\.csv$/);
+  });
+
   it("hands a shaper designed from the identification to the shaper panel, or shows why there is none", async () => {
     const design = { kind: "zvd", omega_n: 3276.7, zeta: 0.0958, modes: [], times: [0, 0.001, 0.002], amplitudes: [0.25, 0.5, 0.25], residual: 0, ratio: [], sensitivity: [] };
     let refuse = false;

@@ -40,6 +40,8 @@ export interface MarginMarks {
 export interface BodeView {
   response: ResponseKey;
   symbol: string;
+  /** The response in words: ``closed loop T (position / set point)``. */
+  label: string;
   /** The response's unit (m/m, m/V), "" for the dimensionless loop gain and sensitivity. */
   unit: string;
   /** Hz, ascending, > 0. */
@@ -88,6 +90,7 @@ export function bodeView(result: Result, response: ResponseKey): BodeView {
   return {
     response,
     symbol: meta.symbol,
+    label: meta.label,
     unit: responseUnit(result, response),
     frequency,
     coherence,

@@ -42,20 +42,24 @@ export function outcomeText(d: Identification): { text: string; kind: "ok" | "er
   const ran = rate ? ` (${fmtTime(played / rate)} at ${fmtSI(rate, "Hz")})` : "";
   const fit = d.result?.fit;
   const fitted = fit ? `fit of the ${FIT_OF[fit.of] ?? fit.of}: ${fit.modes.length} mode${fit.modes.length === 1 ? "" : "s"}, misfit ${fmt((fit.error ?? NaN) * 100, 3)} %` : "";
-  const why = d.message ? `: ${humanise(d.message)}` : "";
+  // "cancelled by x" after "cancelled" reads "cancelled by x"
+  const why = !d.message ? "" : d.message.startsWith(`${d.status} `) ? d.message.slice(d.status.length) : `: ${humanise(d.message)}`;
   if (d.status === "completed") return { kind: "ok", text: `Identification #${d.id} completed: ${played.toLocaleString("en")} samples${ran}; ${fitted}.` };
   if (d.status === "tripped" || d.status === "cancelled") {
     const kept = d.result
       ? `What was measured is kept: the responses below are estimated from the ${played.toLocaleString("en")} samples that ran${ran}${fitted ? `; ${fitted}` : ""}.`
-      : `What was measured is kept (${played.toLocaleString("en")} samples${ran}, downloadable below), but too little ran to estimate the responses.`;
+      : `What was measured is kept (${played.toLocaleString("en")} samples${rate ? ` over ${fmtTime(played / rate)}` : ""}) and can be downloaded below, but too little ran to estimate the responses.`;
     return { kind: "error", text: `Identification #${d.id} ${d.status}${why}. ${kept}` };
   }
   return { kind: "error", text: `Identification #${d.id} ${d.status}${why}.` };
 }
 
+/** An excitation's kind in words (``stepped_sine`` is "stepped sine"). */
+export const kindText = (kind: unknown) => String(kind ?? "").replace(/_/g, " ");
+
 /** One line of the history list: ``#3 multisine at the set point — completed — <date>``. */
 export function historyLabel(d: Identification): string {
   const e = (d.spec as { excitation?: { kind?: string; injection?: string } }).excitation;
   const where = e?.injection === "plant_input" ? "at the plant input" : "at the set point";
-  return `#${d.id} ${e?.kind ?? ""} ${where} — ${d.status} — ${new Date(d.created).toLocaleString()}`;
+  return `#${d.id} ${kindText(e?.kind)} ${where} — ${d.status} — ${new Date(d.created).toLocaleString()}`;
 }

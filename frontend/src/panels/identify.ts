@@ -10,11 +10,11 @@ import { act, setHold, type Context } from "../context";
 import { h, labelled, say } from "../dom";
 import { marginsTable, modelTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
-import { historyLabel, outcomeText, progressText, startBlocked } from "../identify/job";
+import { historyLabel, kindText, outcomeText, progressText, startBlocked } from "../identify/job";
 import { amplitudeUnit, buildRequest, defaultAmplitude, defaultForm, fieldsFor, KINDS, type FieldKey, type IdentifyForm } from "../identify/request";
 import { BodeChart } from "../scope/bode";
 import type { EventMessage } from "../stream/decoder";
-import { fmt, fmtSI, humanise } from "../units";
+import { fmt, fmtSI, humanise, inUnit, lengthLabel } from "../units";
 import { SHAPER_KINDS } from "./shaper";
 
 type Identification = components["schemas"]["IdentificationOut"];
@@ -264,7 +264,8 @@ export class IdentifyPanel {
     this.startButton.disabled = why !== null;
     this.cancelButton.disabled = this.current === null || !this.ctx.isOperator;
     const s = this.ctx.status;
-    this.startWhy.textContent = why ?? (s ? `Plays the excitation on the armed loop about the set point, ${fmtSI(s.setpoint, "m")}, then estimates and fits.` : "");
+    const unit = this.ctx.unit;
+    this.startWhy.textContent = why ?? (s ? `Plays the excitation on the armed loop about the set point, ${inUnit(s.setpoint, unit)} ${lengthLabel(unit)}, then estimates and fits.` : "");
     this.startWhy.dataset.level = why ? "warn" : "";
   }
 
@@ -335,7 +336,8 @@ export class IdentifyPanel {
       if (id !== this.current) return;
       this.lastHeard = Date.now();
       this.showProgress(id, "running", e as unknown as Parameters<typeof progressText>[2]);
-    } else if (e.event === "identification_finished" && id === this.current) {
+    } else if (e.event === "identification_finished") {
+      if (id !== this.current) return void this.loadHistory(); // one that ran elsewhere: listed
       this.lastHeard = Date.now();
       void this.get(id).then((d) => this.current === id && this.finished(d));
     }
@@ -432,7 +434,7 @@ export class IdentifyPanel {
     const unit = s ? amplitudeUnit(s, e.injection === "plant_input" ? "plant_input" : "setpoint") : null;
     const amp = typeof e.amplitude === "number" && unit ? `${fmt(e.amplitude * unit.factor)} ${unit.label}` : "";
     const controller = (d.controller as { name?: string }).name ?? "";
-    this.caption.textContent = `Identification #${d.id} (${d.status}): ${e.kind} at the ${e.injection === "plant_input" ? "plant input" : "set point"}, ${amp}, ${fmtSI(Number(e.f_min), "Hz")} to ${fmtSI(Number(e.f_max), "Hz")}, ${fmt(Number(e.duration))} s; controller ${controller}; by ${d.who}.`;
+    this.caption.textContent = `Identification #${d.id} (${d.status}): ${kindText(e.kind)} at the ${e.injection === "plant_input" ? "plant input" : "set point"}, ${amp}, ${fmtSI(Number(e.f_min), "Hz")} to ${fmtSI(Number(e.f_max), "Hz")}, ${fmt(Number(e.duration))} s; controller ${controller}; by ${d.who}.`;
     const link = (key: "csv" | "mat", text: string) => (d.links[key] ? h("a", { href: d.links[key], download: `identification-${d.id}.${key}`, id: `ident-${key}` }, text) : null);
     const csv = link("csv", "Recording as CSV");
     const mat = link("mat", "Recording as .mat");
@@ -447,9 +449,10 @@ export class IdentifyPanel {
       this.bodeNote.textContent = d.status === "running" ? "The responses are shown when the excitation has ended and been estimated." : "No responses: too little was measured to estimate them.";
       return;
     }
-    if (this.answered !== d.id) this.responsePick.value = r.fit.of;
+    if (this.answered !== d.id) this.responsePick.value = RESPONSES.some((x) => x.key === r.fit.of) ? r.fit.of : "closed_loop";
     this.answered = d.id;
-    this.bodeNote.textContent = r.tripped ? "The loop tripped during the excitation: these responses are estimated from what ran before it." : "";
+    this.bodeNote.textContent =
+      d.status === "tripped" ? "The loop tripped during the excitation: these responses are estimated from what ran before it." : d.status === "cancelled" ? "The excitation was cancelled: these responses are estimated from what ran before." : "";
     this.tables.replaceChildren(modelTable(r), marginsTable(r, bodeView(r, "loop_gain").margins));
     this.drawBode();
   }

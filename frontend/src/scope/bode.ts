@@ -9,7 +9,7 @@ import { fmtDb, fmtDeg, fmtSI } from "../units";
 import { Chart, PALETTE, type SeriesSpec } from "./chart";
 
 /** How each curve is drawn. */
-export const CURVE_STYLE: Record<CurveKey, Omit<SeriesSpec, "label">> = {
+const CURVE_STYLE: Record<CurveKey, Omit<SeriesSpec, "label">> = {
   measured: { color: PALETTE[0], width: 2 },
   poor: { color: "#8c959f", width: 1, points: true },
   fitted: { color: PALETTE[1], width: 1.5, dash: [8, 4] },
@@ -92,7 +92,7 @@ export class BodeChart {
     const marks = view.margins;
     const magnitude = new Chart(this.chartsBox, {
       ...common,
-      title: `|${view.symbol}|`,
+      title: view.label,
       yLabel: view.unit ? `magnitude [dB re 1 ${view.unit}]` : "magnitude [dB]",
       series,
       height: 230,
@@ -108,7 +108,6 @@ export class BodeChart {
     });
     const phase = new Chart(this.chartsBox, {
       ...common,
-      title: `∠${view.symbol}`,
       yLabel: "phase [deg]",
       series,
       height: 200,
