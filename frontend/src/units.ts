@@ -108,6 +108,18 @@ export function fmtTime(seconds: number | null | undefined, digits = 4): string 
   return fmtSI(seconds, "s", digits, 1e-12);
 }
 
+/** A level in dB to 0.01 dB: a log unit reads in fixed decimals, not in significant digits. */
+export function fmtDb(db: number | null | undefined): string {
+  if (db === null || db === undefined || !Number.isFinite(db)) return "–";
+  return `${(Math.abs(db) < 0.005 ? 0 : db).toFixed(2)} dB`;
+}
+
+/** An angle in degrees to 0.1°. */
+export function fmtDeg(deg: number | null | undefined): string {
+  if (deg === null || deg === undefined || !Number.isFinite(deg)) return "–";
+  return `${(Math.abs(deg) < 0.05 ? 0 : deg).toFixed(1)}°`;
+}
+
 /** A length in m as a bare number in the fixed display ``unit`` (a table column or an input's text). */
 export function inUnit(metres: number | null | undefined, unit: LengthUnit, digits = 4): string {
   if (metres === null || metres === undefined || !Number.isFinite(metres)) return "–";
@@ -127,6 +139,20 @@ export function axisTicks(ticks: number[], unit: string): { label: string; value
   const step = steps.length ? Math.min(...steps) : 1;
   const decimals = Math.min(12, Math.max(0, -Math.floor(Math.log10(step) + 1e-9)));
   return { label, values: scaled.map((v) => (Number.isFinite(v) ? (Math.abs(v) < step / 1e6 ? 0 : v).toFixed(decimals) : "")) };
+}
+
+/**
+ * Tick labels of a log axis: the ticks at 1, 2 and 5 of each decade (every tick when the axis spans less
+ * than a decade), the others blank, so that the labels never run into each other.
+ */
+export function logAxisTicks(ticks: number[]): string[] {
+  const finite = ticks.filter((t) => Number.isFinite(t) && t > 0);
+  const narrow = finite.length > 0 && Math.max(...finite) / Math.min(...finite) < 10;
+  return ticks.map((t) => {
+    if (!Number.isFinite(t) || t <= 0) return "";
+    const lead = Math.round(t / 10 ** Math.floor(Math.log10(t) + 1e-9));
+    return narrow || lead === 1 || lead === 2 || lead === 5 ? fmt(t, 3) : "";
+  });
 }
 
 const NUMBER = String.raw`[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?`;
