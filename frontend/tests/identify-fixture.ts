@@ -25,6 +25,7 @@ export function result(over: Partial<Result> = {}): Result {
         { omega_n: null, zeta: null, gain: 0.5, rate: 0.012 },
       ],
     },
+    parameters: null,
     fitted: bode([0.001, -0.02, 1.4, -3.1, -19], [-2.2, -19, -99, -161, -249]),
     nominal: { plant: bode([3.1, 3.05, 4, -6.2, -12.5], [0, -2, -19, -96, -171]), closed_loop: bode([-0.002, -0.01, 1.6, -2.9, -21], [-2, -21, -101, -159, -251]) },
     margins: { gain_margin_db: 2.986, phase_margin_deg: 6.211, crossover_hz: 598.97, modulus_margin: 0.1111 },
