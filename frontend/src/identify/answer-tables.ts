@@ -77,3 +77,20 @@ export function marginsTable(r: Result, marks: MarginMarks | null): HTMLElement 
     ),
   );
 }
+
+/** The plant's own parameters fitted in the time domain (``fit.parameters`` of the request): each value
+ * with its standard uncertainty, and the residual against the measured position; null when none were. */
+export function parametersTable(r: Result): HTMLElement | null {
+  const p = r.parameters;
+  if (!p) return null;
+  const rows = Object.entries(p.values).map(([name, value]) => {
+    const sigma = p.uncertainty[name];
+    return row(name, `${fmt(value, 5)}${sigma === null || sigma === undefined ? "" : ` ± ${fmt(sigma, 2)}`}`, name);
+  });
+  return h(
+    "table",
+    { class: "data", id: "ident-parameters" },
+    h("caption", {}, "Plant parameters fitted to the recorded traces (SI units, ± one standard uncertainty)"),
+    h("tbody", {}, ...rows, row("residual (rms)", fmtSI(p.residual_rms, "m"), "residual_rms")),
+  );
+}

@@ -8,7 +8,7 @@ import { ApiError } from "../api/client";
 import type { components } from "../api/schema";
 import { act, setHold, type Context } from "../context";
 import { h, labelled, say } from "../dom";
-import { marginsTable, modelTable } from "../identify/answer-tables";
+import { marginsTable, modelTable, parametersTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
 import { historyLabel, kindText, outcomeText, progressText, startBlocked } from "../identify/job";
 import { amplitudeUnit, buildRequest, defaultAmplitude, defaultForm, fieldsFor, KINDS, type FieldKey, type IdentifyForm } from "../identify/request";
@@ -453,7 +453,8 @@ export class IdentifyPanel {
     this.answered = d.id;
     this.bodeNote.textContent =
       d.status === "tripped" ? "The loop tripped during the excitation: these responses are estimated from what ran before it." : d.status === "cancelled" ? "The excitation was cancelled: these responses are estimated from what ran before." : "";
-    this.tables.replaceChildren(modelTable(r), marginsTable(r, bodeView(r, "loop_gain").margins));
+    const fitted = parametersTable(r);
+    this.tables.replaceChildren(modelTable(r), marginsTable(r, bodeView(r, "loop_gain").margins), ...(fitted ? [fitted] : []));
     this.drawBode();
   }
 
