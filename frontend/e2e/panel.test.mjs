@@ -521,6 +521,35 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.close();
   });
 
+  test("a retune refused as unstable at the rig's rate offers apply anyway, explicit and confirmed", async (t) => {
+    t.after(async () => {
+      await service(stack, "POST", "/api/rigs/solenoid-x/disarm");
+      await service(stack, "PUT", "/api/rigs/solenoid-x/controller", { name: "mrzvb", params: {} });
+    });
+    const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
+    // zvb: k = 7500 V/m is stable at 10 kHz, k = 11250 V/m is not (|z| = 1.00002)
+    assert.equal((await api(page, "PUT", "/api/rigs/solenoid-x/controller", { name: "zvb", params: { k: 7500 } })).code, 200);
+    assert.equal((await api(page, "POST", "/api/rigs/solenoid-x/arm")).code, 200);
+    await waitFor(async () => (await status(page)).armed && (await page.locator("#param-k").count()) > 0, { what: "zvb armed" });
+    const bodies = [];
+    page.on("request", (r) => r.method() === "PATCH" && r.url().includes("/controller/params") && bodies.push(r.postDataJSON()));
+    await page.fill("#param-k", "11250");
+    await page.press("#param-k", "Enter");
+    await waitFor(async () => !(await page.locator("#retune-refusal").isHidden()), { what: "the refusal" });
+    assert.match(await page.textContent("#retune-refusal"), /Retune refused: .*\|z\|/);
+    assert.equal(await page.inputValue("#param-k"), "7500");
+    page.once("dialog", (d) => d.dismiss());
+    await page.click("#retune-force");
+    assert.equal((await api(page, "GET", "/api/rigs/solenoid-x")).body.controller.params.k, 7500);
+    page.once("dialog", (d) => d.accept());
+    await page.click("#retune-force");
+    await waitFor(async () => /Apply anyway: retune k = 11250: done at sample/.test(await page.textContent("#controller-status")), { what: "retuned anyway" });
+    assert.deepEqual(bodies.map((b) => [b.params.k, b.force]), [[11250, false], [11250, true]]);
+    await api(page, "POST", "/api/rigs/solenoid-x/disarm");
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
   test("E-STOP: Escape stops every rig, latched on the button and header until an explicit re-arm", async (t) => {
     t.after(async () => {
       for (const id of ["solenoid-x", "piezo-x"]) await service(stack, "POST", `/api/rigs/${id}/disarm`);

@@ -28,6 +28,8 @@ export class ControllerPanel {
   private redo: HTMLButtonElement;
   private applied: Record<string, unknown> = {};
   private stability: HTMLElement;
+  /** A retune refused as unstable at the rig's rate, with its confirmed "apply anyway". */
+  private refusal: HTMLElement;
   private checkedFor = "";
 
   constructor(private ctx: Context) {
@@ -45,6 +47,7 @@ export class ControllerPanel {
     this.about = h("p", { class: "muted about" });
     this.stability = h("p", { class: "stability", id: "controller-stability", "aria-live": "polite" });
     this.formBox = h("div", { class: "form-box" });
+    this.refusal = h("div", { class: "refusal", id: "retune-refusal", role: "alert", hidden: true });
     this.fieldset = h(
       "fieldset",
       { class: "operator-only", "aria-describedby": "role-banner" },
@@ -55,6 +58,7 @@ export class ControllerPanel {
       h("h3", {}, "Parameters"),
       h("p", { class: "hint" }, "Each field is applied on its own at the next sample when you release its slider, stop pressing its arrow keys, or press Enter."),
       this.formBox,
+      this.refusal,
       h("div", { class: "button-row" }, this.undo, this.redo, defaults),
       sets.element,
     );
@@ -161,17 +165,23 @@ export class ControllerPanel {
     await this.send({ [field]: value }, field);
   }
 
-  /** PATCH ``changed``; on a refusal put ``field`` (or every changed field) back to the rig's value. */
-  private async send(changed: Record<string, unknown>, field?: string): Promise<boolean> {
+  /**
+   * PATCH ``changed`` (``force``: although unstable at the rig's rate); on a refusal put ``field`` (or
+   * every changed field) back to the rig's value, and for a retune refused as unstable offer a confirmed
+   * "apply anyway".
+   */
+  private async send(changed: Record<string, unknown>, field?: string, force = false): Promise<boolean> {
     const id = this.ctx.rigId;
     const form = this.form;
     if (!id || !form) return false;
     const names = Object.keys(changed);
-    const what = `Retune ${names.map((k) => `${k} = ${JSON.stringify(changed[k])}`).join(", ")}`;
+    const what = `${force ? "Apply anyway: retune" : "Retune"} ${names.map((k) => `${k} = ${JSON.stringify(changed[k])}`).join(", ")}`;
+    this.refusal.hidden = true;
     const result = await act(this.out, what, async () => {
       try {
-        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed, force: false } });
+        return await this.ctx.api.call("patch", "/api/rigs/{rig_id}/controller/params", { path: { rig_id: id }, body: { params: changed, force } });
       } catch (e) {
+        if (e instanceof ApiError && e.status === 409 && "controller" in e.fields) this.offerAnyway(changed, field, humanise(e.fields.controller));
         if (e instanceof ApiError) {
           const running = this.ctx.status?.controller.params ?? this.applied;
           for (const k of names) form.setValue(k, running[k]);
@@ -186,6 +196,19 @@ export class ControllerPanel {
     if (result) this.applied = runs(result) ?? { ...this.applied, ...changed };
     await this.ctx.refreshStatus();
     return result !== null;
+  }
+
+  /** A retune refused because the armed loop would be unstable at the rig's rate: say why, and offer to
+   * send it with force after a confirmation (the override is recorded in the audit log). */
+  private offerAnyway(changed: Record<string, unknown>, field: string | undefined, why: string): void {
+    const values = Object.entries(changed).map(([k, v]) => `${k} = ${JSON.stringify(v)}`).join(", ");
+    const anyway = h("button", { type: "button", id: "retune-force", class: "warn" }, "Apply anyway…");
+    anyway.addEventListener("click", () => {
+      const s = this.ctx.status;
+      if (confirmed(`Retune ${s?.id ?? "the rig"} to ${values} although the armed loop is then unstable at the rig's sample rate (${why})? The stage may oscillate; the forced retune is recorded in the audit log.`)) void this.send(changed, field, true);
+    });
+    this.refusal.replaceChildren(h("p", {}, `Retune refused: ${why}`), anyway);
+    this.refusal.hidden = false;
   }
 
   /** Defaults of the active controller, after a confirmation when the rig is armed. */
