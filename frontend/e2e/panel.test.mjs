@@ -306,7 +306,9 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
 
   test("an experiment runs to its table, overlays runs and exports CSV and .mat", async () => {
     // the stuck-sensor fault of the previous test trips an armed rig, latched: an explicit arm clears it
-    await service(stack, "POST", "/api/rigs/solenoid-x/arm");
+    // once the fault has ended (an arm is refused while its cause persists)
+    await waitFor(async () => (await (await service(stack, "GET", "/api/rigs/solenoid-x")).json()).faults.length === 0, { what: "the stuck-sensor fault to end" });
+    assert.equal((await service(stack, "POST", "/api/rigs/solenoid-x/arm")).status, 200);
     const { page, errors } = await openPanel(stack, { login: true, rig: "solenoid-x" });
     await page.click("#tab-experiments");
     await page.locator("#experiment-controller option").first().waitFor({ state: "attached" });
