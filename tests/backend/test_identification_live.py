@@ -18,15 +18,23 @@ import pytest
 import scipy.io
 
 from backend.client import ApiError, Event, StagelabClient
+from simulation.analysis import closed_loop
 from simulation.identify.experiment import input_direction
 from simulation.identify.margins import margins
-from simulation.identify.sampled import controller_response, plant_linear_model, plant_response
+from simulation.identify.sampled import (
+    closed_loop_response,
+    controller_response,
+    plant_linear_model,
+    plant_response,
+    sampled_poles,
+)
 from tests.backend.conftest import RunningServer
 from tests.simulation.helpers import make
 
 FO = {"omega_n": 130.0, "zeta": 0.05, "coulomb": 0.0}  # nominal: 100 rad/s, 0.03, 1.5 m/s^2
 PIEZO = {"omega_1": 3600.0, "zeta_1": 0.07, "omega_2": 9800.0, "zeta_2": 0.02, "gain_1": 0.8, "gain_2": 0.25}
 PIEZO_PI = {"kp": 0.01, "ki": 150.0}
+SOLENOID = {"coulomb": 0.0, "mass": 0.018, "resistance": 110.0}  # nominal: 0.015 kg, 100 ohm
 FRICTION = {"omega_n": 120.0, "zeta": 0.04, "coulomb": 2.0}  # Coulomb friction on, F_c m/s^2
 NOMINAL = {"omega_n": 100.0, "zeta": 0.03, "coulomb": 1.5}  # the friction oscillator's thesis values
 
@@ -64,6 +72,16 @@ capture_post = 0.5
 controller = {{ name = "mrc", params = {{ k_mp = 1.0 }} }}
 plant = {{ model = "friction_oscillator", params = {toml(FRICTION)} }}
 sensor = {{ noise_std = 2e-6, seed = 3 }}
+
+[[rigs]]
+id = "solenoid"
+sample_rate = 10000.0
+travel = [-1.5e-3, 1.5e-3]
+initial_position = 0.0
+safe_outputs = [0.0, 0.0]
+controller = {{ name = "balance", params = {{}} }}
+plant = {{ model = "dual_solenoid", params = {toml(SOLENOID)} }}
+sensor = {{ noise_std = 0.2e-6, seed = 4 }}
 """
 OSCILLATOR_SPEC: dict[str, Any] = {
     "excitation": {
@@ -93,7 +111,7 @@ def lab(
 @pytest.fixture
 def armed(lab: StagelabClient) -> Iterator[StagelabClient]:
     """Every rig armed at rest; disarmed afterwards."""
-    rigs = ("oscillator", "piezo", "friction")
+    rigs = ("oscillator", "piezo", "friction", "solenoid")
     for rig in rigs:
         lab.arm(rig)
     yield lab
@@ -226,6 +244,40 @@ def test_the_piezo_rigs_first_two_modes_in_ten_seconds_of_stage_time(armed: Stag
         assert mode["omega_n"] == pytest.approx(omega, rel=0.005)
         assert mode["zeta"] == pytest.approx(zeta, rel=0.10)
     assert result["fit"]["dc_gain"] == pytest.approx(truth.dc_gain, rel=0.01)
+
+
+def test_the_balance_controlled_solenoid_is_identified_live_as_its_exact_sampled_closed_loop(
+    armed: StagelabClient,
+) -> None:
+    lab = armed
+    spec = {
+        "excitation": {
+            "kind": "multisine",
+            "injection": "setpoint",
+            "amplitude": 3e-5,
+            "f_min": 1.0,
+            "f_max": 100.0,
+            "duration": 16.0,
+            "periods": 16,
+        }
+    }
+    state = lab.wait_identification(lab.identify("solenoid", spec))
+    assert state["status"] == "completed", state["message"]
+    result = state["result"]
+    assert result["fit"]["of"] == "closed_loop" and result["units"]["plant"] == "m/V"
+    plant, design = make("dual_solenoid", "balance", SOLENOID, {})
+    f = np.array(result["frequencies"])
+    exact = closed_loop_response(plant, design, 10_000.0, f)
+    assert_matches(f, complex_response(result["closed_loop"]), np.array(result["coherence"]), exact)
+    loop = closed_loop(plant, design, 10_000.0)
+    poles = sampled_poles(loop.a_d, 10_000.0)
+    ((omega, zeta),) = [(abs(p), -p.real / abs(p)) for p in poles if p.imag > 1e-6 * abs(p)]
+    mode = nearest_mode(result["fit"], omega)
+    assert mode["omega_n"] == pytest.approx(omega, rel=0.005)
+    assert mode["zeta"] == pytest.approx(zeta, rel=0.10)
+    # no bound on the automatic fit's DC gain: with the live noise (its realisation depends on when the
+    # excitation starts) it chose different modes in each run and gave 0.956 and 1.000 in two runs; the
+    # measured response down to 1 Hz is within the 0.5 dB above (docs/identification.md)
 
 
 def test_an_excitation_that_cannot_fit_is_refused_naming_the_field(lab: StagelabClient) -> None:
