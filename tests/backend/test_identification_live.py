@@ -29,6 +29,7 @@ from simulation.identify.sampled import (
     sampled_poles,
 )
 from tests.backend.conftest import RunningServer
+from tests.backend.helpers import wait_for
 from tests.simulation.helpers import make
 
 FO = {"omega_n": 130.0, "zeta": 0.05, "coulomb": 0.0}  # nominal: 100 rad/s, 0.03, 1.5 m/s^2
@@ -319,8 +320,7 @@ def test_while_it_runs_the_rig_is_held_and_a_cancel_keeps_what_was_measured(arme
     status, field = refusal(lambda: lab.setpoint("oscillator", 1e-3))
     assert (status, field) == (409, ["identification"])
     assert refusal(lambda: lab.identify("oscillator", spec))[0] == 409
-    while lab.identification(job)["progress"]["fraction"] < 0.6:
-        time.sleep(0.2)
+    wait_for(lambda: lab.identification(job)["progress"]["fraction"] >= 0.6, timeout=60, what="60 % played")
     lab.cancel_identification(job)
     state = lab.wait_identification(job)
     assert state["status"] == "cancelled" and "cancelled by" in state["message"]
