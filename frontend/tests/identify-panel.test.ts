@@ -112,7 +112,7 @@ describe("identify panel", () => {
     expect(post.url).toBe("/api/rigs/piezo-x/identifications");
     expect(post.body).toEqual({
       excitation: { kind: "multisine", injection: "setpoint", amplitude: 5e-5, f_min: 10, f_max: 2000, duration: 4, periods: 8, points: 30 },
-      fit: { modes: "auto", of: null },
+      fit: { modes: "auto", of: null, parameters: [] },
       points: 200,
     });
     expect($("#ident-amplitude-error").textContent).toBe("the set point would span [-50 µm, 50 µm], outside the travel [-5 µm, 5 µm]");
@@ -127,6 +127,22 @@ describe("identify panel", () => {
     expect(api.sent.length).toBe(sent);
     expect($("#ident-fmax-error").textContent).toBe("at most the Nyquist frequency 5 kHz");
     expect($("#ident-amplitude-error").textContent).toBe("");
+  });
+
+  it("sends the plant parameters to fit, and puts the service's refusal of one at their field", async () => {
+    const api = new FakeApi((method, url) => {
+      if (method === "post") throw new ApiError(422, "fit.parameters.1: …", { "fit.parameters.1": "mass: not a numeric parameter of piezo_cruciform" });
+      return none(method, url);
+    });
+    const { $ } = panel(api);
+    await settle();
+    $<HTMLInputElement>("#ident-parameters").value = "zeta_1, mass";
+    $("form").dispatchEvent(new Event("submit"));
+    await settle();
+    const post = api.sent.find((r) => r.method === "post")!;
+    expect((post.body as { fit: { parameters: string[] } }).fit.parameters).toEqual(["zeta_1", "mass"]);
+    expect($("#ident-parameters-error").textContent).toBe("mass: not a numeric parameter of piezo_cruciform");
+    expect($("#ident-parameters").getAttribute("aria-invalid")).toBe("true");
   });
 
   it("follows the job on the stream's events to its outcome, then shows the model, the margins and the downloads", async () => {

@@ -28,14 +28,14 @@ describe("the identification form's request", () => {
     expect(buildRequest(form, rig(PIEZO, form))).toEqual({
       body: {
         excitation: { kind: "multisine", injection: "setpoint", amplitude: 5e-7, f_min: 10, f_max: 2000, duration: 4, periods: 8, points: 30 },
-        fit: { modes: "auto", of: null },
+        fit: { modes: "auto", of: null, parameters: [] },
         points: 200,
       },
     });
     const volts: IdentifyForm = { ...form, kind: "chirp", injection: "plant_input", amplitude: "0.2", periods: "2", modes: "3", of: "plant", reported: "150" };
     expect(buildRequest(volts, rig(SOLENOID, volts)).body).toEqual({
       excitation: { kind: "chirp", injection: "plant_input", amplitude: 0.2, f_min: 10, f_max: 2000, duration: 4, periods: 2, points: 30 },
-      fit: { modes: 3, of: "plant" },
+      fit: { modes: 3, of: "plant", parameters: [] },
       points: 150,
     });
   });
@@ -46,6 +46,15 @@ describe("the identification form's request", () => {
     const form: IdentifyForm = { ...defaultForm(PIEZO), kind: "stepped_sine", points: "12", periods: "junk", reported: "junk" };
     expect(buildRequest(form, rig(PIEZO, form)).body?.excitation).toMatchObject({ kind: "stepped_sine", points: 12, periods: 4 });
     expect(buildRequest(form, rig(PIEZO, form)).body?.points).toBe(200);
+  });
+
+  it("sends the plant parameters to fit as a list of names, and refuses what is not one", () => {
+    const form: IdentifyForm = { ...defaultForm(PIEZO), parameters: " coulomb, omega_n zeta " };
+    expect(buildRequest(form, rig(PIEZO, form)).body?.fit?.parameters).toEqual(["coulomb", "omega_n", "zeta"]);
+    const bad: IdentifyForm = { ...defaultForm(PIEZO), parameters: "coulomb, 2x" };
+    expect(buildRequest(bad, rig(PIEZO, bad)).errors).toEqual({ "fit.parameters": "parameter names separated by commas" });
+    const twice: IdentifyForm = { ...defaultForm(PIEZO), parameters: "zeta, zeta" };
+    expect(buildRequest(twice, rig(PIEZO, twice)).errors).toEqual({ "fit.parameters": "name each parameter once" });
   });
 
   it("names the fields it cannot send, keyed like the service's 422", () => {

@@ -31,6 +31,8 @@ export interface IdentifyForm {
   of: "" | FitOf;
   /** Log-spaced frequencies reported (chirp, PRBS). */
   reported: string;
+  /** Plant parameters to fit to the recorded traces, names separated by commas ("": none). */
+  parameters: string;
 }
 
 /** A form field by the key the service's 422 names it with (its ``loc`` without "body"). */
@@ -45,6 +47,7 @@ export type FieldKey =
   | "excitation.points"
   | "fit.modes"
   | "fit.of"
+  | "fit.parameters"
   | "points";
 
 export const KINDS: { value: ExcitationKind; label: string }[] = [
@@ -101,6 +104,7 @@ export function defaultForm(status: Pick<RigStatus, "input_units" | "display_uni
     modes: "auto",
     of: "",
     reported: String(DEFAULT_REPORTED),
+    parameters: "",
   };
 }
 
@@ -145,6 +149,9 @@ export function buildRequest(form: IdentifyForm, rig: RequestContext): { body: I
     modes = count("fit.modes", form.modes, 1);
     if (!errors["fit.modes"] && modes > 8) errors["fit.modes"] = "at most 8";
   }
+  const parameters = form.parameters.split(/[\s,]+/).filter(Boolean);
+  if (parameters.some((name) => !/^[A-Za-z_]\w*$/.test(name))) errors["fit.parameters"] = "parameter names separated by commas";
+  else if (new Set(parameters).size < parameters.length) errors["fit.parameters"] = "name each parameter once";
   if (Object.keys(errors).length) return { errors };
   return {
     body: {
@@ -158,7 +165,7 @@ export function buildRequest(form: IdentifyForm, rig: RequestContext): { body: I
         periods,
         points,
       },
-      fit: { modes, of: form.of === "" ? null : form.of },
+      fit: { modes, of: form.of === "" ? null : form.of, parameters },
       points: reported,
     },
   };

@@ -71,8 +71,8 @@ export class IdentifyPanel {
       this.inputs[key] = e;
       return e;
     };
-    const text = (key: keyof IdentifyForm, id: string, mode = "decimal") => {
-      const e = h("input", { id, type: "text", inputmode: mode, class: "num short", autocomplete: "off" });
+    const text = (key: keyof IdentifyForm, id: string, mode = "decimal", cls = "num short") => {
+      const e = h("input", { id, type: "text", inputmode: mode, class: cls, autocomplete: "off" });
       this.inputs[key] = e;
       return e;
     };
@@ -134,6 +134,12 @@ export class IdentifyPanel {
         this.optional.points,
       ),
       h("div", { class: "field-row" }, field("fit.modes", "Modes to fit", modes), field("fit.of", "Fit the", of), this.optional.reported),
+      field(
+        "fit.parameters",
+        "Plant parameters to fit",
+        text("parameters", "ident-parameters", "text", "names"),
+        "names separated by commas, e.g. coulomb, omega_n: fitted to the recorded traces, from the rig's model",
+      ),
       h("div", { class: "button-row" }, this.startButton, this.cancelButton),
       this.startWhy,
     );
@@ -223,6 +229,7 @@ export class IdentifyPanel {
       modes: v("modes"),
       of: v("of") as IdentifyForm["of"],
       reported: v("reported"),
+      parameters: v("parameters"),
     };
   }
 
@@ -248,7 +255,9 @@ export class IdentifyPanel {
   }
 
   /** Put each error at its field (aria-invalid); clears the others. Returns the errors no field took. */
-  private showErrors(errors: Record<string, string>): string[] {
+  private showErrors(given: Record<string, string>): string[] {
+    // the service names a parameter by its place in the list (fit.parameters.1): the list's field takes it
+    const errors = Object.fromEntries(Object.entries(given).map(([k, m]) => [k.replace(/^fit\.parameters\.\d+$/, "fit.parameters"), m]));
     const rest = { ...errors };
     for (const [key, { input, error }] of this.fieldErrors) {
       const msg = errors[key];
