@@ -30,7 +30,6 @@ from backend.rigs.commands import CommandError, acting_for
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData
-from simulation.controllers import CONTROLLERS, build_controller
 from simulation.identify.answer import Bode, IdentifyResult, PredictedLoop, Prediction
 from simulation.identify.excitation import Signal, generate
 from simulation.identify.experiment import Recording, input_direction
@@ -262,10 +261,10 @@ class IdentificationJob:
             if status == "completed":
                 raise _EndError("failed", "less than half of the excitation was recorded")
             return None
-        plant = self.rig.plant
-        name, params = self.controller["name"], self.controller["params"]
-        design = build_controller(plant, name, CONTROLLERS[plant.name][name].params.model_validate(params))
+        model = self.rig.plant
+        spec = PlantSpec(model=model.name, params=model.params.model_dump(mode="json"))
         try:
+            plant, design = resolve(spec, ControllerChoice.model_validate(self.controller))
             done = analyse(self._recording(record), self.signal, plant, design, self.spec)
         except ScenarioError as e:
             raise _EndError("failed", f"the estimate failed: {e}") from None

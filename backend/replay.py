@@ -82,7 +82,8 @@ def _number(v: float | None) -> float | None:
 
 
 def _summary(t: np.ndarray, y: np.ndarray, setpoint: float, initial: float) -> StepSummary:
-    if setpoint == initial or t.size < 2:
+    """The step metrics of ``y``; None where undefined: no step, or a simulation that diverged."""
+    if setpoint == initial or t.size < 2 or not np.all(np.isfinite(y)):
         return StepSummary(overshoot_percent=None, settling_time=None, steady_state_error=None, rmse=None)
     m = step_metrics(t, y, setpoint, initial)
     return StepSummary(

@@ -99,6 +99,20 @@ def test_a_capture_replays_on_its_own_model_and_a_wrong_model_shows_its_error(
     assert wrong["metrics"]["simulated"] != body["metrics"]["simulated"]
 
 
+def test_a_model_that_diverges_replays_as_tripped_without_metrics(
+    api: httpx.Client, capture: dict[str, Any]
+) -> None:
+    """A model under which the loop is unstable: the replay answers (a 500 before), tripped, its
+    simulated trace cut where it diverged and its step metrics undefined."""
+    body = {"capture": capture["id"], "plant_params": {"gain_1": 5 * 0.7692}}
+    response = api.post("/replays", json=body)
+    assert response.status_code == 200, response.text
+    replayed = response.json()
+    assert replayed["tripped"] is True
+    assert set(replayed["metrics"]["simulated"].values()) == {None}
+    assert replayed["metrics"]["measured"]["overshoot_percent"] is not None
+
+
 def test_a_replay_that_cannot_run_names_the_field(api: httpx.Client, capture: dict[str, Any]) -> None:
     def loc(body: dict[str, Any]) -> list[Any]:
         response = api.post("/replays", json=body)
