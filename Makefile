@@ -4,12 +4,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint typecheck unit reproduce frontend frontend-test e2e chromium postgresql bench clean
+.PHONY: install run test lint typecheck unit reproduce frontend frontend-test e2e chromium postgresql bench wheel clean
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev,postgres]'
+	$(BIN)/pip install -q -e '.[dev,postgres,report]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -18,7 +18,7 @@ frontend/node_modules/.installed: frontend/package-lock.json
 	cd frontend && npm ci --no-audit --no-fund
 	touch $@
 
-# the front panel, built into frontend/dist (served by the backend at /)
+# the front panel, built into backend/panel (served by the backend at /, carried by its wheel)
 frontend: frontend/node_modules/.installed
 	cd frontend && npm run build
 
@@ -46,9 +46,10 @@ lint: install
 	$(BIN)/lint-imports
 
 typecheck: install
-	$(BIN)/mypy simulation hardware backend
+	$(BIN)/mypy simulation hardware backend reproduce
 
-unit: install postgresql
+# tests/test_packaging.py builds the wheel, which carries the built panel
+unit: install postgresql frontend
 	$(BIN)/pytest
 
 reproduce: install
@@ -63,5 +64,10 @@ bench: install frontend chromium
 	$(BIN)/python -m benchmarks.link
 	cd frontend && npm run bench
 
+# the installable package, front panel included, in dist/
+wheel: install frontend
+	rm -rf build
+	$(BIN)/pip wheel -q --no-deps -w dist .
+
 clean:
-	rm -rf $(VENV) reports .pytest_cache .mypy_cache .ruff_cache frontend/node_modules frontend/dist
+	rm -rf $(VENV) reports .pytest_cache .mypy_cache .ruff_cache frontend/node_modules backend/panel dist build

@@ -41,7 +41,8 @@ from backend.scene import StageScene
 from backend.settings import Settings
 
 VERSION = "0.1.0"
-PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
+PANEL = Path(__file__).resolve().parent / "panel"
+"""The built front panel (``npm run build`` writes it here; the wheel carries it)."""
 ECHO_LIMIT = 200
 """Characters: the longest ``input`` (or ``ctx``) a 422 echoes back as JSON."""
 

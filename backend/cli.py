@@ -62,7 +62,16 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from simulation.reproduce import write_report
+    try:
+        from reproduce import write_report
+    except ModuleNotFoundError as e:
+        if (e.name or "").partition(".")[0] != "matplotlib":
+            raise
+        print(
+            "error: reproduce: the report's figures need matplotlib: pip install 'stagelab[report]'",
+            file=sys.stderr,
+        )
+        return 2
 
     path = write_report(Path(args.out), quick=args.quick)
     print(f"report written to {path}")

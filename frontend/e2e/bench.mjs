@@ -8,7 +8,7 @@
 //   BENCH_SECONDS=10 BENCH_REPEAT=2                    window per case (s), rounds of all cases
 //   BENCH_CASES=<regular expression>                   only the cases whose names match
 //
-// The baseline is built from `git archive <rev> frontend` into dist/baseline/ (base /baseline/), which
+// The baseline is built from `git archive <rev> frontend` into backend/panel/baseline/ (base /baseline/), which
 // the backend serves beside the current build: same backend, same browser, cases interleaved.
 import { execFileSync } from "node:child_process";
 import { mkdtempSync, readdirSync, readFileSync, rmSync, symlinkSync } from "node:fs";
@@ -21,7 +21,7 @@ const REPEAT = Number(process.env.BENCH_REPEAT ?? 2);
 const BASELINE = process.env.BENCH_BASELINE ?? "";
 const TARGET = { busy: 30, fps: 55, fpsAfterScene: 50, headerMs: 10 };
 
-/** Build revision ``rev`` of the panel into dist/baseline/, served at /baseline/. */
+/** Build revision ``rev`` of the panel into backend/panel/baseline/, served at /baseline/. */
 function buildBaseline(rev) {
   const tmp = mkdtempSync(join(tmpdir(), "stagelab-bench-baseline-"));
   try {

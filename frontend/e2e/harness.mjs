@@ -1,19 +1,18 @@
-// End-to-end harness: a real backend (`stagelab serve` on a free loopback port, temp data dir, a token),
-// the built panel (served by the backend at / once it mounts frontend/dist, else by a tiny static server
-// here that proxies /api, HTTP and WebSocket, to the backend), and headless Debian Chromium.
+// End-to-end harness: a real backend (`stagelab serve` on a free loopback port, temp data dir, a token)
+// serving the built panel (backend/panel) at /, and headless Debian Chromium.
 import { spawn } from "node:child_process";
-import { createReadStream, existsSync, mkdtempSync, rmSync, statSync } from "node:fs";
-import http from "node:http";
+import { existsSync, mkdtempSync, rmSync } from "node:fs";
 import net from "node:net";
 import { tmpdir } from "node:os";
-import { dirname, extname, join, normalize, resolve } from "node:path";
+import { dirname, join, resolve } from "node:path";
 import { fileURLToPath } from "node:url";
 import { chromium } from "playwright-core";
 
 const here = dirname(fileURLToPath(import.meta.url));
 export const frontend = resolve(here, "..");
 export const root = resolve(frontend, "..");
-export const dist = join(frontend, "dist");
+/** Where `npm run build` writes the panel: inside the backend package, which serves it at /. */
+export const dist = join(root, "backend", "panel");
 export const TOKEN = "e2e-operator-token";
 const STAGELAB = process.env.STAGELAB_BIN ?? join(root, ".venv", "bin", "stagelab");
 const CHROMIUM = process.env.CHROMIUM ?? "/usr/bin/chromium";
@@ -53,12 +52,12 @@ async function getJson(url) {
 }
 
 /** Start `stagelab serve`; resolves when /api/health says every rig's loop runs. */
-export async function startBackend({ port, dataDir, origins = [] }) {
+export async function startBackend({ port, dataDir }) {
   const env = {
     ...process.env,
     STAGELAB_TOKEN: TOKEN,
     STAGELAB_DATA_DIR: dataDir,
-    STAGELAB_ALLOWED_ORIGINS: JSON.stringify([`http://127.0.0.1:${port}`, `http://localhost:${port}`, ...origins]),
+    STAGELAB_ALLOWED_ORIGINS: JSON.stringify([`http://127.0.0.1:${port}`, `http://localhost:${port}`]),
   };
   const proc = spawn(STAGELAB, ["serve", "--port", String(port), "--host", "127.0.0.1"], { env, cwd: root, stdio: ["ignore", "pipe", "pipe"] });
   let log = "";
@@ -90,51 +89,7 @@ export async function startBackend({ port, dataDir, origins = [] }) {
   };
 }
 
-const TYPES = { ".html": "text/html; charset=utf-8", ".js": "text/javascript", ".css": "text/css", ".map": "application/json", ".svg": "image/svg+xml", ".png": "image/png" };
-
-/** Serve dist/ and proxy /api (HTTP and WebSocket upgrades) to the backend on ``backendPort``. */
-export function startPanelServer({ port, backendPort }) {
-  const server = http.createServer((req, res) => {
-    if (req.url.startsWith("/api/") || req.url === "/openapi.json") {
-      const upstream = http.request({ host: "127.0.0.1", port: backendPort, method: req.method, path: req.url, headers: req.headers }, (r) => {
-        res.writeHead(r.statusCode, r.headers);
-        r.pipe(res);
-      });
-      upstream.on("error", () => {
-        res.writeHead(502, { "content-type": "application/json" });
-        res.end(JSON.stringify({ detail: "backend unreachable" }));
-      });
-      req.pipe(upstream);
-      return;
-    }
-    const path = normalize(decodeURIComponent(req.url.split("?")[0])).replace(/^(\.\.[/\\])+/, "");
-    let file = join(dist, path);
-    if (!file.startsWith(dist) || !existsSync(file) || statSync(file).isDirectory()) file = join(dist, "index.html");
-    res.writeHead(200, { "content-type": TYPES[extname(file)] ?? "application/octet-stream" });
-    createReadStream(file).pipe(res);
-  });
-  server.on("upgrade", (req, socket, head) => {
-    const upstream = net.connect(backendPort, "127.0.0.1", () => {
-      const lines = [`${req.method} ${req.url} HTTP/1.1`];
-      for (let i = 0; i < req.rawHeaders.length; i += 2) lines.push(`${req.rawHeaders[i]}: ${req.rawHeaders[i + 1]}`);
-      upstream.write(lines.join("\r\n") + "\r\n\r\n");
-      if (head?.length) upstream.write(head);
-      upstream.pipe(socket);
-      socket.pipe(upstream);
-    });
-    const end = () => {
-      upstream.destroy();
-      socket.destroy();
-    };
-    upstream.on("error", end);
-    socket.on("error", end);
-    upstream.on("close", end);
-    socket.on("close", end);
-  });
-  return new Promise((res) => server.listen(port, "127.0.0.1", () => res({ url: `http://127.0.0.1:${port}`, close: () => new Promise((r) => { server.closeAllConnections?.(); server.close(() => r()); }) })));
-}
-
-/** Whether the backend itself serves the built panel at / (after it mounts frontend/dist). */
+/** Whether the backend serves the built panel at /. */
 async function backendServesPanel(url) {
   try {
     const r = await fetch(`${url}/`);
@@ -146,19 +101,15 @@ async function backendServesPanel(url) {
 
 /** The whole rig: backend, panel URL, and a fresh headless Chromium. */
 export async function startStack() {
-  if (!existsSync(join(dist, "index.html"))) throw new Error("frontend/dist is missing: run `npm run build` first");
+  if (!existsSync(join(dist, "index.html"))) throw new Error("backend/panel is missing: run `npm run build` first");
   if (!existsSync(CHROMIUM)) throw new Error(`no Chromium at ${CHROMIUM}: apt-get update && apt-get install -y chromium (or set CHROMIUM)`);
   if (!existsSync(STAGELAB)) throw new Error(`no ${STAGELAB}: run \`make install\` at the top level first (or set STAGELAB_BIN)`);
   const dataDir = mkdtempSync(join(tmpdir(), "stagelab-e2e-data-"));
   const backendPort = await freePort();
-  const panelPort = await freePort();
-  const origins = [`http://127.0.0.1:${panelPort}`];
-  let backend = await startBackend({ port: backendPort, dataDir, origins });
-  let panel = null;
-  let url = backend.url;
+  let backend = await startBackend({ port: backendPort, dataDir });
   if (!(await backendServesPanel(backend.url))) {
-    panel = await startPanelServer({ port: panelPort, backendPort });
-    url = panel.url;
+    await backend.stop();
+    throw new Error(`the backend does not serve the panel at ${backend.url}/`);
   }
   const profile = mkdtempSync(join(tmpdir(), "stagelab-e2e-chromium-"));
   const context = await chromium.launchPersistentContext(profile, {
@@ -170,7 +121,7 @@ export async function startStack() {
   });
   context.setDefaultTimeout(60_000);
   return {
-    url,
+    url: backend.url,
     get backend() {
       return backend;
     },
@@ -178,11 +129,10 @@ export async function startStack() {
     dataDir,
     async restartBackend() {
       await backend.stop();
-      backend = await startBackend({ port: backendPort, dataDir, origins });
+      backend = await startBackend({ port: backendPort, dataDir });
     },
     async close() {
       await context.close().catch(() => {});
-      await panel?.close();
       await backend.stop();
       rmSync(profile, { recursive: true, force: true });
       rmSync(dataDir, { recursive: true, force: true });

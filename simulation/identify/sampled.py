@@ -23,7 +23,7 @@ ComplexArray = NDArray[np.complex128]
 
 
 def _z(frequencies: FloatArray, sample_rate: float) -> ComplexArray:
-    return np.exp(2j * np.pi * np.asarray(frequencies, dtype=float) / sample_rate)
+    return np.asarray(np.exp(2j * np.pi * np.asarray(frequencies, dtype=float) / sample_rate), dtype=complex)
 
 
 def _state_space(a: FloatArray, b: FloatArray, c: FloatArray, z: ComplexArray) -> ComplexArray:

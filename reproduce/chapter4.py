@@ -14,12 +14,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.analysis import linearize, shaped_settling_time
 from simulation.controllers.base import LinearModel, dominant_pair
 from simulation.controllers.solenoid import balance_model
 from simulation.loop import discretize
 from simulation.plants.dual_solenoid import DualSolenoidParams
-from simulation.reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.shapers import Impulses, from_step, zv
 
 PLANT = "dual_solenoid"

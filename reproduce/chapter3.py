@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reproduce.report import DASH, Context, Run, Section, figure, fmt, run, scenario, table
 from simulation.analytic import error_bound, kmp_for_n, piecewise_response
 from simulation.metrics import l2_norm
 from simulation.plants.base import FloatArray
-from simulation.reproduce.report import DASH, Context, Run, Section, figure, fmt, run, scenario, table
 from simulation.scenario import prepare
 from simulation.shapers import Impulses, residual_vibration, zv
 

@@ -16,10 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from simulation.analysis import closed_loop, modes
-from simulation.controllers.base import dominant_pair
-from simulation.metrics import StepMetrics, mean_std, summarize
-from simulation.reproduce.chapter4 import (
+from reproduce.chapter4 import (
     OVERSHOOT_443,
     X_OFFSET,
     ZvooRow,
@@ -27,8 +24,11 @@ from simulation.reproduce.chapter4 import (
     undamped_gain,
     zvoo_params,
 )
-from simulation.reproduce.chapter5 import THESIS_76, identified_dc_gain
-from simulation.reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
+from reproduce.chapter5 import THESIS_76, identified_dc_gain
+from reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
+from simulation.analysis import closed_loop, modes
+from simulation.controllers.base import dominant_pair
+from simulation.metrics import StepMetrics, mean_std, summarize
 from simulation.scenario import prepare
 from simulation.shapers import residual_vibration, zv
 

@@ -13,8 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-from simulation.reproduce import chapter3, chapter4, chapter5, chapter7
-from simulation.reproduce.report import Context, Section
+from reproduce import chapter3, chapter4, chapter5, chapter7
+from reproduce.report import Context, Section
 
 __all__ = ["write_report"]
 T = TypeVar("T")

@@ -1,4 +1,4 @@
-"""Tests of simulation.reproduce: the quick report is complete, and the numbers its sections compute
+"""Tests of the reproduction: the quick report is complete, and the numbers its sections compute
 follow from the thesis's formulas."""
 
 from __future__ import annotations
@@ -6,13 +6,15 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from simulation.reproduce import chapter3, chapter4, chapter5, write_report
-from simulation.reproduce.report import Context, delta, fmt, table
+from reproduce import chapter3, chapter4, chapter5, write_report
+from reproduce.report import Context, delta, fmt, table
 
 HEADINGS = [
     "(3.22): ZV shaper",
@@ -159,3 +161,19 @@ def test_formatting_helpers() -> None:
     assert fmt(-0.00001, ".4f") == "0.0000"
     assert delta(1.0, None) == "—" and delta(1.5, 1.0, "+.1f") == "+0.5"
     assert table(["a", "|b|"], [[1, "x | y"]]).splitlines()[2] == "| 1 | x \\| y |"
+
+
+def test_reproduce_without_matplotlib_exits_2_naming_the_extra(tmp_path: Path) -> None:
+    blocked = (
+        "import sys; sys.modules['matplotlib'] = None; "
+        "from backend.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", blocked, "reproduce", "--quick", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    assert "stagelab[report]" in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "report.md").exists()

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from reproduce.report import Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.analysis import closed_loop, modes
 from simulation.controllers.base import LinearModel
 from simulation.controllers.piezo import MODE_1, MODE_3
 from simulation.plants.piezo_cruciform import PiezoCruciformParams, closed_loop_matrices
-from simulation.reproduce.report import Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.scenario import prepare
 from simulation.shapers import Impulses, convolve, digitize, zv
 
