@@ -7,7 +7,8 @@ sampled linear closed loop (:func:`simulation.analysis.closed_loop`: Coulomb fri
 rig's rate): ``e[k] = y_m[k] - y[k]`` for the shaped step, and ``e_max[k] = max_{j >= k} |e[j]|``, the
 smallest non-increasing bound on that prediction. Where Theorem 3.3 applies, (3.70) is added to it: the
 theorem covers the friction, the linear loop the sampling that the theorem ignores. Neither covers sensor
-noise: :func:`check_envelope` says whether (and by how much, and first when) a measured error left it.
+noise, which is in every measured error: :func:`check_envelope` says whether (and by how much, and first
+when) a measured error left the envelope by more than the noise can explain (:func:`measurement_noise`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,11 @@ GAIN_TOLERANCE = 1e-3  # relative: a k_mp this close to a (3.63) gain counts as 
 TOLERANCE = 1e-4
 """How far a measured error may pass the envelope before it counts, relative to the step: a simulated
 plant's RK4 sub-steps and the prediction's exact zero-order hold differ by about 5e-6 of the step."""
+NOISE_SIGMAS = 6.0
+"""How many rms of measurement noise a measured error may pass the envelope by: over 10^4 samples of
+Gaussian noise, with its rms estimated from 200 samples (about 12 % low at worst), the chance that one
+sample of noise alone passes it is about 10^-3."""
+MIN_NOISE_SAMPLES = 16
 _BLOCK = 256  # samples per block of the step-response recursion
 
 
@@ -151,7 +157,7 @@ class EnvelopeCheck:
     Attributes
     ----------
     exceeded : bool
-        Whether ``|e| > e_max + tolerance`` at some sample.
+        Whether ``|e| > e_max + tolerance`` at some sample: a model error the noise cannot explain.
     excess : float
         Largest ``|e| - e_max``, m (negative: the smallest margin left).
     first_exceeded : float or None
@@ -159,7 +165,9 @@ class EnvelopeCheck:
     bound_max, error_max : float
         Largest ``e_max`` and largest ``|e|``, m.
     tolerance : float
-        How far ``|e|`` may pass ``e_max`` before it counts, m.
+        How far ``|e|`` may pass ``e_max`` before it counts, m: ``TOLERANCE * |step| + NOISE_SIGMAS * noise``.
+    noise : float
+        The measurement noise the tolerance allows for, m rms (0: none measured).
     """
 
     exceeded: bool
@@ -168,17 +176,34 @@ class EnvelopeCheck:
     bound_max: float
     error_max: float
     tolerance: float
+    noise: float
 
     def as_dict(self) -> dict[str, float | bool | None]:
         """Field names mapped to values, for JSON."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def check_envelope(t: FloatArray, error: FloatArray, bound: FloatArray, step: float) -> EnvelopeCheck:
+def measurement_noise(at_rest: FloatArray) -> float:
+    """Rms noise of a position sensor, m, from readings ``at_rest`` (m) of a stage at rest: their spread
+    about a straight line (so that a slow drift is not counted), 0 with fewer than ``MIN_NOISE_SAMPLES``.
+    Motion in them only makes the estimate larger, never smaller."""
+    y = np.asarray(at_rest, dtype=np.float64)
+    y = y[np.isfinite(y)]
+    if y.size < MIN_NOISE_SAMPLES:
+        return 0.0
+    k = np.arange(y.size, dtype=np.float64)
+    slope, offset = np.polyfit(k, y, 1)
+    return float(np.std(y - (slope * k + offset), ddof=2))
+
+
+def check_envelope(
+    t: FloatArray, error: FloatArray, bound: FloatArray, step: float, noise: float = 0.0
+) -> EnvelopeCheck:
     """Compare a measured model error ``error`` (m, at times ``t``, s) with its predicted envelope ``bound``
-    (m, :func:`error_envelope`) after a step of ``step`` m, with a tolerance of ``TOLERANCE * |step|``."""
+    (m, :func:`error_envelope`) after a step of ``step`` m, measured through a sensor of rms noise ``noise``
+    (m, :func:`measurement_noise`), with a tolerance of ``TOLERANCE * |step| + NOISE_SIGMAS * noise``."""
     over = np.abs(error) - bound
-    tolerance = TOLERANCE * abs(step)
+    tolerance = TOLERANCE * abs(step) + NOISE_SIGMAS * noise
     beyond = np.flatnonzero(over > tolerance)
     return EnvelopeCheck(
         exceeded=bool(beyond.size),
@@ -187,4 +212,5 @@ def check_envelope(t: FloatArray, error: FloatArray, bound: FloatArray, step: fl
         bound_max=float(bound.max()),
         error_max=float(np.abs(error).max()),
         tolerance=tolerance,
+        noise=noise,
     )

@@ -7,18 +7,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import Field
 
 from backend.api.deps import RecordId, RigDep, RigsDep, refused
 from backend.auth import Operator, Reader
-from backend.rigs.rig import Capture, CommandError
-from simulation.controllers import CONTROLLERS
-from simulation.envelope import error_envelope
+from backend.rigs.rig import CommandError
 from simulation.params import Params, quantity
-from simulation.plants.base import PlantModel
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
 
@@ -196,7 +192,7 @@ def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
     """The latest captures (without samples), oldest first. ``envelope`` says whether ``model_position -
     position`` left the predicted envelope (null without one): ``exceeded``, ``excess`` (m, the largest
     ``|e| - e_max``), ``first_exceeded`` (s after the trigger, null if never), ``bound_max`` and
-    ``error_max`` (m), ``tolerance`` (m)."""
+    ``error_max`` (m), ``tolerance`` (m) and the sensor ``noise`` it allows for (m rms)."""
     return [c.summary() for c in rig.captures]
 
 
@@ -213,16 +209,6 @@ def get_capture(rig: RigDep, capture_id: RecordId, who: Reader) -> dict[str, Any
         **c.summary(),
         "channels": list(c.channels),
         "data": {name: c.data[:, i].tolist() for i, name in enumerate(c.channels)},
-        "error_bound": capture_error_bound(rig.plant, c),
+        "error_bound": None if c.error_bound is None else c.error_bound.tolist(),
         "error_bound_unit": "m",
     }
-
-
-def capture_error_bound(plant: PlantModel, c: Capture) -> list[float] | None:
-    """:func:`simulation.envelope.error_envelope` of a capture's controller and step on ``plant``, m per
-    sample, or None."""
-    spec = CONTROLLERS[plant.name][c.controller["name"]]
-    design = spec.build(spec.params.model_validate(c.controller["params"]), plant)
-    t = (np.arange(c.data.shape[0]) + c.start - c.trigger) / c.sample_rate
-    bound = error_envelope(plant, design, c.sample_rate, c.setpoint - c.initial, t)
-    return None if bound is None else bound.tolist()

@@ -42,7 +42,7 @@ from backend.rigs.playback import Playback
 from backend.rigs.ring import SampleRing
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
-from simulation.envelope import check_envelope, error_envelope, unit_envelope
+from simulation.envelope import check_envelope, error_envelope, measurement_noise, unit_envelope
 from simulation.identify.excitation import Limits, Signal, check
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
@@ -90,6 +90,9 @@ class Capture:
     envelope: dict[str, Any] | None = None
     """:class:`simulation.envelope.EnvelopeCheck` of ``model_position - position`` (m, s after the
     trigger) against the predicted envelope; None without one (no reference model, no step)."""
+    error_bound: FloatArray | None = None
+    """The predicted envelope per sample, m (:func:`simulation.envelope.error_envelope` on the rig's
+    configured plant model); None without one."""
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description without the samples."""
@@ -293,6 +296,12 @@ class Rig:
         return self._plant
 
     @property
+    def model_plant(self) -> PlantModel:
+        """The configured plant model, which the error envelope predicts with: a simulated rig's
+        disturbances change the plant it simulates, not this (they are what the model does not know)."""
+        return self._plant
+
+    @property
     def running(self) -> bool:
         """True while the loop thread runs."""
         return self._thread is not None and self._thread.is_alive()
@@ -480,9 +489,11 @@ class Rig:
         if self._envelope_ready(self.design, self._post):
             return
         if self._in_loop_thread():
-            self._to_captures_thread((self.design, self.plant, self._post))  # ready before the window is
+            self._to_captures_thread(
+                (self.design, self.model_plant, self._post)
+            )  # ready before the window is
         else:  # no loop thread: the command's caller waits for it
-            self._prepare_envelope(self.design, self.plant, self._post)
+            self._prepare_envelope(self.design, self.model_plant, self._post)
 
     def _prepare_envelope(
         self, design: ControllerDesign, plant: PlantModel, n: int
@@ -500,7 +511,7 @@ class Rig:
         self, design: ControllerDesign, n: int
     ) -> tuple[ControllerDesign, PlantModel, int, FloatArray | None] | None:
         cached = self._unit_envelope  # one read: the captures thread may replace it meanwhile
-        ok = cached is not None and cached[0] is design and cached[1] is self.plant and cached[2] == n
+        ok = cached is not None and cached[0] is design and cached[1] is self.model_plant and cached[2] == n
         return cached if ok else None
 
     def _to_captures_thread(self, job: tuple[Any, ...]) -> None:
@@ -577,24 +588,27 @@ class Rig:
                 k: (None if v is None or not math.isfinite(v) else float(v)) for k, v in m.as_dict().items()
             }
             after = start + data.shape[0] - trigger  # samples from the trigger on
-            capture.envelope = self._envelope_check(design, t, data, setpoint - initial, after)
+            capture.envelope, capture.error_bound = self._envelope_check(
+                design, t, data, setpoint - initial, after
+            )
         self.captures.append(capture)
         return capture
 
     def _envelope_check(
         self, design: ControllerDesign, t: FloatArray, data: FloatArray, step: float, n: int
-    ) -> dict[str, Any] | None:
-        """:func:`simulation.envelope.check_envelope` of a capture (``n`` samples from the trigger on); the
-        loop's envelope per m of step is computed once per design, plant and ``n`` (about 1.3 ms), then
-        reused (30 us)."""
-        cached = self._cached_envelope(design, n) or self._prepare_envelope(design, self.plant, n)
+    ) -> tuple[dict[str, Any] | None, FloatArray | None]:
+        """:func:`simulation.envelope.check_envelope` of a capture (``n`` samples from the trigger on) and the
+        envelope it checked against (m per sample), or Nones; the loop's envelope per m of step is computed
+        once per design, plant and ``n`` (about 1.3 ms), then reused (30 us)."""
+        cached = self._cached_envelope(design, n) or self._prepare_envelope(design, self.model_plant, n)
         plant = cached[1]
         if cached[3] is None:  # no reference model, or no stable linear loop to predict it
-            return None
+            return None, None
         bound = error_envelope(plant, design, self.rate, step, t, cached[3])
         assert bound is not None
         model = data[:, self.channels.index("model_position")]
-        return check_envelope(t, model - data[:, 0], bound, step).as_dict()
+        noise = measurement_noise(data[t < 0, 0])  # the pre-trigger readings, the stage at rest
+        return check_envelope(t, model - data[:, 0], bound, step, noise).as_dict(), bound
 
     def capture(self, capture_id: int) -> Capture:
         """A stored capture by id."""

@@ -121,6 +121,8 @@ export interface EnvelopeCheck {
   bound_max: number;
   error_max: number;
   tolerance: number;
+  /** Sensor noise the tolerance allows for, m rms (measured on the pre-trigger readings). */
+  noise: number;
 }
 
 export interface CaptureFull extends CaptureSummary {

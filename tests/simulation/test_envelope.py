@@ -10,10 +10,12 @@ import pytest
 from simulation.analytic import error_bound, kmp_for_n
 from simulation.controllers.base import ControllerDesign
 from simulation.envelope import (
+    NOISE_SIGMAS,
     TOLERANCE,
     check_envelope,
     error_envelope,
     linear_error,
+    measurement_noise,
     theorem_bound,
     unit_envelope,
 )
@@ -112,6 +114,24 @@ def test_check_envelope_reports_whether_by_how_much_and_first_when() -> None:
     inside = check_envelope(t, np.minimum(np.abs(error), bound) + 0.9 * TOLERANCE * 1e-3, bound, 1e-3)
     assert not inside.exceeded and inside.first_exceeded is None
     assert inside.as_dict()["excess"] == pytest.approx(0.9 * TOLERANCE * 1e-3)
+
+
+def test_measured_noise_widens_the_tolerance_and_ignores_a_drift() -> None:
+    rng = np.random.default_rng(7)
+    rest = 1e-3 + 20e-9 * rng.standard_normal(200) + np.linspace(0, 0.5e-6, 200)  # 20 nm rms, 0.5 um drift
+    noise = measurement_noise(rest)
+    assert noise == pytest.approx(20e-9, rel=0.15)
+    assert measurement_noise(rest[:15]) == 0.0  # too few readings to tell
+    assert measurement_noise(np.full(50, 1e-3)) == pytest.approx(0.0, abs=1e-18)
+    t = np.arange(10_000) / 1e4
+    bound = np.full(t.size, 18e-9)
+    measured = bound * np.sign(rng.standard_normal(t.size)) + 20e-9 * rng.standard_normal(t.size)
+    flag = check_envelope(t, measured, bound, 1e-6, noise)
+    assert flag.noise == noise and flag.tolerance == pytest.approx(TOLERANCE * 1e-6 + NOISE_SIGMAS * noise)
+    assert not flag.exceeded and check_envelope(t, measured, bound, 1e-6).exceeded  # noise alone: in
+    model_error = measured + np.where(t > 0.5, 0.3e-6, 0.0)  # 0.3 um of model error: out, despite noise
+    flag = check_envelope(t, model_error, bound, 1e-6, noise)
+    assert flag.exceeded and flag.first_exceeded == pytest.approx(0.5001, abs=1e-9)
 
 
 def test_error_envelope_reuses_a_unit_envelope() -> None:

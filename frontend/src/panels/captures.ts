@@ -172,7 +172,8 @@ export class CapturePanel {
         ? `Capture #${c.id} (${c.controller.name}): ${fmt(c.initial * f)} → ${fmt(c.setpoint * f)} ${lengthLabel(unit)}. The service gives no predicted error envelope for this controller (no reference model).`
         : `Capture #${c.id} (${c.controller.name}): shaded band = ± predicted bound on the model error (at most ${fmt(peak * ff)} ${lengthLabel(fine)}), from the sampled linear loop, plus (3.70) where Theorem 3.3 holds.` +
           (c.envelope?.exceeded
-            ? ` OUTSIDE THE PREDICTION: the measured model error passes it by up to ${fmt(c.envelope.excess * ff)} ${lengthLabel(fine)} (at most ${fmt(c.envelope.error_max * ff)} ${lengthLabel(fine)}), first at ${fmt((c.envelope.first_exceeded ?? 0) * 1e3)} ms.`
+            ? ` OUTSIDE THE PREDICTION: the measured model error passes it by up to ${fmt(c.envelope.excess * ff)} ${lengthLabel(fine)} (at most ${fmt(c.envelope.error_max * ff)} ${lengthLabel(fine)}), first at ${fmt((c.envelope.first_exceeded ?? 0) * 1e3)} ms` +
+              (c.envelope.noise > 0 ? `, more than a sensor noise of ${fmt(c.envelope.noise * ff)} ${lengthLabel(fine)} rms explains.` : ".")
             : "");
     this.note.dataset.level = c.envelope?.exceeded ? "warn" : "";
     this.renderTable();
