@@ -6,7 +6,10 @@ touching the plant's state; the new controller starts from the measured state (b
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -58,6 +61,20 @@ def discretize(model: LinearModel, dt: float) -> tuple[FloatArray, FloatArray]:
     m[:n, n] = model.b * dt
     e = scipy.linalg.expm(m)
     return np.ascontiguousarray(e[:n, :n]), np.ascontiguousarray(e[:n, n])
+
+
+@dataclass(frozen=True)
+class LoopState:
+    """A :class:`Loop` between two blocks (:meth:`Loop.save`): restored, the next block runs exactly as it
+    did after the save (:meth:`Loop.restore`), whatever was switched, retuned or held since."""
+
+    arrays: tuple[FloatArray, ...]
+    samples: int
+    setpoint: float
+    tripped: bool
+    rng: Mapping[str, Any]
+    design: ControllerDesign
+    shaper: StaircaseShaper
 
 
 class Loop:
@@ -181,6 +198,30 @@ class Loop:
     def outputs(self) -> FloatArray:
         """The outputs applied during the last sample (one per plant input)."""
         return self._u.copy()
+
+    _STATE = ("x", "_aux", "_u", "_mstate", "_cs", "_xm", "_cp", "_am", "_bm", "_cm")
+    """The arrays of the plant's, the sensor's and the controller's state and of the running design."""
+
+    def save(self) -> LoopState:
+        """The loop as it stands: a few small copies (about 10 us)."""
+        return LoopState(
+            tuple(getattr(self, name).copy() for name in self._STATE),
+            self.samples,
+            self.setpoint,
+            self.tripped,
+            self._rng.bit_generator.state,
+            self.design,
+            copy.copy(self._shaper),  # its history is replaced, never changed in place
+        )
+
+    def restore(self, state: LoopState) -> None:
+        """Go back to ``state`` (:meth:`save`): the next :meth:`run` gives the samples it gave after the
+        save, the sensor's noise included."""
+        for name, value in zip(self._STATE, state.arrays, strict=True):
+            setattr(self, name, value.copy())
+        self.samples, self.setpoint, self.tripped = state.samples, state.setpoint, state.tripped
+        self._rng.bit_generator.state = state.rng
+        self.design, self._shaper = state.design, copy.copy(state.shaper)
 
     def set_sensor_stuck(self, stuck: bool) -> None:
         """Freeze the measurement at its last value (a stuck-sensor fault) or release it."""

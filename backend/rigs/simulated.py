@@ -12,8 +12,9 @@ input units; a push-pull pair by its difference) in the older half of that windo
 gives the stage time to answer), or for as long as the sensor's noise makes a healthy reading's repeat
 unlikely (below 1e-12; noise at least half the quantisation step; at least the window). A noiseless
 sensor on a stage held by friction at rest reads exactly constant too, but its outputs rest: it does
-not trip. The check names the sample it fired at; the outputs go safe at the end of that block (or at
-a divergence within it, which it then names as the first cause).
+not trip. The check names the sample it fired at, and the outputs are safe from the next sample on: the
+block runs again from its start up to that sample (a stuck sensor also makes the state diverge, later in
+the block: the stuck sensor is then the first cause).
 """
 
 from __future__ import annotations
@@ -106,10 +107,11 @@ class SimulatedRig(Rig):
                 setpoints += values
             else:
                 injection = np.outer(values, self._direction)
+        # a stuck sensor is found after the block ran: its start is kept to run it again up to that sample
+        watch = self.armed and self._stuck_window > 0
+        saved = (self.loop.save(), self._reading, self._unchanged, self._motion) if watch else None
         block = self.loop.run(setpoints, noise, injection)
-        done = len(block.t)
-        if playback is not None:
-            playback.record(block.setpoint, block.control, block.measured)
+        played = done = len(block.t)
         if block.tripped:
             self.loop.hold(self.safe)
             self.loop.tripped = False
@@ -120,13 +122,26 @@ class SimulatedRig(Rig):
             block.measured, np.vstack([before, block.control]), done if self.armed else 0
         )
         if stuck is not None:  # the first cause: a stuck sensor also makes the state diverge, later
-            self.loop.hold(self.safe)
+            assert saved is not None  # found only while armed with a window
+            played = stuck[0] + 1
+            state, self._reading, self._unchanged, self._motion = saved
+            self.loop.restore(state)
+            block = self.loop.run(
+                setpoints[:played],
+                None if noise is None else noise[:played],
+                None if injection is None else injection[:played],
+            )
+            self.loop.hold(self.safe)  # safe from the next sample on
+            block = _concat(block, self.loop.run(np.full(n - played, self.setpoint)))
+            self._follow_reading(block.measured, np.vstack([before, block.control]), 0)
             self._trip(stuck[1], first + stuck[0], cause="sensor_stuck")
         elif block.tripped:
             cause = "sensor_nan" if "sensor_nan" in self._faults else "diverging_state"
             self._trip(
                 "non-finite or diverging state" if done < n else "diverging state", first + done, cause=cause
             )
+        if playback is not None:
+            playback.record(block.setpoint[:played], block.control[:played], block.measured[:played])
         model = block.model_position if block.model_position is not None else block.command
         data = channel_block(block.measured, block.command, model, block.control)
         self._tick_faults(n)

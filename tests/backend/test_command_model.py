@@ -16,6 +16,7 @@ import pytest
 from backend.client import StagelabClient
 from backend.rigs.config import RigConfig, load_rigs
 from backend.rigs.simulated import SimulatedRig
+from simulation.plants.base import FloatArray
 from tests.backend.conftest import RunningServer
 from tests.backend.helpers import wait_for
 
@@ -170,6 +171,45 @@ def test_a_stuck_sensor_under_a_step_trips_within_its_window(lab: StagelabClient
     assert trip["cause"] == "sensor_stuck" and "the outputs moved" in trip["reason"], trip
     window = status["stuck_check"]["window"]
     assert 0 <= trip["sample"] - step["sample"] <= round(window * status["sample_rate"]), (trip, step)
+
+
+def _stuck_under_a_step(rig_id: str, window: float | None = None) -> tuple[SimulatedRig, FloatArray]:
+    """A rig of its own (no loop thread: its blocks run here) with a noiseless sensor, armed, its sensor
+    stuck, stepped; its samples until one block after the trip (at most 2 s)."""
+    config = next(c for c in load_rigs() if c.id == rig_id)
+    assert isinstance(config, RigConfig)
+    if window is not None:
+        config = config.model_copy(update={"stuck": config.stuck.model_copy(update={"window": window})})
+    rig = SimulatedRig(config)
+    rig.set_disturbance({"noise_std": 0.0}, "test")
+    rig.arm("test")
+    rig.inject_fault("sensor_stuck", 1.5, "test")
+    rig.set_setpoint(REST[rig_id] + 0.5 * (config.travel[1] - REST[rig_id]), "test")
+    blocks = [rig._run_block()[1]]
+    while rig.status()["trip"] is None and len(blocks) < 200:
+        blocks.append(rig._run_block()[1])
+    blocks.append(rig._run_block()[1])
+    return rig, np.vstack(blocks)
+
+
+@pytest.mark.parametrize(("rig_id", "window"), [(SOLENOID, 0.0205), (PIEZO, None)])
+def test_a_stuck_sensor_makes_the_outputs_safe_from_the_next_sample(
+    rig_id: str, window: float | None
+) -> None:
+    # issue 10: the check named the sample it fired at, but the outputs went safe only at the end of its block
+    # (the solenoid's window of 205 samples ends within a block: its default, 2000, ends with one)
+    rig, samples = _stuck_under_a_step(rig_id, window)
+    trip = rig.status()["trip"]
+    assert trip is not None and trip["cause"] == "sensor_stuck", trip
+    k = trip["sample"] - (rig.samples - samples.shape[0])  # the trip's row
+    control = [i for i, name in enumerate(rig.channels) if name.startswith("control_")]
+    assert k % rig.block_samples != rig.block_samples - 1, "a trip at a block's end would not tell"
+    assert np.any(samples[k, control] != rig.safe)  # driven up to the sample the check fired at
+    assert np.all(samples[k + 1 :, control] == rig.safe)  # and safe from the next one
+    # up to it, the samples are those of the same rig without the check (the block ran again exactly)
+    _, unchecked = _stuck_under_a_step(rig_id, window=0.0)
+    assert np.array_equal(samples[: k + 1], unchecked[: k + 1])
+    assert np.any(unchecked[k + 1 : k + 10, control] != rig.safe)
 
 
 def test_arming_or_tuning_into_a_design_unstable_at_the_rate_needs_force(

@@ -20,6 +20,21 @@ def test_blocks_of_any_size_give_the_same_trace() -> None:
     assert np.array_equal(np.concatenate([p.command for p in parts]), whole.command)
 
 
+def test_a_restored_loop_runs_its_block_again_exactly() -> None:
+    plant, ctrl = make("dual_solenoid", "mrzvb")  # a shaper, a reference model, integrators, friction
+    loop = Loop(plant, ctrl, 10_000, -0.65e-3, Measurement(bandwidth=2e3, noise_std=1e-6, seed=3))
+    loop.run(np.full(700, 0.3e-3))
+    saved = loop.save()
+    first = loop.run(np.full(450, 0.5e-3))
+    loop.hold(np.zeros(2))  # what a trip does after the block: restored too
+    loop.run(np.full(50, 0.5e-3))
+    loop.restore(saved)
+    again = loop.run(np.full(450, 0.5e-3))
+    for name in ("t", "command", "position", "measured", "model_position", "control"):
+        assert np.array_equal(getattr(again, name), getattr(first, name)), name
+    assert loop.design.name == "mrzvb" and loop.samples == 1150
+
+
 def test_switch_controller_between_samples_keeps_the_plant_state() -> None:
     plant, balance = make("dual_solenoid", "balance")
     _, mrzvb = make("dual_solenoid", "mrzvb")
