@@ -19,11 +19,12 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from hardware.calibration import Calibration, ChannelMap, DriveCal, FotonicCal, LinearCal
-from hardware.control import ControllerImage, DiscreteController
+from hardware.control import DiscreteController
 from hardware.interlocks import InputLimit, InterlockConfig, Interlocks, OutputLimit
 from hardware.io import InputChannel, Io, OutputChannel, SoftwareClock
 from hardware.simdaq import LinearSensor, SimulatedDaq, SimulatedInput, SimulatedOutput
 from hardware.station import Station
+from simulation.compiled import ControllerImage
 from simulation.controllers.base import ControllerDesign
 from simulation.instruments import (
     AMPLIFIER_PRESETS,

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hardware.calibration import ChannelMap
-from hardware.control import ControllerImage, DiscreteController
+from hardware.control import DiscreteController
 from hardware.interlocks import Cause, Interlocks, Watchdog
 from hardware.io import FloatArray, Io, IoError
+from simulation.compiled import ControllerImage
 
 
 @dataclass(frozen=True, slots=True)

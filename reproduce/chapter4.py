@@ -16,9 +16,9 @@ from scipy import signal
 
 from reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.analysis import linearize, shaped_settling_time
+from simulation.compiled import discretize
 from simulation.controllers.base import LinearModel, dominant_pair
 from simulation.controllers.solenoid import balance_model
-from simulation.loop import discretize
 from simulation.plants.dual_solenoid import DualSolenoidParams
 from simulation.shapers import Impulses, from_step, zv
 

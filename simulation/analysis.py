@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from simulation import kernel
+from simulation.compiled import discretize, kernel_vector, zoh
 from simulation.controllers.base import ControllerDesign, LinearModel
-from simulation.loop import discretize
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
@@ -75,9 +75,7 @@ def controller_form(plant: PlantModel, design: ControllerDesign, dt: float) -> C
     """Probe the kernel's control law at sample period ``dt`` (s) about zero inputs."""
     if design.kind == kernel.CTRL_ONOFF:
         raise ScenarioError("controller.name", f"{design.name} is a relay (on-off): it has no linear model")
-    cp = design.cp.astype(float).copy()
-    if design.kind == kernel.CTRL_LINEAR:
-        cp[kernel.TS] = dt
+    cp = kernel_vector(design, dt)
     lo, hi = np.full(plant.n_inputs, -np.inf), np.full(plant.n_inputs, np.inf)
 
     def law(v: FloatArray, cs: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -151,7 +149,7 @@ def closed_loop(plant: PlantModel, design: ControllerDesign, sample_rate: float)
     if n_m:
         a[sm, sm] = a_m
         b[sm] = b_m
-    phi, gamma = _zoh(a_p, b_p, dt)
+    phi, gamma = zoh(a_p, b_p, dt)
     ad, bd = assemble(form_d, 1.0, (phi, gamma))
     ad[sc, sc] += np.eye(2)
     if n_m:
@@ -162,16 +160,6 @@ def closed_loop(plant: PlantModel, design: ControllerDesign, sample_rate: float)
     return ClosedLoop(
         LinearModel(a[np.ix_(keep, keep)], b[keep], c[keep]), ad[np.ix_(keep, keep)], bd[keep], c[keep], dt
     )
-
-
-def _zoh(a: FloatArray, b: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-    import scipy.linalg
-
-    n, m = a.shape[0], b.shape[1]
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[:n, n:] = a * dt, b * dt
-    e = scipy.linalg.expm(big)
-    return e[:n, :n], e[:n, n:]
 
 
 @dataclass(frozen=True)

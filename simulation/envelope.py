@@ -20,9 +20,9 @@ import numpy as np
 
 from simulation.analysis import closed_loop, stability
 from simulation.analytic import error_bound, kmp_for_n
+from simulation.compiled import discretize
 from simulation.controllers.base import ControllerDesign
 from simulation.controllers.generic import MrcParams
-from simulation.loop import discretize
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.plants.friction_oscillator import FrictionOscillatorParams
 from simulation.shapers import digitize

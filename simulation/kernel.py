@@ -29,6 +29,31 @@ BAL, K, K_MO, B_KMP = range(4)
 A, K_E, U0 = range(3)
 # HOLD: u = cp (the safe outputs of a disarmed or tripped rig)
 
+
+def linear_vector(
+    g_ff: float, g_fb: float, k_mp: float = 0.0, k_i: float = 0.0, k_mi: float = 0.0
+) -> FloatArray:
+    """The LINEAR kernel vector; its sample period slot ``TS`` is filled when the design is compiled for
+    a rate (:func:`simulation.compiled.kernel_vector`)."""
+    cp = np.zeros(6)
+    cp[G_FF], cp[G_FB], cp[K_MP], cp[K_I], cp[K_MI] = g_ff, g_fb, k_mp, k_i, k_mi
+    return cp
+
+
+def balance_vector(bal: float, k: float, k_mo: float, k_mp: float = 0.0) -> FloatArray:
+    """The BALANCE kernel vector of (4.50)-(4.53) (k_mp = 0: the balance control (4.27)/(4.28))."""
+    cp = np.zeros(4)
+    cp[BAL], cp[K], cp[K_MO], cp[B_KMP] = bal, k, k_mo, k_mp
+    return cp
+
+
+def on_off_vector(a: float, k_e: float, u0: float) -> FloatArray:
+    """The ON-OFF kernel vector of (4.25)/(4.26)."""
+    cp = np.zeros(3)
+    cp[A], cp[K_E], cp[U0] = a, k_e, u0
+    return cp
+
+
 # measurement vector: low-pass coefficient alpha (1 = none), quantisation step (0 = none), stuck flag
 # (1: the sensor repeats its last reading, held in mstate[1])
 M_ALPHA, M_QUANT, M_STUCK = range(3)

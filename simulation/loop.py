@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from simulation import kernel
-from simulation.controllers.base import ControllerDesign, LinearModel
+from simulation.compiled import ControllerImage
+from simulation.controllers.base import ControllerDesign
 from simulation.params import Params
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.shapers import StaircaseShaper
@@ -51,16 +51,6 @@ class Block:
     model_position: FloatArray | None
     control: FloatArray
     tripped: bool
-
-
-def discretize(model: LinearModel, dt: float) -> tuple[FloatArray, FloatArray]:
-    """Zero-order-hold discretization ``(A_d, B_d)`` of ``model`` at period ``dt`` (s)."""
-    n = model.a.shape[0]
-    m = np.zeros((n + 1, n + 1))
-    m[:n, :n] = model.a * dt
-    m[:n, n] = model.b * dt
-    e = scipy.linalg.expm(m)
-    return np.ascontiguousarray(e[:n, :n]), np.ascontiguousarray(e[:n, n])
 
 
 @dataclass(frozen=True)
@@ -132,22 +122,16 @@ class Loop:
         """Last filtered measurement (before noise and quantisation), m."""
         return float(self._mstate[0])
 
-    def _install(self, design: ControllerDesign, y: float) -> None:
+    def _install(self, design: ControllerDesign, y: float) -> ControllerImage:
         """Make ``design`` the running controller, its reference model and shaper starting at ``y``."""
-        cp = design.cp.astype(float).copy()
-        if design.kind == kernel.CTRL_LINEAR:
-            cp[kernel.TS] = self.dt
-        self._cp = cp
+        image = ControllerImage.from_design(design, self.sample_rate)
+        self._cp = image.cp
         self._cs = np.zeros(2)
-        if design.reference is None:
-            self._am, self._bm = np.zeros((0, 0)), np.zeros(0)
-            self._cm, self._xm = np.zeros(0), np.zeros(0)
-        else:
-            self._am, self._bm = discretize(design.reference, self.dt)
-            self._cm = design.reference.c.astype(float)
-            self._xm = design.reference.rest_state(y)
+        self._am, self._bm, self._cm = image.ad, image.bd, image.cm
+        self._xm = image.rest_state(y)
         self._shaper = StaircaseShaper(design.shaper, self.sample_rate, self.setpoint)
         self.design = design
+        return image
 
     def _hold_output(self, y: float) -> FloatArray:
         """The controller's output at rest at ``y`` with the set point at ``y``."""
@@ -170,24 +154,8 @@ class Loop:
         """Switch controller at the next sample: the reference model and shaper restart from the
         measured position, integrators are preset so the output continues where it was."""
         y = self.measured
-        self._install(design, y)
-        if design.kind == kernel.CTRL_LINEAR:
-            gain = self._cp[kernel.K_I] if self._cp[kernel.K_I] != 0 else self._cp[kernel.K_MI]
-            if gain != 0:
-                slot = 0 if self._cp[kernel.K_I] != 0 else 1
-                u = np.zeros(1)
-                kernel.controller_step(
-                    design.kind,
-                    self._cp,
-                    self._cs.copy(),
-                    self.setpoint,
-                    y,
-                    y,
-                    self.output_low,
-                    self.output_high,
-                    u,
-                )
-                self._cs[slot] = (self._u[0] - u[0]) / gain
+        image = self._install(design, y)
+        image.preset_integrator(self._cs, self._u, self.setpoint, y, y, self.output_low, self.output_high)
 
     def hold(self, outputs: FloatArray) -> None:
         """Hold the outputs at ``outputs`` (clamped) from the next sample on: a disarmed or tripped rig."""

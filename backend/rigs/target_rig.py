@@ -20,10 +20,10 @@ import numpy as np
 from backend.rigs.config import HardwareRigConfig
 from backend.rigs.hardware_rig import HardwareRig
 from backend.rigs.rig import CommandError, FloatArray, channel_block, finite
-from hardware.control import ControllerImage
 from hardware.interlocks import ArmRefusedError, Cause, Trip
 from hardware.link import protocol as p
 from hardware.link.host import LinkError, Record, RefusedError, TargetLink
+from simulation.compiled import ControllerImage
 from simulation.controllers import ControllerDesign
 
 log = logging.getLogger(__name__)

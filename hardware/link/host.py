@@ -27,11 +27,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from hardware.control import ControllerImage
 from hardware.interlocks import ArmRefusedError, Cause, Trip
 from hardware.io import FloatArray, InputChannel, IoError, OutputChannel, Tick, check_write
 from hardware.link import protocol as p
 from hardware.link.transport import LinkClosedError, Transport, open_stream
+from simulation.compiled import ControllerImage
 from simulation.controllers.base import ControllerDesign
 
 if TYPE_CHECKING:

@@ -18,8 +18,8 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
-from hardware.control import ControllerImage
 from hardware.io import FloatArray
+from simulation.compiled import ControllerImage
 
 VERSION = 1
 MAX_FRAME = 1024  # bytes of a decoded frame, header and CRC included

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from simulation import kernel
 from simulation.controllers.base import ControllerDesign, ControllerSpec, ShaperFields, second_order
 from simulation.params import Params, quantity
@@ -52,7 +50,7 @@ class MrzvParams(ShaperFields, MrcParams):
 
 def _feedforward(k_mp: float = 0.0) -> FloatArray:
     """LINEAR kernel vector of u = r + k_mp (y_m - y)."""
-    return np.array([1.0, 0.0, k_mp, 0.0, 0.0, 0.0])
+    return kernel.linear_vector(1.0, 0.0, k_mp=k_mp)
 
 
 def build_open_loop(params: OpenLoopParams, plant: PlantModel) -> ControllerDesign:

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from simulation import kernel
 from simulation.controllers.base import ControllerDesign, ControllerSpec, LinearModel, Mode, ShaperFields
 from simulation.params import Params, quantity
@@ -65,13 +63,13 @@ def identified_loop(plant: PlantModel) -> LinearModel:
 
 def build_p(params: PParams, plant: PlantModel) -> ControllerDesign:
     """u = r - kp y."""
-    return ControllerDesign("p", kernel.CTRL_LINEAR, np.array([1.0, params.kp, 0, 0, 0, 0]), params)
+    return ControllerDesign("p", kernel.CTRL_LINEAR, kernel.linear_vector(1.0, params.kp), params)
 
 
 def build_pi(params: PiParams, plant: PlantModel) -> ControllerDesign:
     """(5.6)."""
     return ControllerDesign(
-        "pi", kernel.CTRL_LINEAR, np.array([params.kp, params.kp, 0, params.ki, 0, 0]), params
+        "pi", kernel.CTRL_LINEAR, kernel.linear_vector(params.kp, params.kp, k_i=params.ki), params
     )
 
 
@@ -81,7 +79,7 @@ def build_shaped_p(params: Zv1Params, plant: PlantModel) -> ControllerDesign:
     return ControllerDesign(
         name,
         kernel.CTRL_LINEAR,
-        np.array([1.0, params.kp, 0, 0, 0, 0]),
+        kernel.linear_vector(1.0, params.kp),
         params,
         shaper=params.impulses(_modes(params)),
     )
@@ -89,7 +87,7 @@ def build_shaped_p(params: Zv1Params, plant: PlantModel) -> ControllerDesign:
 
 def build_mrzv(params: MrzvParams, plant: PlantModel) -> ControllerDesign:
     """(5.12): u = r~ - kp y + k_mp (y_m - y) + k_mi sum Ts (y_m - y), y_m from (5.4) driven by r~."""
-    cp = np.array([1.0, params.kp, params.k_mp, 0.0, params.k_mi, 0.0])
+    cp = kernel.linear_vector(1.0, params.kp, k_mp=params.k_mp, k_mi=params.k_mi)
     return ControllerDesign(
         "mrzv",
         kernel.CTRL_LINEAR,

@@ -14,7 +14,7 @@ from simulation.controllers.base import (
     dominant_pair,
 )
 from simulation.params import Params, quantity
-from simulation.plants.base import PlantModel
+from simulation.plants.base import FloatArray, PlantModel
 from simulation.plants.dual_solenoid import DualSolenoidParams
 from simulation.shapers import Impulses, from_step
 
@@ -125,13 +125,15 @@ def _solenoid(plant: PlantModel) -> DualSolenoidParams:
     return plant.params
 
 
-def _balance_vector(params: BalanceParams, k_mp: float = 0.0) -> np.ndarray:
-    return np.array([params.bal, params.k, params.k_mo, k_mp])
+def _balance_vector(params: BalanceParams, k_mp: float = 0.0) -> FloatArray:
+    return kernel.balance_vector(params.bal, params.k, params.k_mo, k_mp)
 
 
 def build_on_off(params: OnOffParams, plant: PlantModel) -> ControllerDesign:
     """(4.25)/(4.26)."""
-    return ControllerDesign("on_off", kernel.CTRL_ONOFF, np.array([params.a, params.k_e, params.u0]), params)
+    return ControllerDesign(
+        "on_off", kernel.CTRL_ONOFF, kernel.on_off_vector(params.a, params.k_e, params.u0), params
+    )
 
 
 def build_zvoo(params: ZvooParams, plant: PlantModel) -> ControllerDesign:
@@ -139,7 +141,11 @@ def build_zvoo(params: ZvooParams, plant: PlantModel) -> ControllerDesign:
     step = from_step(params.overshoot, params.peak_time)
     shaper = Impulses(np.array([0.0, params.peak_time - params.t2_offset]), step.amplitudes)
     return ControllerDesign(
-        "zvoo", kernel.CTRL_ONOFF, np.array([params.a, params.k_e, params.u0]), params, shaper=shaper
+        "zvoo",
+        kernel.CTRL_ONOFF,
+        kernel.on_off_vector(params.a, params.k_e, params.u0),
+        params,
+        shaper=shaper,
     )
 
 

@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simulation.analysis import closed_loop, controller_form, plant_jacobian
+from simulation.compiled import discretize
 from simulation.controllers.base import ControllerDesign, LinearModel
-from simulation.loop import discretize
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.shapers import digitize
 

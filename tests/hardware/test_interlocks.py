@@ -17,7 +17,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hardware.config import build_station, load_rig, simulated_io
-from hardware.control import ControllerImage
 from hardware.interlocks import (
     ArmRefusedError,
     Cause,
@@ -28,6 +27,7 @@ from hardware.interlocks import (
 )
 from hardware.io import IoError, VirtualClock
 from hardware.simdaq import SimulatedDaq
+from simulation.compiled import ControllerImage
 from simulation.instruments import FotonicSensor
 
 from .helpers import armed, samples_to_trip, station

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hardware.control import ControllerImage
 from hardware.link import protocol as p
+from simulation.compiled import ControllerImage
 from simulation.scenario import ControllerChoice, PlantSpec, resolve
 
 
