@@ -154,7 +154,7 @@ class SimulatedDaq:
         self._noise_pos = [0 for _ in self._inputs]
         self._running = False
         self.x = np.zeros(plant.n_states)
-        self._aux = np.zeros(1)
+        self._aux = kernel.friction_state(self.plant.kind)
         self._u = np.zeros(plant.n_inputs)
         self._fifo: collections.deque[FloatArray] = collections.deque()
         self._reading = np.zeros(len(self._inputs))

@@ -16,6 +16,7 @@ import numpy as np
 from simulation.jit import fresh, no_refcount
 from simulation.plants import dual_solenoid as ds
 from simulation.plants import friction_oscillator as fo
+from simulation.plants import hybrid_xy as hx
 from simulation.plants import piezo_cruciform as pz
 from simulation.plants.base import FloatArray
 
@@ -59,18 +60,10 @@ def on_off_vector(a: float, k_e: float, u0: float) -> FloatArray:
 M_ALPHA, M_QUANT, M_STUCK = range(3)
 
 
-X, K1, K2, K3, K4, XT, X0 = range(7)  # rows of the integrator's work array
-
-
-@no_refcount
-def _friction(w: FloatArray, k: int, friction: float, stuck: bool) -> None:
-    """Apply the frozen Coulomb term to the velocity derivative in row ``k``, or hold position and
-    velocity when stuck."""
-    if stuck:
-        w[k, 0] = 0.0
-        w[k, 1] = 0.0
-    else:
-        w[k, 1] -= friction
+X, K1, K2, K3, K4, XT, X0, FR, ST, EV = range(10)  # rows of the integrator's work array
+ROWS = 10
+# FR, ST, EV hold one column per friction degree of freedom: its Coulomb term (m/s^2, signed), whether it
+# is stuck, and whether its velocity already crossed zero in the current sub-step
 
 
 @no_refcount
@@ -83,80 +76,122 @@ def _no_input_update(p: FloatArray, x: FloatArray, u: FloatArray) -> None:
     """Plants without rate-independent input effects."""
 
 
+@no_refcount
+def _no_coupling(p: FloatArray, w: FloatArray, k: int) -> None:
+    """Plants without inertial coupling."""
+
+
+Friction = tuple[tuple[int, int, int], ...]
+"""A plant's friction degrees of freedom: (position state, velocity state, slot of F_c in ``p``)."""
+
+
 def _specialize(
-    name: str, derivatives: Any, constrain: Any, update_input: Any, coulomb_index: int
+    name: str, derivatives: Any, constrain: Any, update_input: Any, couple: Any, friction: Friction
 ) -> tuple[Any, Any]:
     """Compile ``advance`` and ``run`` for plant ``name`` (its functions are compile-time constants,
-    so numba inlines them); ``coulomb_index`` is the slot of F_c in ``p`` (-1: no friction).
+    so numba inlines them).
 
-    The integrator works on one 2-D array (rows ``X`` ... ``X0``) so that its calls pass few arrays.
+    ``derivatives`` is the friction-free right-hand side; the kernel then applies each friction degree
+    of freedom's Coulomb term (or holds it when stuck), then ``couple`` adds the terms driven by the
+    resulting accelerations (a stage's acceleration exciting what it carries). Each degree of freedom
+    sticks and slips on its own (Karnopp): a sub-step stops at the first velocity reversal, and each
+    degree of freedom is stopped at most once per sub-step.
+
+    The integrator works on one 2-D array (rows ``X`` ... ``EV``) so that its calls pass few arrays.
     numba's on-disk cache cannot key closures over functions, so these compile once per process
     (about 2 s per plant, on first use)."""
+    nf = len(friction)
+    # numba cannot index an empty tuple: a plant without friction carries one unused entry
+    fpos = tuple(f[0] for f in friction) if nf else (0,)
+    fvel = tuple(f[1] for f in friction) if nf else (1,)
+    fslot = tuple(f[2] for f in friction) if nf else (0,)
 
     def jit(f: Any, allocates: bool = False) -> Any:
         f.__qualname__ = f"{f.__name__}_{name}"
         return fresh(f, allocates=allocates)
 
-    def rk4(p: FloatArray, w: FloatArray, u: FloatArray, friction: float, stuck: bool, h: float) -> None:
+    def rates(p: FloatArray, w: FloatArray, s: int, u: FloatArray, k: int) -> None:
+        derivatives(p, w, s, u, k)
+        for j in range(nf):
+            if w[ST, j] > 0.0:
+                w[k, fpos[j]] = 0.0
+                w[k, fvel[j]] = 0.0
+            else:
+                w[k, fvel[j]] -= w[FR, j]
+        couple(p, w, k)
+
+    rates = jit(rates)
+
+    def rk4(p: FloatArray, w: FloatArray, u: FloatArray, h: float) -> None:
         n = w.shape[1]
-        derivatives(p, w, X, u, K1)
-        _friction(w, K1, friction, stuck)
+        rates(p, w, X, u, K1)
         for i in range(n):
             w[XT, i] = w[X, i] + 0.5 * h * w[K1, i]
-        derivatives(p, w, XT, u, K2)
-        _friction(w, K2, friction, stuck)
+        rates(p, w, XT, u, K2)
         for i in range(n):
             w[XT, i] = w[X, i] + 0.5 * h * w[K2, i]
-        derivatives(p, w, XT, u, K3)
-        _friction(w, K3, friction, stuck)
+        rates(p, w, XT, u, K3)
         for i in range(n):
             w[XT, i] = w[X, i] + h * w[K3, i]
-        derivatives(p, w, XT, u, K4)
-        _friction(w, K4, friction, stuck)
+        rates(p, w, XT, u, K4)
         for i in range(n):
             w[X, i] += h * (w[K1, i] + 2.0 * w[K2, i] + 2.0 * w[K3, i] + w[K4, i]) / 6.0
 
     rk4 = jit(rk4)
 
-    def free_acceleration(p: FloatArray, w: FloatArray, u: FloatArray) -> float:
-        derivatives(p, w, X, u, K1)
-        return float(w[K1, 1])
+    def restart(p: FloatArray, w: FloatArray, u: FloatArray, aux: FloatArray, j: int, fc: float) -> None:
+        """Degree of freedom ``j`` at zero velocity: stuck while its friction-free acceleration is
+        within ``fc``, otherwise sliding in that acceleration's direction (row ``K1`` holds it)."""
+        a = w[K1, fvel[j]]
+        if abs(a) <= fc:
+            aux[j] = 1.0
+            w[X, fvel[j]] = 0.0
+            w[FR, j] = 0.0
+            w[ST, j] = 1.0
+        else:
+            aux[j] = 0.0
+            w[FR, j] = fc * (1.0 if a > 0.0 else -1.0)
+            w[ST, j] = 0.0
 
-    free_acceleration = jit(free_acceleration)
+    restart = jit(restart)
 
     def substep(p: FloatArray, w: FloatArray, u: FloatArray, aux: FloatArray, h: float) -> None:
-        fc = p[coulomb_index] if coulomb_index >= 0 else 0.0
-        if fc <= 0.0:
-            rk4(p, w, u, 0.0, False, h)
-        else:
-            if aux[0] > 0.0 or w[X, 1] == 0.0:
-                a = free_acceleration(p, w, u)
-                if abs(a) <= fc:
-                    aux[0] = 1.0
-                    w[X, 1] = 0.0
-                    rk4(p, w, u, 0.0, True, h)
-                    constrain(p, w, X)
-                    return
-                aux[0] = 0.0
-                sign = 1.0 if a > 0.0 else -1.0
-            else:
-                sign = 1.0 if w[X, 1] > 0.0 else -1.0
-            n = w.shape[1]
+        n = w.shape[1]
+        for j in range(nf):
+            fc = p[fslot[j]]
+            w[FR, j] = 0.0
+            w[ST, j] = 0.0
+            w[EV, j] = 0.0
+            if fc > 0.0:
+                if aux[j] > 0.0 or w[X, fvel[j]] == 0.0:
+                    derivatives(p, w, X, u, K1)
+                    restart(p, w, u, aux, j, fc)
+                else:
+                    w[FR, j] = fc * (1.0 if w[X, fvel[j]] > 0.0 else -1.0)
+        left = h
+        for _ in range(nf + 1):
             for i in range(n):
                 w[X0, i] = w[X, i]
-            rk4(p, w, u, fc * sign, False, h)
-            if w[X, 1] * sign < 0.0:
-                theta = w[X0, 1] / (w[X0, 1] - w[X, 1])
-                for i in range(n):
-                    w[X, i] = w[X0, i]
-                rk4(p, w, u, fc * sign, False, theta * h)
-                w[X, 1] = 0.0
-                a = free_acceleration(p, w, u)
-                if abs(a) <= fc:
-                    aux[0] = 1.0
-                    rk4(p, w, u, 0.0, True, (1.0 - theta) * h)
-                else:
-                    rk4(p, w, u, fc * (1.0 if a > 0.0 else -1.0), False, (1.0 - theta) * h)
+            rk4(p, w, u, left)
+            first, theta = -1, 1.0
+            for j in range(nf):
+                v1 = w[X, fvel[j]]
+                reversed_ = v1 < 0.0 if w[FR, j] > 0.0 else (v1 > 0.0 if w[FR, j] < 0.0 else False)
+                if w[ST, j] == 0.0 and w[EV, j] == 0.0 and reversed_:
+                    v0 = w[X0, fvel[j]]
+                    t = v0 / (v0 - v1)
+                    if first < 0 or t < theta:
+                        first, theta = j, t
+            if first < 0:
+                break
+            for i in range(n):
+                w[X, i] = w[X0, i]
+            rk4(p, w, u, theta * left)
+            w[X, fvel[first]] = 0.0
+            w[EV, first] = 1.0
+            derivatives(p, w, X, u, K1)
+            restart(p, w, u, aux, first, p[fslot[first]])
+            left = (1.0 - theta) * left
         constrain(p, w, X)
 
     substep = jit(substep)
@@ -213,7 +248,7 @@ def _specialize(
         """
         n_in = u_out.shape[1]
         u = np.zeros(n_in)
-        w = np.empty((7, x.shape[0]))
+        w = np.empty((ROWS, x.shape[0]))
         nm = xm.shape[0]
         xm_next = np.empty(nm)
         for n in range(r.shape[0]):
@@ -300,20 +335,54 @@ def controller_step(
             u[k] = min(max(cp[k], lo[k]), hi[k])
 
 
-_KERNELS = {
-    fo.KIND: _specialize("friction_oscillator", fo.derivatives, _no_constraint, _no_input_update, fo.COULOMB),
-    ds.KIND: _specialize("dual_solenoid", ds.derivatives, ds.constrain, _no_input_update, ds.COULOMB),
-    pz.KIND: _specialize("piezo_cruciform", pz.derivatives, _no_constraint, pz.update_input, -1),
+_FRICTION: dict[int, Friction] = {
+    fo.KIND: ((0, 1, fo.COULOMB),),
+    ds.KIND: ((0, 1, ds.COULOMB),),
+    pz.KIND: (),
+    hx.KIND: hx.FRICTION,
 }
+_KERNELS = {
+    fo.KIND: _specialize(
+        "friction_oscillator",
+        fo.derivatives,
+        _no_constraint,
+        _no_input_update,
+        _no_coupling,
+        _FRICTION[fo.KIND],
+    ),
+    ds.KIND: _specialize(
+        "dual_solenoid", ds.derivatives, ds.constrain, _no_input_update, _no_coupling, _FRICTION[ds.KIND]
+    ),
+    pz.KIND: _specialize(
+        "piezo_cruciform", pz.derivatives, _no_constraint, pz.update_input, _no_coupling, _FRICTION[pz.KIND]
+    ),
+    hx.KIND: _specialize("hybrid_xy", hx.derivatives, hx.constrain, hx.update_input, hx.couple, hx.FRICTION),
+}
+
+
+def friction_state(kind: int) -> FloatArray:
+    """The stick-slip flags of plant ``kind`` at rest before its first sample (one per friction degree of
+    freedom, at least one): the ``aux`` vector of :func:`advance` and ``run``."""
+    return np.zeros(max(1, len(_FRICTION[kind])))
+
+
+def _check_aux(kind: int, aux: FloatArray) -> None:
+    """The kernel does not bound-check: refuse an ``aux`` shorter than plant ``kind``'s friction table."""
+    if aux.shape[0] < len(_FRICTION[kind]):
+        raise ValueError(
+            f"aux: needs a stick-slip flag per friction degree of freedom ({len(_FRICTION[kind])})"
+        )
 
 
 def advance(
     kind: int, p: FloatArray, x: FloatArray, u: FloatArray, aux: FloatArray, dt: float, nsub: int
 ) -> None:
     """Integrate plant ``kind`` over one sample period ``dt`` (s) with ``u`` held (zero-order hold)."""
-    _KERNELS[kind][0](p, x, u, aux, dt, nsub, np.empty((7, x.shape[0])))
+    _check_aux(kind, aux)
+    _KERNELS[kind][0](p, x, u, aux, dt, nsub, np.empty((ROWS, x.shape[0])))
 
 
 def run(kind: int, *args: Any) -> int:
     """Run the closed loop of plant ``kind``: see ``_specialize``'s ``run`` for the arguments."""
+    _check_aux(kind, args[2])
     return int(_KERNELS[kind][1](*args))

@@ -102,7 +102,7 @@ class Loop:
         )
         self._meas = np.array([alpha, self.measurement.resolution, 0.0])
         self._mstate = np.array([initial_position, initial_position])
-        self._aux = np.zeros(1)
+        self._aux = kernel.friction_state(plant.kind)
         self._u = np.zeros(plant.n_inputs)
         self._no_injection = np.zeros((0, plant.n_inputs))
         self.setpoint = float(initial_position)

@@ -7,11 +7,14 @@ from simulation.controllers.base import ControllerDesign, ControllerSpec
 
 __all__ = ["CONTROLLERS", "ControllerDesign", "ControllerSpec", "build_controller"]
 from simulation.params import Params
+from simulation.plants import PLANTS
 from simulation.plants.base import PlantModel
 
 CONTROLLERS: dict[str, dict[str, ControllerSpec]] = {}
 for _spec in [*generic.SPECS, *solenoid.SPECS, *piezo.SPECS]:
     CONTROLLERS.setdefault(_spec.plant, {})[_spec.name] = _spec
+for _plant in PLANTS:  # every plant has a table; hybrid_xy's dual-stage controllers are yet to come
+    CONTROLLERS.setdefault(_plant, {})
 
 
 def build_controller(plant: PlantModel, name: str, params: Params) -> ControllerDesign:

@@ -6,13 +6,14 @@ from collections.abc import Callable
 from typing import Any
 
 from simulation.params import Params
-from simulation.plants import dual_solenoid, friction_oscillator, piezo_cruciform
+from simulation.plants import dual_solenoid, friction_oscillator, hybrid_xy, piezo_cruciform
 from simulation.plants.base import PlantModel
 
 PLANTS: dict[str, tuple[type[Params], Callable[[Any], PlantModel]]] = {
     "friction_oscillator": (friction_oscillator.FrictionOscillatorParams, friction_oscillator.build),
     "dual_solenoid": (dual_solenoid.DualSolenoidParams, dual_solenoid.build),
     "piezo_cruciform": (piezo_cruciform.PiezoCruciformParams, piezo_cruciform.build),
+    "hybrid_xy": (hybrid_xy.HybridXYParams, hybrid_xy.build),
 }
 
 

@@ -23,6 +23,8 @@ class PlantModel:
     ``rest_state(position, u)`` is the state at rest at ``position`` (m) with inputs ``u`` held;
     ``derivatives`` is the plant's friction-free right-hand side (row-based, see the kernel).
     ``max_step`` (s) bounds the integration sub-step between two controller samples.
+    ``output_rows`` name the outputs of a multi-axis plant (each ``row @ x``, m); ``c`` is then the one
+    the single-output loop closes on and records. Empty: the one output ``c``, named ``position``.
     """
 
     name: str
@@ -40,11 +42,17 @@ class PlantModel:
     linear_states: tuple[int, ...]
     rest_state: Callable[[float, FloatArray], FloatArray]
     derivatives: Callable[[FloatArray, FloatArray, int, FloatArray, int], None]
+    output_rows: tuple[tuple[str, FloatArray], ...] = ()
 
     @property
     def n_inputs(self) -> int:
         """Number of plant inputs (columns of ``b``)."""
         return len(self.inputs)
+
+    def outputs(self, x: FloatArray) -> dict[str, float]:
+        """Every named output (m) of state ``x``."""
+        rows = self.output_rows or (("position", self.c),)
+        return {name: float(row @ x) for name, row in rows}
 
     def substeps(self, sample_rate: float) -> int:
         """Integration sub-steps per controller sample so that each is at most ``max_step``."""

@@ -35,43 +35,72 @@ class DualSolenoidParams(Params):
 
 
 @no_refcount
+def axis_derivatives(
+    p: FloatArray, pk: int, w: FloatArray, s: int, d: int, xk: int, u1: float, u2: float
+) -> None:
+    """Derivative (4.20) of the states ``xk ... xk + 3`` in row ``s`` of ``w`` into row ``d``, with the
+    parameters from slot ``pk`` of ``p`` and coil voltages ``u1``, ``u2`` (V), without Coulomb friction
+    (the kernel adds it), SI units."""
+    beta, r = p[pk + BETA0], p[pk + RESISTANCE]
+    x, v, i1, i2 = w[s, xk], w[s, xk + 1], w[s, xk + 2], w[s, xk + 3]
+    g1 = p[pk + D] + x
+    g2 = p[pk + D] - x
+    w[d, xk] = v
+    w[d, xk + 1] = (
+        beta * (i2 * i2 / (g2 * g2) - i1 * i1 / (g1 * g1)) / (2.0 * p[pk + MASS]) - p[pk + VISCOUS] * v
+    )
+    w[d, xk + 2] = (u1 - r * i1) * g1 / beta + i1 * v / g1
+    w[d, xk + 3] = (u2 - r * i2) * g2 / beta - i2 * v / g2
+
+
+@no_refcount
 def derivatives(p: FloatArray, w: FloatArray, s: int, u: FloatArray, d: int) -> None:
     """Derivative (4.20) of the state in row ``s`` of ``w`` into row ``d``, without Coulomb friction
     (the kernel adds it), SI units."""
-    beta, r = p[BETA0], p[RESISTANCE]
-    x, v, i1, i2 = w[s, 0], w[s, 1], w[s, 2], w[s, 3]
-    g1 = p[D] + x
-    g2 = p[D] - x
-    w[d, 0] = v
-    w[d, 1] = beta * (i2 * i2 / (g2 * g2) - i1 * i1 / (g1 * g1)) / (2.0 * p[MASS]) - p[VISCOUS] * v
-    w[d, 2] = (u[0] - r * i1) * g1 / beta + i1 * v / g1
-    w[d, 3] = (u[1] - r * i2) * g2 / beta - i2 * v / g2
+    axis_derivatives(p, 0, w, s, d, 0, u[0], u[1])
+
+
+@no_refcount
+def axis_constrain(p: FloatArray, pk: int, w: FloatArray, s: int, xk: int) -> None:
+    """End stops (inelastic: the plunger stops at the stop) and non-negative currents, on the states
+    ``xk ... xk + 3`` of row ``s``, parameters from slot ``pk``."""
+    if w[s, xk] > p[pk + X_MAX]:
+        w[s, xk] = p[pk + X_MAX]
+        w[s, xk + 1] = min(w[s, xk + 1], 0.0)
+    elif w[s, xk] < -p[pk + X_MAX]:
+        w[s, xk] = -p[pk + X_MAX]
+        w[s, xk + 1] = max(w[s, xk + 1], 0.0)
+    w[s, xk + 2] = max(w[s, xk + 2], 0.0)
+    w[s, xk + 3] = max(w[s, xk + 3], 0.0)
 
 
 @no_refcount
 def constrain(p: FloatArray, w: FloatArray, s: int) -> None:
     """End stops (inelastic: the plunger stops at the stop) and non-negative currents, on row ``s``."""
-    if w[s, 0] > p[X_MAX]:
-        w[s, 0] = p[X_MAX]
-        w[s, 1] = min(w[s, 1], 0.0)
-    elif w[s, 0] < -p[X_MAX]:
-        w[s, 0] = -p[X_MAX]
-        w[s, 1] = max(w[s, 1], 0.0)
-    w[s, 2] = max(w[s, 2], 0.0)
-    w[s, 3] = max(w[s, 3], 0.0)
+    axis_constrain(p, 0, w, s, 0)
+
+
+def vector(params: DualSolenoidParams) -> FloatArray:
+    """The kernel's parameter vector of one dual solenoid (slots ``D`` ... ``COULOMB``)."""
+    if params.x_max >= params.d:
+        raise ValueError("x_max: must be smaller than d (the gap constant d = x_max + d_0)")
+    return np.array(
+        [params.d, params.x_max, params.resistance, params.beta0, params.mass, params.viscous, params.coulomb]
+    )
+
+
+def rest_state(params: DualSolenoidParams, position: float, u: FloatArray) -> FloatArray:
+    """``[x, v, i1, i2]`` at rest at ``position`` (m, clipped to the travel) with coil voltages ``u`` (V)."""
+    i = np.maximum(np.asarray(u, dtype=float), 0.0) / params.resistance
+    return np.array([np.clip(position, -params.x_max, params.x_max), 0.0, i[0], i[1]])
 
 
 def build(params: DualSolenoidParams) -> PlantModel:
     """The kernel-ready model of the dual solenoid."""
-    p = np.array(
-        [params.d, params.x_max, params.resistance, params.beta0, params.mass, params.viscous, params.coulomb]
-    )
-    if params.x_max >= params.d:
-        raise ValueError("x_max: must be smaller than d (the gap constant d = x_max + d_0)")
+    p = vector(params)
 
     def rest(position: float, u: FloatArray) -> FloatArray:
-        i = np.maximum(np.asarray(u, dtype=float), 0.0) / params.resistance
-        return np.array([np.clip(position, -params.x_max, params.x_max), 0.0, i[0], i[1]])
+        return rest_state(params, position, u)
 
     return PlantModel(
         name="dual_solenoid",

@@ -50,43 +50,59 @@ class PiezoCruciformParams(Params):
 
 
 @no_refcount
+def axis_derivatives(p: FloatArray, pk: int, w: FloatArray, s: int, d: int, xk: int, u: float) -> None:
+    """Derivative of one axis's open-loop actuator states ``xk ... xk + 8`` in row ``s`` of ``w`` into row
+    ``d``, parameters from slot ``pk`` of ``p``, drive ``u`` (m); hysteresis acts at input changes (see
+    ``axis_update_input``)."""
+    drive = u - w[s, xk + H]
+    w[d, xk + H] = 0.0
+    w[d, xk + U_PREV] = 0.0
+    for k in range(3):
+        w[d, xk + Z1 + k] = 0.0
+    if p[pk + CREEP] > 0.0:
+        for k in range(3):
+            w[d, xk + Z1 + k] = (p[pk + CREEP_G] * drive - w[s, xk + Z1 + k]) / p[pk + TAU1 + k]
+            drive += w[s, xk + Z1 + k]
+    feedback = drive + p[pk + K_ID] * (w[s, xk] + w[s, xk + 1])
+    w[d, xk] = w[s, xk + 2]
+    w[d, xk + 1] = w[s, xk + 3]
+    w[d, xk + 2] = -p[pk + W1SQ] * w[s, xk] - p[pk + C1] * w[s, xk + 2] + p[pk + B1] * feedback
+    w[d, xk + 3] = -p[pk + W2SQ] * w[s, xk + 1] - p[pk + C2] * w[s, xk + 3] + p[pk + B2] * feedback
+
+
+@no_refcount
 def derivatives(p: FloatArray, w: FloatArray, s: int, u: FloatArray, d: int) -> None:
     """Derivative of the open-loop actuator's state in row ``s`` of ``w`` into row ``d``; hysteresis
     acts at input changes (see ``update_input``)."""
-    drive = u[0] - w[s, H]
-    w[d, H] = 0.0
-    w[d, U_PREV] = 0.0
-    for k in range(3):
-        w[d, Z1 + k] = 0.0
-    if p[CREEP] > 0.0:
-        for k in range(3):
-            w[d, Z1 + k] = (p[CREEP_G] * drive - w[s, Z1 + k]) / p[TAU1 + k]
-            drive += w[s, Z1 + k]
-    feedback = drive + p[K_ID] * (w[s, 0] + w[s, 1])
-    w[d, 0] = w[s, 2]
-    w[d, 1] = w[s, 3]
-    w[d, 2] = -p[W1SQ] * w[s, 0] - p[C1] * w[s, 2] + p[B1] * feedback
-    w[d, 3] = -p[W2SQ] * w[s, 1] - p[C2] * w[s, 3] + p[B2] * feedback
+    axis_derivatives(p, 0, w, s, d, 0, u[0])
+
+
+@no_refcount
+def axis_update_input(p: FloatArray, pk: int, x: FloatArray, xk: int, u: float) -> None:
+    """Advance one axis's rate-independent Bouc-Wen state (state ``xk + H``, parameters from slot ``pk``)
+    over the input jump ``u_prev -> u`` (m, RK4 in u)."""
+    if p[pk + HYST] > 0.0:
+        du = (u - x[xk + U_PREV]) / 8.0
+        s = 1.0 if du >= 0.0 else -1.0
+        h = x[xk + H]
+        a, b, g = p[pk + BW_A], p[pk + BW_B], p[pk + BW_G]
+        for _ in range(8):
+            k1 = a - b * s * h - g * abs(h)
+            h2 = h + 0.5 * du * k1
+            k2 = a - b * s * h2 - g * abs(h2)
+            h3 = h + 0.5 * du * k2
+            k3 = a - b * s * h3 - g * abs(h3)
+            h4 = h + du * k3
+            k4 = a - b * s * h4 - g * abs(h4)
+            h += du * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+        x[xk + H] = h
+    x[xk + U_PREV] = u
 
 
 @no_refcount
 def update_input(p: FloatArray, x: FloatArray, u: FloatArray) -> None:
     """Advance the rate-independent Bouc-Wen state over the input jump ``u_prev -> u`` (RK4 in u)."""
-    if p[HYST] > 0.0:
-        du = (u[0] - x[U_PREV]) / 8.0
-        s = 1.0 if du >= 0.0 else -1.0
-        h = x[H]
-        for _ in range(8):
-            k1 = p[BW_A] - p[BW_B] * s * h - p[BW_G] * abs(h)
-            h2 = h + 0.5 * du * k1
-            k2 = p[BW_A] - p[BW_B] * s * h2 - p[BW_G] * abs(h2)
-            h3 = h + 0.5 * du * k2
-            k3 = p[BW_A] - p[BW_B] * s * h3 - p[BW_G] * abs(h3)
-            h4 = h + du * k3
-            k4 = p[BW_A] - p[BW_B] * s * h4 - p[BW_G] * abs(h4)
-            h += du * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
-        x[H] = h
-    x[U_PREV] = u[0]
+    axis_update_input(p, 0, x, 0, u[0])
 
 
 def closed_loop_matrices(params: PiezoCruciformParams) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -99,11 +115,11 @@ def closed_loop_matrices(params: PiezoCruciformParams) -> tuple[FloatArray, Floa
     return a, b, np.array([[1.0, 1.0, 0.0, 0.0]])
 
 
-def build(params: PiezoCruciformParams) -> PlantModel:
-    """The kernel-ready model of the piezo's open-loop actuator."""
-    a, b, c = closed_loop_matrices(params)
+def vector(params: PiezoCruciformParams) -> FloatArray:
+    """The kernel's parameter vector of one axis (slots ``W1SQ`` ... ``TAU3``)."""
+    a, b, _ = closed_loop_matrices(params)
     t0 = params.creep_t0
-    p = np.array(
+    return np.array(
         [
             params.omega_1**2,
             -a[2, 2],
@@ -123,24 +139,45 @@ def build(params: PiezoCruciformParams) -> PlantModel:
             100 * t0,
         ]
     )
-    a_ol = a + params.identification_gain * b @ c
-    dc_ol = float((-c @ np.linalg.solve(a_ol, b))[0, 0])
+
+
+def open_loop_matrices(params: PiezoCruciformParams) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(A_ol, B, C)`` of the open-loop actuator, ``A_ol = A_cl + k_id B C``, SI units."""
+    a, b, c = closed_loop_matrices(params)
+    return a + params.identification_gain * b @ c, b, c
+
+
+def dc_gain(params: PiezoCruciformParams) -> float:
+    """Static displacement per unit drive of the open-loop actuator (m/m), creep included when on."""
+    a_ol, b, c = open_loop_matrices(params)
     creep_gain = 1.0 + 3 * params.creep_gamma if params.creep else 1.0
+    return float((-c @ np.linalg.solve(a_ol, b))[0, 0]) * creep_gain
+
+
+def rest_state(params: PiezoCruciformParams, position: float) -> FloatArray:
+    """The 9 states of one axis at rest at ``position`` (m) with the drive that holds it there."""
+    a_ol, b, _ = open_loop_matrices(params)
+    creep_gain = 1.0 + 3 * params.creep_gamma if params.creep else 1.0
+    drive = position / dc_gain(params)
+    x = np.zeros(N_STATES)
+    x[:4] = -np.linalg.solve(a_ol, b[:, 0]) * drive * creep_gain
+    x[U_PREV] = drive
+    if params.creep:
+        x[Z1 : Z1 + 3] = params.creep_gamma * drive
+    return x
+
+
+def build(params: PiezoCruciformParams) -> PlantModel:
+    """The kernel-ready model of the piezo's open-loop actuator."""
 
     def rest(position: float, u: FloatArray) -> FloatArray:
-        drive = position / (dc_ol * creep_gain)
-        x = np.zeros(N_STATES)
-        x[:4] = -np.linalg.solve(a_ol, b[:, 0]) * drive * creep_gain
-        x[U_PREV] = drive
-        if params.creep:
-            x[Z1 : Z1 + 3] = params.creep_gamma * drive
-        return x
+        return rest_state(params, position)
 
     return PlantModel(
         name="piezo_cruciform",
         kind=KIND,
         params=params,
-        p=p,
+        p=vector(params),
         n_states=N_STATES,
         inputs=("u",),
         input_units=("m",),
