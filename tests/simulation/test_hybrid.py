@@ -89,21 +89,22 @@ def test_each_piezo_axis_reproduces_the_piezo_cruciform_bit_for_bit(nonlinear: b
 def test_a_coarse_move_rings_the_fine_stage_at_its_third_mode() -> None:
     plant = hybrid()
     dt = 1e-5
-    u = np.zeros((8000, 6))
-    u[:1500, 1] = 10.0  # a 15 ms push on x: the plunger slides, then friction stops it
+    u = np.zeros((10_000, 6))
+    u[:300, 1] = 10.0  # a 3 ms push on x: the plunger slides about 0.17 mm, then friction stops it
     states = simulate(plant, u, dt=dt, nsub=1)
     coarse_v, fine = states[:, hx.CX + 1], states[:, hx.FX] + states[:, hx.FX + 1]
     stopped = int(np.flatnonzero(coarse_v != 0.0)[-1]) + 1
-    assert 0.0 < stopped * dt < 0.05 and states[-1, hx.CX] > 1e-5
-    # free ringing of the fine stage once the frame stands still; the 10 %-damped first mode has died
-    ring = fine[stopped + 2000 :]
-    assert np.all(coarse_v[stopped:] == 0.0)
-    assert np.max(np.abs(ring)) > 1e-10
+    assert np.all(coarse_v[stopped:] == 0.0) and 0.1e-3 < states[-1, hx.CX] < 0.5e-3  # stuck, not at a stop
+    # while it accelerates the frame drags the fine stage (165 nm per m/s^2); the step of the frame's
+    # acceleration when friction sticks it leaves the fine stage ringing
+    assert np.max(np.abs(fine[:stopped])) > 1e-6 and np.max(np.abs(fine[stopped:])) > 50e-9
+    ring = fine[stopped + 2000 :]  # 20 ms on: the 10 %-damped first mode has died, the third rings
+    assert 1e-10 < np.max(np.abs(ring)) < 1e-8
     crossings = np.flatnonzero(np.diff(np.sign(ring)) != 0)
     frequency = (len(crossings) - 1) / (2 * (crossings[-1] - crossings[0]) * dt)
     a_ol, _, _ = pz.open_loop_matrices(PiezoCruciformParams())
     third = max(abs(np.linalg.eigvals(a_ol).imag)) / (2 * np.pi)  # 1570 Hz, damping 0.53 %
-    assert frequency == pytest.approx(third, rel=0.01)
+    assert frequency == pytest.approx(third, rel=0.005)
     # without the frame's participation the same move leaves the fine stage exactly still
     still = simulate(hybrid(participation_1=0.0, participation_2=0.0), u, dt=dt, nsub=1)
     assert np.all(still[:, hx.FX : hx.FY + pz.N_STATES] == 0.0)
