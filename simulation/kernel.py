@@ -4,7 +4,8 @@ integrated between samples with RK4 sub-steps and honest stick-slip (Karnopp) Co
 Everything here is numba ``nogil`` code working on flat float64 vectors, so a live rig's loop
 thread runs blocks of samples without holding the GIL. Plants and controllers are selected by
 integer ``kind``; their parameter vectors are built by ``simulation.plants`` and
-``simulation.controllers``.
+``simulation.controllers``. ``run`` is the single-rate loop closed on one output; ``run_channels`` is the
+multi-rate loop (``simulation.multirate``): several controllers, each on its own output and at its own rate.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from simulation.jit import fresh, no_refcount
 from simulation.plants import dual_solenoid as ds
@@ -19,6 +21,8 @@ from simulation.plants import friction_oscillator as fo
 from simulation.plants import hybrid_xy as hx
 from simulation.plants import piezo_cruciform as pz
 from simulation.plants.base import FloatArray
+
+IntArray = npt.NDArray[np.int64]
 
 CTRL_LINEAR, CTRL_BALANCE, CTRL_ONOFF, CTRL_HOLD = 0, 1, 2, 3
 # LINEAR: u = g_ff r - g_fb y + k_mp (y_m - y) + k_i I_e + k_mi I_m,
@@ -87,9 +91,9 @@ Friction = tuple[tuple[int, int, int], ...]
 
 def _specialize(
     name: str, derivatives: Any, constrain: Any, update_input: Any, couple: Any, friction: Friction
-) -> tuple[Any, Any]:
-    """Compile ``advance`` and ``run`` for plant ``name`` (its functions are compile-time constants,
-    so numba inlines them).
+) -> tuple[Any, Any, Any]:
+    """Compile ``advance``, ``run`` and ``run_channels`` for plant ``name`` (its functions are compile-time
+    constants, so numba inlines them).
 
     ``derivatives`` is the friction-free right-hand side; the kernel then applies each friction degree
     of freedom's Coulomb term (or holds it when stuck), then ``couple`` adds the terms driven by the
@@ -294,7 +298,70 @@ def _specialize(
 
     run = jit(run, allocates=True)
 
-    return advance, run
+    def run_channels(
+        p: FloatArray,
+        x: FloatArray,
+        aux: FloatArray,
+        rows: FloatArray,
+        dt: float,
+        nsub: int,
+        kinds: IntArray,
+        cps: FloatArray,
+        css: FloatArray,
+        every: IntArray,
+        n0: int,
+        measure: IntArray,
+        first: IntArray,
+        count: IntArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        u: FloatArray,
+        r: FloatArray,
+        out: FloatArray,
+        u_out: FloatArray,
+    ) -> int:
+        """Run ``r.shape[0]`` base samples of a multi-rate loop; returns how many completed before a
+        non-finite state or output.
+
+        Channel ``k`` (kernel ``kinds[k]``, vector ``cps[k]``, state ``css[k]``) samples output row
+        ``measure[k]`` of ``rows`` every ``every[k]`` base samples (where ``(n0 + n) % every[k] == 0``, ``n0``
+        the block's first sample since the start) with
+        set point ``r[n, k]`` and writes plant inputs ``first[k] ... first[k] + count[k] - 1``, held
+        (zero-order) until its next sample. ``u`` holds the inputs in force and is updated in place.
+        Every output row is recorded per sample (``out``, samples x rows), inputs in ``u_out``.
+        """
+        n_in = u.shape[0]
+        uc = np.zeros(n_in)
+        w = np.empty((ROWS, x.shape[0]))
+        for n in range(r.shape[0]):
+            finite = True
+            for i in range(x.shape[0]):
+                finite = finite and np.isfinite(x[i])
+            if not finite:
+                return n
+            for k in range(rows.shape[0]):
+                acc = 0.0
+                for i in range(x.shape[0]):
+                    acc += rows[k, i] * x[i]
+                out[n, k] = acc
+            for ch in range(kinds.shape[0]):
+                if (n0 + n) % every[ch] == 0:
+                    y = out[n, measure[ch]]
+                    f, m = first[ch], count[ch]
+                    lo_c, hi_c = lo[f : f + m], hi[f : f + m]
+                    controller_step(kinds[ch], cps[ch], css[ch], r[n, ch], y, y, lo_c, hi_c, uc[:m])
+                    for j in range(m):
+                        u[f + j] = uc[j]
+            for j in range(n_in):
+                if not np.isfinite(u[j]):
+                    return n
+                u_out[n, j] = u[j]
+            advance(p, x, u, aux, dt, nsub, w)
+        return int(r.shape[0])
+
+    run_channels = jit(run_channels, allocates=True)
+
+    return advance, run, run_channels
 
 
 @no_refcount
@@ -386,3 +453,9 @@ def run(kind: int, *args: Any) -> int:
     """Run the closed loop of plant ``kind``: see ``_specialize``'s ``run`` for the arguments."""
     _check_aux(kind, args[2])
     return int(_KERNELS[kind][1](*args))
+
+
+def run_channels(kind: int, *args: Any) -> int:
+    """Run the multi-rate loop of plant ``kind``: see ``_specialize``'s ``run_channels`` for the arguments."""
+    _check_aux(kind, args[2])
+    return int(_KERNELS[kind][2](*args))

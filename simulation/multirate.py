@@ -1,0 +1,155 @@
+"""A multi-rate loop in one compiled kernel: each controller channel samples one of the plant's outputs at
+its own rate and drives its own plant inputs (the hybrid stage's solenoids at 500 Hz to 10 kHz, its piezo
+at 10 kHz), every output recorded at the base rate.
+
+Channels run kernels without a reference model (balance, on-off, P, PI, open loop): a model-reference
+channel needs its model discretised at its own rate, which is the next step (issue 13 item 2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from simulation import kernel
+from simulation.compiled import ControllerImage
+from simulation.controllers.base import ControllerDesign
+from simulation.plants.base import FloatArray, PlantModel
+from simulation.shapers import StaircaseShaper
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One controller of a multi-rate loop: it measures output ``measure`` (a name of the plant's
+    ``outputs``) every ``every`` base samples and drives as many plant inputs as its kernel has outputs
+    (balance and on-off two, linear one), from plant input ``first_input`` on."""
+
+    design: ControllerDesign
+    measure: str
+    first_input: int
+    every: int = 1
+
+    @property
+    def n_inputs(self) -> int:
+        """The plant inputs the channel drives."""
+        if self.design.kind == kernel.CTRL_HOLD:
+            return int(self.design.cp.shape[0])
+        return 1 if self.design.kind == kernel.CTRL_LINEAR else 2
+
+
+@dataclass(frozen=True)
+class MultiRateBlock:
+    """Samples of one block at the base rate: every named output (m) and the inputs the plant received
+    (samples x inputs)."""
+
+    t: FloatArray
+    outputs: dict[str, FloatArray]
+    control: FloatArray
+    tripped: bool
+
+
+class MultiRateLoop:
+    """Plant + channels at base rate ``sample_rate`` (Hz), from the plant's state ``x0`` with inputs ``u0``
+    held (plant units) until a channel first writes them."""
+
+    def __init__(
+        self,
+        plant: PlantModel,
+        channels: Sequence[Channel],
+        sample_rate: float,
+        x0: FloatArray,
+        u0: FloatArray | None = None,
+    ) -> None:
+        if not (np.isfinite(sample_rate) and sample_rate > 0):
+            raise ValueError("sample_rate: must be a positive number of Hz")
+        names = [name for name, _ in plant.output_rows or (("position", plant.c),)]
+        owned = np.zeros(plant.n_inputs, dtype=int)
+        for k, ch in enumerate(channels):
+            if ch.design.reference is not None:
+                raise ValueError(
+                    f"channels.{k}.design: a model-reference controller cannot run in a channel yet"
+                )
+            if ch.measure not in names:
+                raise ValueError(f"channels.{k}.measure: {ch.measure!r} is not one of {', '.join(names)}")
+            if ch.every < 1:
+                raise ValueError(f"channels.{k}.every: must be at least 1")
+            if ch.first_input < 0 or ch.first_input + ch.n_inputs > plant.n_inputs:
+                raise ValueError(f"channels.{k}.first_input: inputs beyond the plant's {plant.n_inputs}")
+            owned[ch.first_input : ch.first_input + ch.n_inputs] += 1
+        if np.any(owned > 1):
+            raise ValueError("channels: two channels drive the same plant input")
+        self.plant, self.channels = plant, tuple(channels)
+        self.sample_rate = float(sample_rate)
+        self.dt = 1.0 / self.sample_rate
+        self.nsub = plant.substeps(self.sample_rate)
+        self.names = tuple(names)
+        self._rows = np.ascontiguousarray(
+            np.array([row for _, row in plant.output_rows] if plant.output_rows else [plant.c], dtype=float)
+        )
+        images = [ControllerImage.from_design(ch.design, self.sample_rate / ch.every) for ch in channels]
+        width = max((image.cp.shape[0] for image in images), default=1)
+        self._cps = np.zeros((len(channels), width))
+        for k, image in enumerate(images):
+            self._cps[k, : image.cp.shape[0]] = image.cp
+        self._css = np.zeros((len(channels), 2))
+        self._kinds = np.array([image.kind for image in images], dtype=np.int64)
+        self._every = np.array([ch.every for ch in channels], dtype=np.int64)
+        self._measure = np.array([names.index(ch.measure) for ch in channels], dtype=np.int64)
+        self._first = np.array([ch.first_input for ch in channels], dtype=np.int64)
+        self._count = np.array([ch.n_inputs for ch in channels], dtype=np.int64)
+        self.x = np.array(x0, dtype=float)
+        y0 = self._rows @ self.x  # each shaper starts holding its channel's measured output
+        self._shapers = [
+            StaircaseShaper(ch.design.shaper, self.sample_rate, float(y0[m]))
+            for ch, m in zip(channels, self._measure, strict=True)
+        ]
+        self._aux = kernel.friction_state(plant.kind)
+        self._u = np.zeros(plant.n_inputs) if u0 is None else np.array(u0, dtype=float)
+        self.samples = 0
+        self.tripped = False
+
+    def run(self, setpoints: FloatArray) -> MultiRateBlock:
+        """Run one block: ``setpoints`` (samples x channels, m) are each channel's raw set points, shaped by
+        its design's shaper at the base rate; a channel reads its set point at its own samples. Blocks
+        of any length give the same trace (the channels keep their phase)."""
+        r_raw = np.asarray(setpoints, dtype=float)
+        if r_raw.ndim != 2 or r_raw.shape[1] != len(self.channels):
+            raise ValueError(f"setpoints: must be samples x channels ({len(self.channels)})")
+        n = r_raw.shape[0]
+        r = np.empty((n, len(self.channels)))
+        for k, shaper in enumerate(self._shapers):
+            r[:, k] = shaper.process(r_raw[:, k])
+        out = np.empty((n, self._rows.shape[0]))
+        u_out = np.empty((n, self.plant.n_inputs))
+        done = 0
+        if not self.tripped:
+            done = kernel.run_channels(
+                self.plant.kind,
+                self.plant.p,
+                self.x,
+                self._aux,
+                self._rows,
+                self.dt,
+                self.nsub,
+                self._kinds,
+                self._cps,
+                self._css,
+                self._every,
+                self.samples,
+                self._measure,
+                self._first,
+                self._count,
+                self.plant.input_low,
+                self.plant.input_high,
+                self._u,
+                np.ascontiguousarray(r),
+                out,
+                u_out,
+            )
+        self.tripped = self.tripped or done < n
+        t: FloatArray = (self.samples + np.arange(done, dtype=float)) * self.dt
+        self.samples += done
+        outputs = {name: out[:done, k] for k, name in enumerate(self.names)}
+        return MultiRateBlock(t, outputs, u_out[:done], self.tripped)
