@@ -315,9 +315,15 @@ def _specialize(
         count: IntArray,
         lo: FloatArray,
         hi: FloatArray,
+        orders: IntArray,
+        ams: FloatArray,
+        bms: FloatArray,
+        cms: FloatArray,
+        xms: FloatArray,
         u: FloatArray,
         r: FloatArray,
         out: FloatArray,
+        ym_out: FloatArray,
         u_out: FloatArray,
     ) -> int:
         """Run ``r.shape[0]`` base samples of a multi-rate loop; returns how many completed before a
@@ -328,11 +334,15 @@ def _specialize(
         the block's first sample since the start) with
         set point ``r[n, k]`` and writes plant inputs ``first[k] ... first[k] + count[k] - 1``, held
         (zero-order) until its next sample. ``u`` holds the inputs in force and is updated in place.
-        Every output row is recorded per sample (``out``, samples x rows), inputs in ``u_out``.
+        Channel ``k``'s reference model (order ``orders[k]``, 0: none) has state ``xms[k]`` and output
+        ``cms[k] @ xms[k]``, stepped at the channel's samples after the plant, ``x <- ams[k] x + bms[k] r``
+        (discretised at its rate). Every output row is recorded per sample (``out``, samples x rows),
+        each channel's model output in ``ym_out`` (samples x channels) and the inputs in ``u_out``.
         """
         n_in = u.shape[0]
         uc = np.zeros(n_in)
         w = np.empty((ROWS, x.shape[0]))
+        xm_next = np.empty(xms.shape[1])
         for n in range(r.shape[0]):
             finite = True
             for i in range(x.shape[0]):
@@ -345,11 +355,15 @@ def _specialize(
                     acc += rows[k, i] * x[i]
                 out[n, k] = acc
             for ch in range(kinds.shape[0]):
+                ym = 0.0
+                for i in range(orders[ch]):
+                    ym += cms[ch, i] * xms[ch, i]
+                ym_out[n, ch] = ym
                 if (n0 + n) % every[ch] == 0:
                     y = out[n, measure[ch]]
                     f, m = first[ch], count[ch]
                     lo_c, hi_c = lo[f : f + m], hi[f : f + m]
-                    controller_step(kinds[ch], cps[ch], css[ch], r[n, ch], y, y, lo_c, hi_c, uc[:m])
+                    controller_step(kinds[ch], cps[ch], css[ch], r[n, ch], y, ym, lo_c, hi_c, uc[:m])
                     for j in range(m):
                         u[f + j] = uc[j]
             for j in range(n_in):
@@ -357,6 +371,16 @@ def _specialize(
                     return n
                 u_out[n, j] = u[j]
             advance(p, x, u, aux, dt, nsub, w)
+            for ch in range(kinds.shape[0]):
+                if (n0 + n) % every[ch] == 0:
+                    nm = orders[ch]
+                    for i in range(nm):
+                        acc = bms[ch, i] * r[n, ch]
+                        for j in range(nm):
+                            acc += ams[ch, i, j] * xms[ch, j]
+                        xm_next[i] = acc
+                    for i in range(nm):
+                        xms[ch, i] = xm_next[i]
         return int(r.shape[0])
 
     run_channels = jit(run_channels, allocates=True)

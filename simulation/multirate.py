@@ -2,8 +2,7 @@
 its own rate and drives its own plant inputs (the hybrid stage's solenoids at 500 Hz to 10 kHz, its piezo
 at 10 kHz), every output recorded at the base rate.
 
-Channels run kernels without a reference model (balance, on-off, P, PI, open loop): a model-reference
-channel needs its model discretised at its own rate, which is the next step (issue 13 item 2).
+Each channel's reference model is discretised at the channel's rate and stepped at its samples.
 """
 
 from __future__ import annotations
@@ -41,11 +40,12 @@ class Channel:
 
 @dataclass(frozen=True)
 class MultiRateBlock:
-    """Samples of one block at the base rate: every named output (m) and the inputs the plant received
-    (samples x inputs)."""
+    """Samples of one block at the base rate: every named output (m), each channel's reference-model output
+    (samples x channels, m; 0 without a model) and the inputs the plant received (samples x inputs)."""
 
     t: FloatArray
     outputs: dict[str, FloatArray]
+    model_position: FloatArray
     control: FloatArray
     tripped: bool
 
@@ -67,10 +67,6 @@ class MultiRateLoop:
         names = [name for name, _ in plant.output_rows or (("position", plant.c),)]
         owned = np.zeros(plant.n_inputs, dtype=int)
         for k, ch in enumerate(channels):
-            if ch.design.reference is not None:
-                raise ValueError(
-                    f"channels.{k}.design: a model-reference controller cannot run in a channel yet"
-                )
             if ch.measure not in names:
                 raise ValueError(f"channels.{k}.measure: {ch.measure!r} is not one of {', '.join(names)}")
             if ch.every < 1:
@@ -100,7 +96,17 @@ class MultiRateLoop:
         self._first = np.array([ch.first_input for ch in channels], dtype=np.int64)
         self._count = np.array([ch.n_inputs for ch in channels], dtype=np.int64)
         self.x = np.array(x0, dtype=float)
-        y0 = self._rows @ self.x  # each shaper starts holding its channel's measured output
+        y0 = self._rows @ self.x  # each shaper and reference model starts at its channel's measured output
+        order = max((image.order for image in images), default=0)
+        self._orders = np.array([image.order for image in images], dtype=np.int64)
+        self._ams = np.zeros((len(channels), order, order))
+        self._bms = np.zeros((len(channels), order))
+        self._cms = np.zeros((len(channels), order))
+        self._xms = np.zeros((len(channels), order))
+        for k, (image, m) in enumerate(zip(images, self._measure, strict=True)):
+            o = image.order
+            self._ams[k, :o, :o], self._bms[k, :o], self._cms[k, :o] = image.ad, image.bd, image.cm
+            self._xms[k, :o] = image.rest_state(float(y0[m]))
         self._shapers = [
             StaircaseShaper(ch.design.shaper, self.sample_rate, float(y0[m]))
             for ch, m in zip(channels, self._measure, strict=True)
@@ -123,6 +129,7 @@ class MultiRateLoop:
             r[:, k] = shaper.process(r_raw[:, k])
         out = np.empty((n, self._rows.shape[0]))
         u_out = np.empty((n, self.plant.n_inputs))
+        ym_out = np.empty((n, len(self.channels)))
         done = 0
         if not self.tripped:
             done = kernel.run_channels(
@@ -143,13 +150,19 @@ class MultiRateLoop:
                 self._count,
                 self.plant.input_low,
                 self.plant.input_high,
+                self._orders,
+                self._ams,
+                self._bms,
+                self._cms,
+                self._xms,
                 self._u,
                 np.ascontiguousarray(r),
                 out,
+                ym_out,
                 u_out,
             )
         self.tripped = self.tripped or done < n
         t: FloatArray = (self.samples + np.arange(done, dtype=float)) * self.dt
         self.samples += done
         outputs = {name: out[:done, k] for k, name in enumerate(self.names)}
-        return MultiRateBlock(t, outputs, u_out[:done], self.tripped)
+        return MultiRateBlock(t, outputs, ym_out[:done], u_out[:done], self.tripped)

@@ -16,19 +16,32 @@ from tests.simulation.helpers import make
 BALANCE_REST = np.array([4.0, 4.0])  # V: the balance law's outputs at rest at x = 0
 
 
-def test_one_channel_at_the_base_rate_is_the_single_rate_loop_bit_for_bit() -> None:
-    plant, design = make("dual_solenoid", "balance")
-    block = Loop(plant, design, 10_000).run(np.full(3000, 0.5e-3))
-    loop = MultiRateLoop(
-        plant, [Channel(design, "position", 0)], 10_000, plant.rest_state(0.0, BALANCE_REST), BALANCE_REST
-    )
-    multi = loop.run(np.full((3000, 1), 0.5e-3))
+@pytest.mark.parametrize(
+    ("plant_name", "controller", "rate", "step"),
+    [
+        ("dual_solenoid", "balance", 10_000, 0.5e-3),
+        ("dual_solenoid", "mrzvb", 10_000, 0.95e-3),
+        ("dual_solenoid", "zvb", 10_000, 0.95e-3),
+        ("piezo_cruciform", "mrzv", 1_000_000, 1e-6),
+    ],
+)
+def test_one_channel_at_the_base_rate_is_the_single_rate_loop_bit_for_bit(
+    plant_name: str, controller: str, rate: float, step: float
+) -> None:
+    plant, design = make(plant_name, controller)
+    single = Loop(plant, design, rate)
+    u0 = single.outputs
+    block = single.run(np.full(3000, step))
+    loop = MultiRateLoop(plant, [Channel(design, "position", 0)], rate, plant.rest_state(0.0, u0), u0)
+    multi = loop.run(np.full((3000, 1), step))
     assert np.array_equal(multi.outputs["position"], block.position)
     assert np.array_equal(multi.control, block.control)
+    if block.model_position is not None:
+        assert np.array_equal(multi.model_position[:, 0], block.model_position)
 
 
 def test_blocks_of_any_size_keep_each_channels_phase() -> None:
-    plant, design = make("dual_solenoid", "balance")
+    plant, design = make("dual_solenoid", "mrzvb")
 
     def fresh() -> MultiRateLoop:
         x0 = plant.rest_state(0.0, BALANCE_REST)
@@ -68,10 +81,8 @@ def test_hybrid_coarse_at_1_khz_and_fine_at_10_khz() -> None:
 
 def test_channel_errors_name_the_field() -> None:
     plant, design = make("dual_solenoid", "balance")
-    _, mrzvb = make("dual_solenoid", "mrzvb")
     x0 = plant.rest_state(0.0, BALANCE_REST)
     cases = [
-        ([Channel(mrzvb, "position", 0)], "channels.0.design"),
         ([Channel(design, "fine_x", 0)], "channels.0.measure"),
         ([Channel(design, "position", 0, every=0)], "channels.0.every"),
         ([Channel(design, "position", 1)], "channels.0.first_input"),
