@@ -9,6 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from simulation import kernel
+from simulation.analysis import plant_jacobian
 from simulation.controllers.base import ControllerDesign
 from simulation.instruments import FotonicCalibration, FotonicParams
 from simulation.loop import HOLD_PARAMS, Loop
@@ -181,3 +182,44 @@ def test_parameter_errors_name_the_field(values: dict[str, Any], where: str) -> 
         hx.HybridXYParams(**values)
     named = {".".join(str(part) for part in e["loc"]) for e in info.value.errors()}
     assert where in named or any(where in e["msg"] for e in info.value.errors())
+
+
+def test_the_linearization_carries_the_frame_coupling_and_each_axis() -> None:
+    params = hx.HybridXYParams()
+    plant = build_plant("hybrid_xy", params)
+    u = np.array([4.0, 4.0, 4.0, 4.0, 0.0, 0.0])
+    a, b = plant_jacobian(plant, hx.rest_xy(params, (0.0, 0.0), u), u)
+    single = build_plant("dual_solenoid", params.coarse_x)
+    a_s, _ = plant_jacobian(single, single.rest_state(0.0, u[:2]), u[:2])
+    idx = list(plant.linear_states)
+    cx, cy = [idx.index(hx.CX + i) for i in range(4)], [idx.index(hx.CY + i) for i in range(4)]
+    fx, fy = [idx.index(hx.FX + i) for i in range(4)], [idx.index(hx.FY + i) for i in range(4)]
+    for c in (cx, cy):
+        assert np.allclose(a[np.ix_(c, c)], a_s, rtol=1e-6)
+    a_ol, b_ol, _ = pz.open_loop_matrices(PiezoCruciformParams())
+    gamma = np.array([0.0, 0.0, params.participation_1, params.participation_2])
+    for c, f, col in ((cx, fx, 4), (cy, fy, 5)):
+        assert np.allclose(a[np.ix_(f, f)], a_ol, rtol=1e-6)
+        # the fine modes feel minus Gamma times the coarse stage's acceleration row, and nothing else
+        assert np.allclose(a[np.ix_(f, c)], -np.outer(gamma, a[c[1], c]), rtol=1e-6, atol=1e-6)
+        assert np.allclose(b[f, col], b_ol[:, 0], rtol=1e-6)
+        assert np.allclose(b[f, 9 - col], params.cross_coupling * b_ol[:, 0], rtol=1e-6)
+    assert np.all(a[np.ix_(cx, cy + fx + fy)] == 0.0) and np.all(a[np.ix_(cy, cx + fx + fy)] == 0.0)
+
+
+def test_an_end_stop_jolts_the_fine_stage() -> None:
+    params = hx.HybridXYParams(coarse_x={"coulomb": 0.0})
+    plant = build_plant("hybrid_xy", params)
+    u = np.zeros((3000, 6))
+    u[:, 1] = 10.0  # full push on x into the +1.5 mm stop
+    states = simulate(plant, u, dt=1e-5, nsub=1)
+    hit = int(np.flatnonzero(states[:, hx.CX] == params.coarse_x.x_max)[0])
+    before, after = states[hit - 1], states[hit]
+    # the plunger stops dead; the modes keep (almost) the frame's lost velocity, Gamma_i times it
+    jolt = after[hx.FX + 2 : hx.FX + 4] - before[hx.FX + 2 : hx.FX + 4]
+    expected = np.array([params.participation_1, params.participation_2]) * before[hx.CX + 1]
+    assert after[hx.CX + 1] == 0.0 and before[hx.CX + 1] > 0.05
+    assert np.allclose(jolt, expected, rtol=0.05)
+    assert (
+        np.max(np.abs(states[hit:, hx.FX] + states[hit:, hx.FX + 1])) > 10e-6
+    )  # more than 40 % of the stroke
