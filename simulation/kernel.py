@@ -311,6 +311,8 @@ def _specialize(
         every: IntArray,
         n0: int,
         measure: IntArray,
+        quant: FloatArray,
+        noise: FloatArray,
         first: IntArray,
         count: IntArray,
         lo: FloatArray,
@@ -331,7 +333,8 @@ def _specialize(
 
         Channel ``k`` (kernel ``kinds[k]``, vector ``cps[k]``, state ``css[k]``) samples output row
         ``measure[k]`` of ``rows`` every ``every[k]`` base samples (where ``(n0 + n) % every[k] == 0``, ``n0``
-        the block's first sample since the start) with
+        the block's first sample since the start), plus ``noise[n, k]`` if given (samples x channels),
+        quantised to ``quant[k]`` (0: none), with
         set point ``r[n, k]`` and writes plant inputs ``first[k] ... first[k] + count[k] - 1``, held
         (zero-order) until its next sample. ``u`` holds the inputs in force and is updated in place.
         Channel ``k``'s reference model (order ``orders[k]``, 0: none) has state ``xms[k]`` and output
@@ -361,6 +364,10 @@ def _specialize(
                 ym_out[n, ch] = ym
                 if (n0 + n) % every[ch] == 0:
                     y = out[n, measure[ch]]
+                    if noise.shape[0] > 0:
+                        y += noise[n, ch]
+                    if quant[ch] > 0.0:
+                        y = np.floor(y / quant[ch] + 0.5) * quant[ch]
                     f, m = first[ch], count[ch]
                     lo_c, hi_c = lo[f : f + m], hi[f : f + m]
                     controller_step(kinds[ch], cps[ch], css[ch], r[n, ch], y, ym, lo_c, hi_c, uc[:m])

@@ -29,6 +29,10 @@ class Channel:
     measure: str
     first_input: int
     every: int = 1
+    resolution: float = 0.0
+    """Quantisation step of the channel's sensor reading (m, 0: none)."""
+    noise_std: float = 0.0
+    """White noise on the channel's sensor reading (m rms), seeded by the loop's ``seed``."""
 
     @property
     def n_inputs(self) -> int:
@@ -52,7 +56,7 @@ class MultiRateBlock:
 
 class MultiRateLoop:
     """Plant + channels at base rate ``sample_rate`` (Hz), from the plant's state ``x0`` with inputs ``u0``
-    held (plant units) until a channel first writes them."""
+    held (plant units) until a channel first writes them; ``seed`` seeds the sensors' noise."""
 
     def __init__(
         self,
@@ -61,6 +65,7 @@ class MultiRateLoop:
         sample_rate: float,
         x0: FloatArray,
         u0: FloatArray | None = None,
+        seed: int = 0,
     ) -> None:
         if not (np.isfinite(sample_rate) and sample_rate > 0):
             raise ValueError("sample_rate: must be a positive number of Hz")
@@ -71,6 +76,10 @@ class MultiRateLoop:
                 raise ValueError(f"channels.{k}.measure: {ch.measure!r} is not one of {', '.join(names)}")
             if ch.every < 1:
                 raise ValueError(f"channels.{k}.every: must be at least 1")
+            if not (np.isfinite(ch.resolution) and ch.resolution >= 0.0):
+                raise ValueError(f"channels.{k}.resolution: must be a finite step >= 0 m")
+            if not (np.isfinite(ch.noise_std) and ch.noise_std >= 0.0):
+                raise ValueError(f"channels.{k}.noise_std: must be a finite rms >= 0 m")
             if ch.first_input < 0 or ch.first_input + ch.n_inputs > plant.n_inputs:
                 raise ValueError(f"channels.{k}.first_input: inputs beyond the plant's {plant.n_inputs}")
             owned[ch.first_input : ch.first_input + ch.n_inputs] += 1
@@ -93,6 +102,9 @@ class MultiRateLoop:
         self._kinds = np.array([image.kind for image in images], dtype=np.int64)
         self._every = np.array([ch.every for ch in channels], dtype=np.int64)
         self._measure = np.array([names.index(ch.measure) for ch in channels], dtype=np.int64)
+        self._quant = np.array([ch.resolution for ch in channels], dtype=float)
+        self._noise_std = np.array([ch.noise_std for ch in channels], dtype=float)
+        self._rng = np.random.default_rng(seed)
         self._first = np.array([ch.first_input for ch in channels], dtype=np.int64)
         self._count = np.array([ch.n_inputs for ch in channels], dtype=np.int64)
         self.x = np.array(x0, dtype=float)
@@ -116,10 +128,11 @@ class MultiRateLoop:
         self.samples = 0
         self.tripped = False
 
-    def run(self, setpoints: FloatArray) -> MultiRateBlock:
+    def run(self, setpoints: FloatArray, noise: FloatArray | None = None) -> MultiRateBlock:
         """Run one block: ``setpoints`` (samples x channels, m) are each channel's raw set points, shaped by
-        its design's shaper at the base rate; a channel reads its set point at its own samples. Blocks
-        of any length give the same trace (the channels keep their phase)."""
+        its design's shaper at the base rate; a channel reads its set point at its own samples. ``noise``
+        (samples x channels, m) is added to each channel's readings; by default it is drawn from each
+        channel's ``noise_std``. Blocks of any length give the same trace (the channels keep their phase)."""
         r_raw = np.asarray(setpoints, dtype=float)
         if r_raw.ndim != 2 or r_raw.shape[1] != len(self.channels):
             raise ValueError(f"setpoints: must be samples x channels ({len(self.channels)})")
@@ -127,6 +140,14 @@ class MultiRateLoop:
         r = np.empty((n, len(self.channels)))
         for k, shaper in enumerate(self._shapers):
             r[:, k] = shaper.process(r_raw[:, k])
+        if noise is not None:
+            noise = np.ascontiguousarray(noise, dtype=float)
+            if noise.shape != (n, len(self.channels)):
+                raise ValueError(f"noise: must be samples x channels, {(n, len(self.channels))}")
+        elif np.any(self._noise_std > 0):
+            noise = self._rng.normal(0.0, 1.0, (n, len(self.channels))) * self._noise_std
+        else:
+            noise = np.zeros((0, len(self.channels)))
         out = np.empty((n, self._rows.shape[0]))
         u_out = np.empty((n, self.plant.n_inputs))
         ym_out = np.empty((n, len(self.channels)))
@@ -146,6 +167,8 @@ class MultiRateLoop:
                 self._every,
                 self.samples,
                 self._measure,
+                self._quant,
+                noise,
                 self._first,
                 self._count,
                 self.plant.input_low,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from simulation.controllers import CONTROLLERS, build_controller
-from simulation.loop import Loop
+from simulation.loop import Loop, Measurement
 from simulation.multirate import Channel, MultiRateLoop
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
@@ -91,3 +91,25 @@ def test_channel_errors_name_the_field() -> None:
     for channels, field in cases:
         with pytest.raises(ValueError, match=f"^{field}"):
             MultiRateLoop(plant, channels, 10_000, x0)
+
+
+def test_each_channel_reads_its_sensor_with_its_resolution_and_noise() -> None:
+    plant, design = make("dual_solenoid", "balance")
+    single = Loop(plant, design, 10_000, measurement=Measurement(resolution=6e-6))
+    u0 = single.outputs
+    noise = np.random.default_rng(9).normal(0.0, 0.5e-6, 2000)
+    block = single.run(np.full(2000, 0.5e-3), noise=noise)
+    channel = Channel(design, "position", 0, resolution=6e-6, noise_std=0.5e-6)
+    loop = MultiRateLoop(plant, [channel], 10_000, plant.rest_state(0.0, u0), u0)
+    multi = loop.run(np.full((2000, 1), 0.5e-3), noise=noise[:, None])
+    assert np.array_equal(multi.control, block.control)
+    assert np.array_equal(multi.outputs["position"], block.position)
+    # drawn from the channel's own noise_std, reproducibly from the seed
+    runs = [
+        MultiRateLoop(plant, [channel], 10_000, plant.rest_state(0.0, u0), u0, seed=3).run(
+            np.full((500, 1), 0.5e-3)
+        )
+        for _ in range(2)
+    ]
+    assert np.array_equal(runs[0].control, runs[1].control)
+    assert not np.array_equal(runs[0].control, multi.control[:500])
