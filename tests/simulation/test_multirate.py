@@ -113,3 +113,29 @@ def test_each_channel_reads_its_sensor_with_its_resolution_and_noise() -> None:
     ]
     assert np.array_equal(runs[0].control, runs[1].control)
     assert not np.array_equal(runs[0].control, multi.control[:500])
+
+
+@pytest.mark.parametrize("coarse", ["zvb", "mrzvb"])
+def test_a_fine_loop_on_the_target_takes_the_coarse_residual_only_within_its_stroke(coarse: str) -> None:
+    # a 1 mm step on x: the coarse law on the Fotonic's coarse_x, PI on the target (coarse + fine) at 10 kHz
+    fine = PiezoCruciformParams(zeta_2=0.05, gain_1=0.7692, gain_2=0.2309)  # the piezo-x rig's (5.4)
+    params = hx.HybridXYParams(fine_x=fine, fine_y=fine)
+    plant = build_plant("hybrid_xy", params)
+    solenoid, piezo = build_plant("dual_solenoid", params.coarse_x), build_plant("piezo_cruciform", fine)
+    coarse_law = build_controller(solenoid, coarse, CONTROLLERS["dual_solenoid"][coarse].params())
+    pi = build_controller(piezo, "pi", CONTROLLERS["piezo_cruciform"]["pi"].params())
+    u0 = np.array([4.0, 4.0, 0.0, 0.0, 0.0, 0.0])
+    x0 = hx.rest_xy(params, (-0.5e-3, 0.0), u0)
+    channels = [Channel(coarse_law, "coarse_x", 0), Channel(pi, "position_x", 4)]
+    out = MultiRateLoop(plant, channels, 10_000, x0, u0).run(np.full((5000, 2), 0.5e-3)).outputs
+    residual = 0.5e-3 - out["coarse_x"][-1]  # where stick-slip left the coarse stage
+    stroke = hx.fine_range(params)[0]  # 17.9 um with these gains
+    error = out["position_x"] - 0.5e-3
+    if coarse == "zvb":  # stuck 13 um short: inside the stroke, the fine stage takes it all
+        assert 5e-6 < abs(residual) < stroke
+        assert abs(error[-1]) < 1e-12 and out["fine_x"][-1] == pytest.approx(residual, abs=1e-12)
+        assert np.all(np.abs(error[1000:]) < 10e-9)  # settled into +-10 nm within 100 ms
+    else:  # stuck 21 um past: beyond the stroke, the fine stage saturates and the target misses
+        assert abs(residual) > stroke
+        assert out["fine_x"][-1] == pytest.approx(np.sign(residual) * stroke, rel=1e-6)
+        assert error[-1] == pytest.approx(-(residual - np.sign(residual) * stroke), rel=1e-6)
