@@ -9,7 +9,7 @@ is validated by pydantic; errors name the field (``ScenarioError``). A diverging
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
 import numpy as np
@@ -17,7 +17,7 @@ from pydantic import Field, ValidationError
 
 from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
 from simulation.loop import Block, Loop, Measurement
-from simulation.metrics import step_metrics
+from simulation.metrics import StepMetrics, step_metrics
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import FloatArray, PlantModel
@@ -83,12 +83,13 @@ def validate_request(model: type[P], data: Any, what: str) -> P:
     """Validate a top-level JSON object (``what`` names it in the error when it is not an object)."""
     if not isinstance(data, dict):
         raise ScenarioError(what, "must be a JSON object")
-    request = _validate(model, data, "")
+    request = validate_model(model, data, "")
     assert isinstance(request, model)
     return request
 
 
-def _validate(model: type[Params], data: Any, prefix: str) -> Params:
+def validate_model(model: type[Params], data: Any, prefix: str) -> Params:
+    """Validate ``data`` as ``model``; ScenarioError names the field, prefixed with ``prefix``."""
     try:
         return model.model_validate(data)
     except ValidationError as e:
@@ -105,33 +106,46 @@ class Prepared:
     sample_rate: float
 
 
-def resolve(plant: PlantSpec, controller: ControllerChoice) -> tuple[PlantModel, ControllerDesign]:
-    """Validate and build a plant and a controller; ScenarioError names the bad field."""
+def resolve_plant(plant: PlantSpec) -> PlantModel:
+    """Validate and build a plant; ScenarioError names the bad field."""
     if plant.model not in PLANTS:
         raise ScenarioError("plant.model", f"unknown model {plant.model!r}; known: {', '.join(PLANTS)}")
-    plant_params = _validate(PLANTS[plant.model][0], plant.params, "plant.params.")
+    plant_params = validate_model(PLANTS[plant.model][0], plant.params, "plant.params.")
     try:
-        model = build_plant(plant.model, plant_params)
+        return build_plant(plant.model, plant_params)
     except ValueError as e:
         raise ScenarioError("plant.params", str(e)) from None
-    specs = CONTROLLERS[plant.model]
+
+
+def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
+    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
+    specs = CONTROLLERS[model.name]
     if controller.name not in specs:
         raise ScenarioError(
             "controller.name",
-            f"unknown controller {controller.name!r} for {plant.model}; known: {', '.join(specs)}",
+            f"unknown controller {controller.name!r} for {model.name}; known: {', '.join(specs)}",
         )
-    ctrl_params = _validate(specs[controller.name].params, controller.params, "controller.params.")
+    ctrl_params = validate_model(specs[controller.name].params, controller.params, "controller.params.")
     try:
-        design = build_controller(model, controller.name, ctrl_params)
+        return build_controller(model, controller.name, ctrl_params)
     except ValueError as e:
         raise ScenarioError("controller.params", str(e)) from None
-    return model, design
+
+
+def resolve(plant: PlantSpec, controller: ControllerChoice) -> tuple[PlantModel, ControllerDesign]:
+    """Validate and build a plant and a controller; ScenarioError names the bad field."""
+    model = resolve_plant(plant)
+    return model, resolve_controller(model, controller)
 
 
 def prepare(data: Any) -> Prepared:
     """Validate a scenario dict and build its plant and controller."""
     scenario = validate_request(Scenario, data, "scenario")
-    plant, design = resolve(scenario.plant, scenario.controller)
+    return assemble(scenario, *resolve(scenario.plant, scenario.controller))
+
+
+def assemble(scenario: Scenario, plant: PlantModel, design: ControllerDesign) -> Prepared:
+    """A validated scenario with its resolved plant and controller; ScenarioError if it is too long."""
     rate = scenario.sample_rate or plant.default_sample_rate
     samples = scenario.duration * rate
     if samples > MAX_SAMPLES:
@@ -172,11 +186,16 @@ def _number(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-def result(prepared: Prepared, block: Block) -> dict[str, Any]:
-    """The contract's result dict of a simulated block."""
+METRICS = (*(f.name for f in fields(StepMetrics)), "max_model_error")
+"""Names of the metrics a scenario can report (:class:`~simulation.metrics.StepMetrics` and the largest
+distance to the reference model, m)."""
+
+
+def metric_values(prepared: Prepared, block: Block) -> dict[str, float | None]:
+    """The metrics of a simulated block (None where undefined); without a step, the step metrics are
+    only the contract's four, all None."""
     s = prepared.scenario
-    stable = is_stable(block, s.setpoint)
-    metrics: dict[str, Any] = dict.fromkeys(
+    metrics: dict[str, float | None] = dict.fromkeys(
         ("overshoot_percent", "settling_time", "steady_state_error", "rmse")
     )
     if len(block.t) >= 2 and s.setpoint != s.initial_position:
@@ -186,6 +205,14 @@ def result(prepared: Prepared, block: Block) -> dict[str, Any]:
     if block.model_position is not None and len(block.t):
         model_error = _number(float(np.max(np.abs(block.model_position - block.position))))
     metrics["max_model_error"] = model_error
+    return metrics
+
+
+def result(prepared: Prepared, block: Block) -> dict[str, Any]:
+    """The contract's result dict of a simulated block."""
+    s = prepared.scenario
+    stable = is_stable(block, s.setpoint)
+    metrics = metric_values(prepared, block)
     step = max(1, math.ceil(len(block.t) / s.max_trace_points))
     return {
         "stable": stable,

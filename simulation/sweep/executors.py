@@ -1,0 +1,166 @@
+"""Where the chunks of a sweep run: a process pool on this machine, or a Dask cluster.
+
+Both run :func:`~simulation.sweep.engine.run_chunk` on long-lived worker processes (each compiles the
+loop kernel once) and yield ``(chunk index, rows)`` as chunks complete; the caller restores the order.
+Both check ``cancelled()`` between chunks: chunks not started are dropped, the rows computed are kept.
+A worker process that dies loses nothing: Dask reschedules its tasks on the others (its nanny restarts
+it), the local executor resubmits the unfinished chunks to a fresh pool.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Protocol
+
+from simulation.sweep.engine import Plan, Row, run_chunk
+from simulation.sweep.spec import Scalar
+
+__all__ = ["DaskExecutor", "Executor", "LocalExecutor", "open_executor"]
+
+Chunk = Sequence[Sequence[Scalar]]
+MAX_POOL_RESTARTS = 3
+"""A sweep gives up (BrokenProcessPool) after its local pool broke this many times in a row."""
+
+
+class Executor(Protocol):
+    """Runs the chunks of a plan; usable for several sweeps between ``__enter__`` and ``__exit__``."""
+
+    workers: int
+
+    def __enter__(self) -> Executor: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+    def run(
+        self, plan: Plan, chunks: Sequence[Chunk], cancelled: Callable[[], bool]
+    ) -> Iterator[tuple[int, list[Row]]]: ...
+
+
+class LocalExecutor:
+    """A pool of ``workers`` processes (default: all cores), started from a forkserver (no fork of a
+    process with threads), kept for every sweep run until ``close``."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or os.cpu_count() or 1
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> LocalExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def _fresh_pool(self) -> ProcessPoolExecutor:
+        self.close()
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["simulation.sweep.engine"])
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
+        return self._pool
+
+    def run(
+        self, plan: Plan, chunks: Sequence[Chunk], cancelled: Callable[[], bool]
+    ) -> Iterator[tuple[int, list[Row]]]:
+        """Yield ``(index, rows)`` of every chunk as it completes (all of them unless cancelled)."""
+        pending = set(range(len(chunks)))
+        restarts = 0
+        while pending:
+            pool = self._pool or self._fresh_pool()
+            futures: dict[Future[list[Row]], int] = {
+                pool.submit(run_chunk, plan, chunks[i]): i for i in sorted(pending)
+            }
+            try:
+                running = set(futures)
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        rows = future.result()
+                        pending.discard(futures[future])
+                        yield futures[future], rows
+                    if cancelled():
+                        for future in running:
+                            future.cancel()
+                        for future in wait(running).done:
+                            if not future.cancelled() and future.exception() is None:
+                                yield futures[future], future.result()
+                        return
+                restarts = 0
+            except BrokenProcessPool:
+                restarts += 1
+                if restarts > MAX_POOL_RESTARTS:
+                    raise
+                for future, i in futures.items():
+                    if i in pending and future.done() and future.exception() is None:
+                        pending.discard(i)
+                        yield i, future.result()
+                self._fresh_pool()
+
+
+class DaskExecutor:
+    """A ``distributed.Client`` on the scheduler at ``scheduler``, or on a ``LocalCluster`` of
+    ``workers`` single-threaded worker processes (default: all cores) that it starts and stops."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+        import distributed
+
+        dd: Any = distributed  # untyped
+        self._cluster: Any = None
+        if scheduler is None:
+            self._cluster = dd.LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+            )
+            self.client: Any = dd.Client(self._cluster)
+        else:
+            self.client = dd.Client(scheduler)
+        self.workers = workers or max(1, len(self.client.scheduler_info()["workers"]))
+
+    def __enter__(self) -> DaskExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the client, and the cluster if this executor started it."""
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def run(
+        self, plan: Plan, chunks: Sequence[Chunk], cancelled: Callable[[], bool]
+    ) -> Iterator[tuple[int, list[Row]]]:
+        """Yield ``(index, rows)`` of every chunk as it completes (all of them unless cancelled)."""
+        import distributed
+
+        as_completed: Any = distributed.as_completed
+        futures = [self.client.submit(run_chunk, plan, chunk, pure=False) for chunk in chunks]
+        index = {f.key: i for i, f in enumerate(futures)}
+        remaining = set(index)
+        try:
+            for future in as_completed(futures):
+                remaining.discard(future.key)
+                yield index[future.key], future.result()
+                future.release()
+                if cancelled():
+                    return
+        finally:
+            self.client.cancel([f for f in futures if f.key in remaining])
+
+
+def open_executor(kind: str, scheduler: str | None = None, workers: int | None = None) -> Executor:
+    """The executor ``kind`` (``"local"`` or ``"dask"``); ``scheduler`` only for Dask."""
+    if kind == "dask":
+        return DaskExecutor(scheduler, workers)
+    return LocalExecutor(workers)
