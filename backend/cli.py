@@ -1,7 +1,9 @@
-"""The ``stagelab`` command line: ``simulate``, ``linearize``, ``identify``, ``reproduce`` and ``serve``.
+"""The ``stagelab`` command line: ``simulate``, ``linearize``, ``identify``, ``sweep``, ``reproduce`` and
+``serve``.
 
-``simulate``, ``linearize`` and ``identify`` read JSON from a file or ``-`` (stdin) and print JSON; bad input
-prints ``error: <field>: <message>`` on stderr and exits with status 2, never a traceback.
+``simulate``, ``linearize``, ``identify`` and ``sweep`` read JSON from a file or ``-`` (stdin) and print JSON
+(``sweep``: one object a line); bad input prints ``error: <field>: <message>`` on stderr and exits with
+status 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -10,8 +12,10 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import socket
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,13 +29,20 @@ def _read_json(source: str) -> Any:
     return json.loads(text)
 
 
+def _read_input(source: str) -> tuple[bool, Any]:
+    """``(True, data)``, or ``(False, None)`` after printing the input error."""
+    try:
+        return True, _read_json(source)
+    except (OSError, json.JSONDecodeError) as e:
+        print(f"error: input: cannot read JSON from {source!r}: {e}", file=sys.stderr)
+        return False, None
+
+
 def _json_verb(run: Callable[[Any], dict[str, Any]], source: str) -> int:
     from simulation.scenario import ScenarioError
 
-    try:
-        data = _read_json(source)
-    except (OSError, json.JSONDecodeError) as e:
-        print(f"error: input: cannot read JSON from {source!r}: {e}", file=sys.stderr)
+    ok, data = _read_input(source)
+    if not ok:
         return 2
     try:
         out = run(data)
@@ -59,6 +70,74 @@ def _identify(args: argparse.Namespace) -> int:
     from simulation.identify.request import identify
 
     return _json_verb(identify, args.file)
+
+
+class _Progress:
+    """A progress bar on stderr, redrawn in place (only when stderr is a terminal)."""
+
+    def __init__(self) -> None:
+        self.shown = False
+
+    def __call__(self, done: int, total: int) -> None:
+        width = 40
+        filled = width * done // max(total, 1)
+        sys.stderr.write(f"\rsweep [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+        sys.stderr.flush()
+        self.shown = True
+
+    def end(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from backend.settings import Settings
+    from simulation.scenario import ScenarioError
+    from simulation.sweep import FORMATS, dump_row, iter_sweep, open_executor, parse_spec, write_table
+
+    out = Path(args.out) if args.out else None
+    if out is not None and out.suffix.lower() not in FORMATS:
+        print(
+            f"error: --out: unknown table format {out.suffix!r}; known: {', '.join(FORMATS)}", file=sys.stderr
+        )
+        return 2
+    ok, data = _read_input(args.file)
+    if not ok:
+        return 2
+    overrides = {
+        k: getattr(args, k) for k in ("executor", "scheduler", "workers") if getattr(args, k) is not None
+    }
+    if args.scheduler is not None and args.executor is None:
+        overrides["executor"] = "dask"
+    try:
+        spec = parse_spec({**data, **overrides} if isinstance(data, dict) else data)
+    except ScenarioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    scheduler = spec.scheduler or (Settings().dask_scheduler if spec.executor == "dask" else None)
+    try:
+        executor = open_executor(spec.executor, scheduler, spec.workers)
+    except (OSError, TimeoutError) as e:
+        print(f"error: scheduler: cannot connect to {scheduler!r}: {e}", file=sys.stderr)
+        return 2
+    # Ctrl-C cancels: the chunks running finish, the rows computed are printed or written
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    progress = _Progress() if sys.stderr.isatty() else None
+    try:
+        with executor:
+            rows = iter_sweep(spec, executor, cancelled=interrupted.is_set, progress=progress)
+            if out is None:
+                for row in rows:
+                    sys.stdout.write(dump_row(row) + "\n")
+                    sys.stdout.flush()
+            else:
+                write_table(rows, spec.paths, spec.metrics, out)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if progress is not None:
+            progress.end()
+    return 130 if interrupted.is_set() else 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -150,6 +229,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ident.add_argument("file", help="request file, or - for stdin")
     ident.set_defaults(func=_identify)
+    swp = verbs.add_parser(
+        "sweep", help="run a sweep (JSON, docs/sweeps.md); one JSON row a line, or a table file (--out)"
+    )
+    swp.add_argument("file", help="sweep file, or - for stdin")
+    swp.add_argument("--out", default=None, help="write the table to FILE.parquet, FILE.csv or FILE.jsonl")
+    swp.add_argument("--executor", choices=["local", "dask"], default=None, help="overrides the file's")
+    swp.add_argument(
+        "--scheduler",
+        default=None,
+        help="Dask scheduler address, e.g. tcp://host:8786 (default: the file's, else "
+        "STAGELAB_DASK_SCHEDULER, else a LocalCluster)",
+    )
+    swp.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    swp.set_defaults(func=_sweep)
     rep = verbs.add_parser("reproduce", help="rerun the thesis's simulation results into a report")
     rep.add_argument("--out", default="reports/thesis", help="output folder (default: reports/thesis)")
     rep.add_argument("--quick", action="store_true", help="fewer sweep points, for a fast check")

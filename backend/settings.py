@@ -86,6 +86,12 @@ class Settings(BaseSettings):
     scene_port: int = Field(
         0, ge=0, le=65535, description="Loopback port of the 3D view's viser server (0: any free port)"
     )
+    dask_scheduler: str | None = Field(
+        None,
+        pattern=r"^(tcp|tls|inproc|ws|wss)://",
+        description="Dask scheduler that sweeps on the dask executor use when their spec names none, e.g. "
+        "tcp://dask-scheduler:8786 (None: a LocalCluster started per sweep)",
+    )
 
     @property
     def db_url(self) -> str:
