@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 
-# Before numpy is imported: one OpenBLAS thread. The benchmarks use the cores themselves (run_batch's
+# Before numpy is imported: one OpenBLAS thread. The benchmarks use the cores themselves (the sweep's
 # workers), and scipy's bundled OpenBLAS turns the tiny expm in Loop() into milliseconds when it may
 # use threads (see benchmarks/blas_probe.py, which measures that case in a child process).
 _PINNED = "OPENBLAS_NUM_THREADS" not in os.environ
@@ -77,7 +77,7 @@ def blas_probe() -> tuple[list[Row], dict[str, Any]]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m benchmarks``."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="smaller sizes, a smoke test (about 15 s)")
+    parser.add_argument("--quick", action="store_true", help="smaller sizes, a smoke test (about 30 s)")
     parser.add_argument("--out", default="reports/benchmarks.json", help="JSON report path")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 if a target is missed")
     args = parser.parse_args(argv)
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[Row] = []
     for key, title, module in (
         ("a", "stagelab vs python-control", versus_control),
-        ("b", "sweep through run_batch", sweep),
+        ("b", "sweep: kernel vs local and dask executors", sweep),
         ("c", "piezo rig in real time", rig),
     ):
         _log(f"{key}. {title} ...")

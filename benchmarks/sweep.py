@@ -1,27 +1,40 @@
-"""Benchmark b: a 1000-scenario sweep through ``run_batch`` on 2 workers vs one by one.
+"""Benchmark b: a 1000-scenario sweep through ``simulation.sweep`` against the bare compiled loop.
 
-The scenarios are the MRZV step of benchmark a (friction oscillator, 1 mm, 1 s at 10 kHz, metrics only:
-``include_traces: false``) on a grid of Coulomb friction F_c in [0, 3] m/s^2 (40 values) and gain
-k_mp in [0, 3] (25 values); every k_mp up to 3 is stable at 10 kHz.
+The scenarios are the MRZV step of benchmark a (friction oscillator, 1 mm, 1 s at 10 kHz, metrics only)
+on a grid of Coulomb friction F_c in [0, 3] m/s^2 (40 values) and gain k_mp in [0, 3] (25 values); every
+k_mp up to 3 is stable at 10 kHz. Side by side in one run:
+
+* the bare kernel: ``Loop.run`` of loops built beforehand (the compiled loop and its set-point shaper),
+  samples/s on one core, timed like the sweeps (the mean over a batch of as many runs, best batch);
+* the sweep on a local pool of 1 and of 2 worker processes, and on a Dask ``LocalCluster`` of 2 worker
+  processes: samples/s, warm (each executor first runs a small sweep, so its workers have compiled the
+  kernel; the start-up of a pool is reported apart);
+* the kernel's samples/s over the 1-worker sweep's (target <= 1.5) and the 2-worker speed-up (>= 1.9);
+* ``run_scenario`` one by one, as before.
+
+All executors' tables must be equal.
 """
 
 from __future__ import annotations
 
 import itertools
+import time
+from functools import partial
 from typing import Any
 
 import numpy as np
 
-from benchmarks.common import Row, best_of_with_cpu
+from benchmarks.common import Row, best_of
 from benchmarks.versus_control import scenario
-from simulation.batch import run_batch
-from simulation.scenario import run_scenario
+from simulation.loop import Loop, Measurement
+from simulation.scenario import prepare, run_scenario
+from simulation.sweep import DaskExecutor, LocalExecutor, SweepSpec, parse_spec, run_sweep
 
 WORKERS = 2
 
 
 def scenarios(n_coulomb: int, n_gain: int) -> list[dict[str, Any]]:
-    """The sweep: ``n_coulomb x n_gain`` scenarios, F_c and k_mp each over [0, 3]."""
+    """The sweep as scenario dicts: ``n_coulomb x n_gain`` scenarios, F_c and k_mp each over [0, 3]."""
     out = []
     for fc, k in itertools.product(np.linspace(0.0, 3.0, n_coulomb), np.linspace(0.0, 3.0, n_gain)):
         sc = scenario(1.0)
@@ -32,37 +45,113 @@ def scenarios(n_coulomb: int, n_gain: int) -> list[dict[str, Any]]:
     return out
 
 
+def sweep_spec(n_coulomb: int, n_gain: int) -> SweepSpec:
+    """The same sweep as a spec."""
+    return parse_spec(
+        {
+            "base": scenario(1.0),
+            "grid": {
+                "plant.params.coulomb": {"linspace": [0.0, 3.0, n_coulomb]},
+                "controller.params.k_mp": {"linspace": [0.0, 3.0, n_gain]},
+            },
+        }
+    )
+
+
+def kernel_seconds(batch: int, repeats: int) -> tuple[float, int]:
+    """Time (s) per ``Loop.run`` over the benchmark's scenario, and its samples: the best of ``repeats``
+    batches of ``batch`` runs, timed like a sweep (the mean over a batch; the loops are built outside
+    the timer)."""
+    prepared = prepare(scenario(1.0))
+    s = prepared.scenario
+    setpoints = np.full(round(s.duration * prepared.sample_rate), s.setpoint)
+
+    def loop() -> Loop:
+        return Loop(
+            prepared.plant, prepared.design, prepared.sample_rate, s.initial_position, Measurement(), 10.0
+        )
+
+    loop().run(setpoints)  # compile
+    best = float("inf")
+    for _ in range(repeats):
+        loops = [loop() for _ in range(batch)]
+        start = time.perf_counter()
+        for each in loops:
+            each.run(setpoints)
+        best = min(best, (time.perf_counter() - start) / batch)
+    return best, len(setpoints)
+
+
 def run(quick: bool) -> tuple[list[Row], dict[str, Any]]:
     """Run benchmark b; the table rows and the details for the JSON report."""
     grid = (10, 10) if quick else (40, 25)
-    batch = scenarios(*grid)
-    n = len(batch)
-    target = 2.0 * n / 1000
+    spec, warm = sweep_spec(*grid), sweep_spec(2, 2)
+    n = spec.size
     repeats = 2 if quick else 3
-    t_batch, cpu_batch, results = best_of_with_cpu(lambda: run_batch(batch, workers=WORKERS), repeats)
-    t_serial, cpu_serial, serial = best_of_with_cpu(lambda: [run_scenario(s) for s in batch], repeats)
-    if results != serial:
-        raise RuntimeError("run_batch and run_scenario disagree")
-    errors = [r for r in results if "error" in r]
-    stable = sum(1 for r in results if r.get("stable"))
+    t_kernel, samples = kernel_seconds(100 if quick else 1000, repeats)
+    kernel_rate = samples / t_kernel
+    total = n * samples
+    walls: dict[str, float] = {}
+    tables: dict[str, Any] = {}
+    starts: dict[str, float] = {}
+    for name, make in (
+        ("local1", lambda: LocalExecutor(1)),
+        ("local2", lambda: LocalExecutor(WORKERS)),
+        ("dask2", lambda: DaskExecutor(workers=WORKERS)),
+    ):
+        start = time.perf_counter()
+        with make() as executor:
+            run_sweep(warm, executor)
+            starts[name] = time.perf_counter() - start
+            walls[name], tables[name] = best_of(partial(run_sweep, spec, executor), repeats)
+    t_serial, serial = best_of(lambda: [run_scenario(s) for s in scenarios(*grid)], repeats)
+    if not tables["local1"] == tables["local2"] == tables["dask2"]:
+        raise RuntimeError("the executors' tables differ")
+    by_metrics = [r["metrics"] for r in serial]
+    if [{m: row[m] for m in spec.metrics} for row in tables["local1"]] != [
+        {m: row[m] for m in spec.metrics} for row in by_metrics
+    ]:
+        raise RuntimeError("the sweep and run_scenario disagree")
+    rate = {name: total / wall for name, wall in walls.items()}
+    ratio = kernel_rate / rate["local1"]
+    speedup = walls["local1"] / walls["local2"]
     rows = [
-        Row("b", f"{n} scenarios via run_batch, {WORKERS} workers: wall time", t_batch, "s", target, "lower"),
+        Row("b", "bare kernel (Loop.run, 1 s at 10 kHz), 1 core", kernel_rate, "samples/s"),
+        Row("b", f"{n} scenarios via sweep, 1 local worker", rate["local1"], "samples/s"),
+        Row("b", f"{n} scenarios via sweep, {WORKERS} local workers", rate["local2"], "samples/s"),
+        Row("b", f"{n} scenarios via sweep, dask {WORKERS} workers", rate["dask2"], "samples/s"),
+        Row("b", "kernel samples/s over the 1-worker sweep's", ratio, "x", 1.5, "lower"),
+        Row("b", f"speed-up of the sweep, {WORKERS} local workers over 1", speedup, "x", 1.9, "higher"),
+        Row(
+            "b",
+            f"speed-up of the sweep, dask {WORKERS} workers over 1 local",
+            walls["local1"] / walls["dask2"],
+            "x",
+        ),
+        Row(
+            "b",
+            f"{n} scenarios via sweep, {WORKERS} local workers: wall time",
+            walls["local2"],
+            "s",
+            2.0 * n / 1000,
+            "lower",
+        ),
         Row("b", f"{n} scenarios one by one (run_scenario): wall time", t_serial, "s"),
-        Row("b", f"speed-up of run_batch ({WORKERS} workers) over one by one", t_serial / t_batch, "x"),
-        Row("b", "run_batch CPU time / wall time (2 = both cores were ours)", cpu_batch / t_batch, ""),
     ]
     details = {
         "scenarios": n,
+        "samples_per_scenario": samples,
         "grid": {"coulomb": [0.0, 3.0, grid[0]], "k_mp": [0.0, 3.0, grid[1]]},
-        "workers": WORKERS,
-        "batch_s": t_batch,
+        "kernel_s": t_kernel,
+        "kernel_samples_per_s": kernel_rate,
+        "wall_s": walls,
+        "samples_per_s": rate,
+        "executor_start_s": starts,
+        "kernel_over_sweep_1_worker": ratio,
+        "speedup_2_over_1": speedup,
         "serial_s": t_serial,
-        "speedup": t_serial / t_batch,
-        "batch_cpu_s": cpu_batch,
-        "serial_cpu_s": cpu_serial,
-        "target_s": target,
         "per_scenario_serial_ms": 1e3 * t_serial / n,
-        "stable": stable,
-        "errors": len(errors),
+        "stable": sum(1 for r in tables["local1"] if r["stable"]),
+        "errors": sum(1 for r in tables["local1"] if r["error"]),
     }
     return rows, details

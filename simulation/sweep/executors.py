@@ -40,11 +40,19 @@ class Executor(Protocol):
     ) -> Iterator[tuple[int, list[Row]]]: ...
 
 
+def _one_blas_thread() -> None:
+    """Worker processes started from here on use one OpenBLAS thread, unless the environment says
+    otherwise: with more, the tiny ``expm`` of each scenario's ``Loop`` waits for busy cores and takes
+    milliseconds (benchmarks/blas_probe.py)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 class LocalExecutor:
     """A pool of ``workers`` processes (default: all cores), started from a forkserver (no fork of a
     process with threads), kept for every sweep run until ``close``."""
 
     def __init__(self, workers: int | None = None) -> None:
+        _one_blas_thread()
         self.workers = workers or os.cpu_count() or 1
         self._pool: ProcessPoolExecutor | None = None
 
@@ -110,17 +118,22 @@ class DaskExecutor:
     ``workers`` single-threaded worker processes (default: all cores) that it starts and stops."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+        import dask
         import distributed
 
         dd: Any = distributed  # untyped
         self._cluster: Any = None
         if scheduler is None:
-            self._cluster = dd.LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-            )
+            _one_blas_thread()
+            # the nannies' MALLOC_TRIM_THRESHOLD_ (returning freed memory to the system at once) made
+            # a chunk about 35 % slower here: each scenario allocates and frees its sample arrays
+            with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+                self._cluster = dd.LocalCluster(
+                    n_workers=workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
             self.client: Any = dd.Client(self._cluster)
         else:
             self.client = dd.Client(scheduler)
