@@ -55,6 +55,25 @@ def test_compose_console_and_postgres_profile() -> None:
     assert "postgresql+psycopg://stagelab:stagelab@postgres:5432/stagelab" in header
 
 
+def test_compose_dask_profile() -> None:
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    services = compose["services"]
+    scheduler, worker = services["dask-scheduler"], services["dask-worker"]
+    assert scheduler["profiles"] == worker["profiles"] == ["dask"]
+    # the console's image, so the workers can import simulation.sweep with the console's versions
+    assert scheduler["image"] == worker["image"] == services["console"]["image"]
+    assert scheduler["entrypoint"][:2] == ["dask", "scheduler"] and "8786" in scheduler["entrypoint"]
+    assert worker["entrypoint"][:3] == ["dask", "worker", "tcp://dask-scheduler:8786"]
+    assert worker["depends_on"] == ["dask-scheduler"]
+    address = services["console"]["environment"]["STAGELAB_DASK_SCHEDULER"]
+    assert address.endswith("tcp://dask-scheduler:8786}")
+    from backend.settings import Settings
+
+    assert Settings(dask_scheduler="tcp://dask-scheduler:8786").dask_scheduler == "tcp://dask-scheduler:8786"
+    deps = " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"])
+    assert "distributed" in deps and "dask" in deps
+
+
 def test_rig_files_are_package_data() -> None:
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     for package in ("backend", "hardware"):
