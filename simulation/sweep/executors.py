@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -47,6 +48,11 @@ def _one_blas_thread() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+def _ignore_interrupts() -> None:
+    """A worker ignores Ctrl-C (SIGINT reaches the whole process group): the parent decides (cancel)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class LocalExecutor:
     """A pool of ``workers`` processes (default: all cores), started from a forkserver (no fork of a
     process with threads), kept for every sweep run until ``close``."""
@@ -72,7 +78,7 @@ class LocalExecutor:
         self.close()
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["simulation.sweep.engine"])
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=context)
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_ignore_interrupts)
         return self._pool
 
     def run(
