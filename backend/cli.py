@@ -128,9 +128,12 @@ def _sweep(args: argparse.Namespace) -> int:
         with executor:
             rows = iter_sweep(spec, executor, cancelled=interrupted.is_set, progress=progress)
             if out is None:
-                for row in rows:
-                    sys.stdout.write(dump_row(row) + "\n")
-                    sys.stdout.flush()
+                try:
+                    for row in rows:
+                        sys.stdout.write(dump_row(row) + "\n")
+                        sys.stdout.flush()
+                except BrokenPipeError:  # the reader left (`| head`): stop quietly
+                    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             else:
                 write_table(rows, spec.paths, spec.metrics, out)
     finally:

@@ -8,7 +8,8 @@ k_mp up to 3 is stable at 10 kHz. Side by side in one run:
   samples/s on one core, timed like the sweeps (the mean over a batch of as many runs, best batch);
 * the sweep on a local pool of 1 and of 2 worker processes, and on a Dask ``LocalCluster`` of 2 worker
   processes: samples/s, warm (each executor first runs a small sweep, so its workers have compiled the
-  kernel; the start-up of a pool is reported apart);
+  kernel; the start-up of a pool is reported apart), all executors kept open and timed in turn with the
+  kernel in each repeat (the best repeat of each), so that a change of the machine's load touches all;
 * the kernel's samples/s over the 1-worker sweep's (target <= 1.5) and the 2-worker speed-up (>= 1.9);
 * ``run_scenario`` one by one, as before.
 
@@ -17,6 +18,7 @@ All executors' tables must be equal.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import time
 from functools import partial
@@ -28,7 +30,7 @@ from benchmarks.common import Row, best_of
 from benchmarks.versus_control import scenario
 from simulation.loop import Loop, Measurement
 from simulation.scenario import prepare, run_scenario
-from simulation.sweep import DaskExecutor, LocalExecutor, SweepSpec, parse_spec, run_sweep
+from simulation.sweep import DaskExecutor, Executor, LocalExecutor, SweepSpec, parse_spec, run_sweep
 
 WORKERS = 2
 
@@ -88,22 +90,30 @@ def run(quick: bool) -> tuple[list[Row], dict[str, Any]]:
     spec, warm = sweep_spec(*grid), sweep_spec(2, 2)
     n = spec.size
     repeats = 2 if quick else 3
-    t_kernel, samples = kernel_seconds(100 if quick else 1000, repeats)
-    kernel_rate = samples / t_kernel
-    total = n * samples
     walls: dict[str, float] = {}
     tables: dict[str, Any] = {}
     starts: dict[str, float] = {}
-    for name, make in (
-        ("local1", lambda: LocalExecutor(1)),
-        ("local2", lambda: LocalExecutor(WORKERS)),
-        ("dask2", lambda: DaskExecutor(workers=WORKERS)),
-    ):
-        start = time.perf_counter()
-        with make() as executor:
-            run_sweep(warm, executor)
+    with contextlib.ExitStack() as stack:
+        executors: dict[str, Executor] = {}
+        for name, make in (
+            ("local1", lambda: LocalExecutor(1)),
+            ("local2", lambda: LocalExecutor(WORKERS)),
+            ("dask2", lambda: DaskExecutor(workers=WORKERS)),
+        ):
+            start = time.perf_counter()
+            executors[name] = stack.enter_context(make())
+            run_sweep(warm, executors[name])
             starts[name] = time.perf_counter() - start
-            walls[name], tables[name] = best_of(partial(run_sweep, spec, executor), repeats)
+        # the kernel and the executors in turn, each repeat, so that a change of load touches them all
+        t_kernel = float("inf")
+        for _ in range(repeats):
+            one, samples = kernel_seconds(100 if quick else 1000, 1)
+            t_kernel = min(t_kernel, one)
+            for name, executor in executors.items():
+                wall, tables[name] = best_of(partial(run_sweep, spec, executor), 1)
+                walls[name] = min(walls.get(name, float("inf")), wall)
+    kernel_rate = samples / t_kernel
+    total = n * samples
     t_serial, serial = best_of(lambda: [run_scenario(s) for s in scenarios(*grid)], repeats)
     if not tables["local1"] == tables["local2"] == tables["dask2"]:
         raise RuntimeError("the executors' tables differ")

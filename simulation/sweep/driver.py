@@ -23,12 +23,14 @@ _SUBSTEP_SECONDS = 5e-8
 
 def chunk_size(spec: SweepSpec, n: int, workers: int) -> int:
     """Scenarios per chunk: at least ``CHUNK_SECONDS`` of estimated work each (from the base's samples
-    and sub-steps), but no fewer chunks than workers."""
+    and sub-steps), as many chunks as a multiple of ``workers`` (no worker idles through a last round)."""
     base = Scenario.model_validate(spec.base)
     plant, _ = resolve(base.plant, base.controller)
     rate = base.sample_rate or plant.default_sample_rate
     seconds = _ROW_SECONDS + base.duration * rate * plant.substeps(rate) * _SUBSTEP_SECONDS
-    return max(1, min(math.ceil(CHUNK_SECONDS / seconds), math.ceil(n / workers)))
+    chunks = max(1, n // max(1, math.ceil(CHUNK_SECONDS / seconds)))
+    rounds = math.ceil(chunks / workers)
+    return max(1, math.ceil(n / (rounds * workers)))
 
 
 def iter_sweep(
