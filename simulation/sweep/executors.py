@@ -132,8 +132,13 @@ class DaskExecutor:
         if scheduler is None:
             _one_blas_thread()
             # the nannies' MALLOC_TRIM_THRESHOLD_ (returning freed memory to the system at once) made
-            # a chunk about 35 % slower here: each scenario allocates and frees its sample arrays
-            with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            # a chunk about 35 % slower here: each scenario allocates and frees its sample arrays; the
+            # workers' statistical profiler samples the task's stack every 10 ms, holding the GIL
+            settings = {
+                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                "distributed.worker.profile.enabled": False,
+            }
+            with dask.config.set(settings):
                 self._cluster = dd.LocalCluster(
                     n_workers=workers or os.cpu_count() or 1,
                     threads_per_worker=1,
