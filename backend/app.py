@@ -27,6 +27,7 @@ from backend.api import (
     session,
     shapers,
     spectra,
+    sweeps,
 )
 from backend.auth import Throttle, load_token
 from backend.experiments import ExperimentManager
@@ -39,6 +40,7 @@ from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
 from backend.scene import StageScene
 from backend.settings import Settings
+from backend.sweeps import SweepManager
 
 VERSION = "0.1.0"
 PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
@@ -83,6 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)
     jobs = IdentificationManager(store)
+    sweep_jobs = SweepManager(store, settings.dask_scheduler)
     stage_scene = StageScene(manager.rigs.values(), settings.scene_port) if settings.scene else None
 
     @asynccontextmanager
@@ -97,6 +100,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             lab.stop()
             jobs.stop()
+            sweep_jobs.stop()
             if stage_scene is not None:
                 stage_scene.stop()
             manager.stop()
@@ -117,6 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.recorder = recorder
     app.state.experiments = lab
     app.state.identifications = jobs
+    app.state.sweeps = sweep_jobs
     app.state.scene = stage_scene
     app.state.stream = stream.StreamHub(manager, settings)
 
@@ -152,6 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(shapers.router)
     app.include_router(experiments.router)
     app.include_router(identifications.router)
+    app.include_router(sweeps.router)
     app.include_router(replays.router)
     app.include_router(spectra.router)
     app.include_router(paramsets.router)

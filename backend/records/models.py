@@ -1,5 +1,5 @@
 """The records schema (SQLAlchemy 2.0 typed models): audit log, captures, experiments and their runs,
-parameter sets, identifications.
+parameter sets, identifications, sweeps and their rows.
 
 Portable SQL only (SQLite and PostgreSQL): JSON columns for structured values, ``LargeBinary`` for traces
 (see :mod:`backend.records.traces`), UTC timestamps. Column names avoid SQL keywords. Units are SI.
@@ -30,6 +30,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 EXPERIMENT_STATUSES = ("running", "completed", "cancelled", "failed", "interrupted")
 IDENTIFICATION_STATUSES = ("running", "completed", "tripped", "cancelled", "failed", "interrupted")
 RUN_STATUSES = ("running", "completed", "interrupted")
+SWEEP_STATUSES = ("running", "completed", "cancelled", "failed", "interrupted")
 
 
 class UTCDateTime(TypeDecorator[datetime]):
@@ -209,3 +210,30 @@ class IdentificationRow(Base):
     channels: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     units: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     trace: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+
+
+class SweepRow(Base):
+    """An offline sweep (``simulation.sweep``): its spec, its end and how many of its scenarios ran."""
+
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    who: Mapped[str] = mapped_column(ClippedString(200))
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON, doc="The sweep as validated")
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    message: Mapped[str | None] = mapped_column(Text, nullable=True, doc="Why it ended other than completed")
+    created: Mapped[datetime] = mapped_column(UTCDateTime)
+    finished: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    total: Mapped[int] = mapped_column(BigInteger, doc="Scenarios of the whole sweep")
+    done: Mapped[int] = mapped_column(BigInteger, default=0, doc="Scenarios whose rows are stored")
+
+
+class SweepRowsRow(Base):
+    """Consecutive rows of a sweep, from row ``first`` on (stored as they come, so a crash keeps them)."""
+
+    __tablename__ = "sweep_rows"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    sweep_id: Mapped[int] = mapped_column(ForeignKey("sweeps.id", ondelete="CASCADE"), index=True)
+    first: Mapped[int] = mapped_column(BigInteger, doc="Index of the first row in the sweep's order")
+    rows: Mapped[list[dict[str, Any]]] = mapped_column(JSON, doc="The rows (simulation.sweep.Row)")

@@ -43,6 +43,8 @@ from backend.records.models import (
     IdentificationRow,
     ParamSetRow,
     RunRow,
+    SweepRow,
+    SweepRowsRow,
     utcnow,
 )
 from backend.records.traces import decode_trace, encode_trace
@@ -485,14 +487,62 @@ class Store:
                 {"status": row.status, "spec": row.spec, "controller": row.controller},
             )
 
+    # ---- sweeps ---------------------------------------------------------------------------------------
+
+    def create_sweep(self, who: str, spec: dict[str, Any], total: int) -> SweepRow:
+        """A new sweep of ``total`` scenarios, status 'running'."""
+        row = SweepRow(who=who, spec=jsonable(spec), status="running", created=utcnow(), total=total, done=0)
+        with self._sessions.begin() as s:
+            s.add(row)
+        return row
+
+    def add_sweep_rows(self, sweep_id: int, first: int, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Store the sweep's rows ``first``, ``first + 1``, ... (in its order) and count them done."""
+        with self._sessions.begin() as s:
+            sweep = s.get(SweepRow, sweep_id)
+            if sweep is None:
+                raise KeyError(sweep_id)
+            s.add(SweepRowsRow(sweep_id=sweep_id, first=first, rows=[dict(r) for r in rows]))
+            sweep.done = max(sweep.done, first + len(rows))
+
+    def finish_sweep(self, sweep_id: int, status: str, message: str | None) -> None:
+        """Store a sweep's end."""
+        with self._sessions.begin() as s:
+            row = s.get(SweepRow, sweep_id)
+            if row is None:
+                raise KeyError(sweep_id)
+            row.status, row.message, row.finished = status, message, utcnow()
+
+    def sweep(self, sweep_id: int) -> SweepRow | None:
+        """One sweep (without its rows)."""
+        with self.session() as s:
+            return s.get(SweepRow, sweep_id)
+
+    def sweeps(self, limit: int = 100) -> list[SweepRow]:
+        """The latest sweeps, newest first."""
+        with self.session() as s:
+            return list(s.scalars(select(SweepRow).order_by(SweepRow.id.desc()).limit(limit)))
+
+    def sweep_rows(self, sweep_id: int, offset: int = 0, limit: int | None = None) -> list[dict[str, Any]]:
+        """A sweep's stored rows in its order, from ``offset`` on (at most ``limit``)."""
+        query = select(SweepRowsRow).where(SweepRowsRow.sweep_id == sweep_id).order_by(SweepRowsRow.first)
+        with self.session() as s:
+            rows = [r for part in s.scalars(query) for r in part.rows]
+        return rows[offset : None if limit is None else offset + limit]
+
     def recover(self) -> tuple[int, int]:
-        """At startup: experiments, runs and identifications still 'running' belong to a dead process;
-        mark them 'interrupted'.
+        """At startup: experiments, runs, identifications and sweeps still 'running' belong to a dead
+        process; mark them 'interrupted' (a sweep keeps the rows it stored).
 
         Returns the numbers of experiments and runs marked.
         """
         now = utcnow()
         with self._sessions.begin() as s:
+            s.execute(
+                update(SweepRow)
+                .where(SweepRow.status == "running")
+                .values(status="interrupted", finished=now, message=INTERRUPTED_AT_STARTUP)
+            )
             s.execute(
                 update(IdentificationRow)
                 .where(IdentificationRow.status == "running")

@@ -48,18 +48,23 @@ def _one_blas_thread() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def _ignore_interrupts() -> None:
-    """A worker ignores Ctrl-C (SIGINT reaches the whole process group): the parent decides (cancel)."""
+def _start_worker(nice: int) -> None:
+    """A worker ignores Ctrl-C (SIGINT reaches the whole process group: the parent decides, cancel) and
+    runs ``nice`` steps below its parent's priority."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if nice:
+        os.nice(nice)
 
 
 class LocalExecutor:
     """A pool of ``workers`` processes (default: all cores), started from a forkserver (no fork of a
-    process with threads), kept for every sweep run until ``close``."""
+    process with threads), kept for every sweep run until ``close``; ``nice`` lowers their priority (a
+    service's sweeps leave its real-time loops the cores they need)."""
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, nice: int = 0) -> None:
         _one_blas_thread()
         self.workers = workers or os.cpu_count() or 1
+        self.nice = nice
         self._pool: ProcessPoolExecutor | None = None
 
     def __enter__(self) -> LocalExecutor:
@@ -78,7 +83,9 @@ class LocalExecutor:
         self.close()
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["simulation.sweep.engine"])
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_ignore_interrupts)
+        self._pool = ProcessPoolExecutor(
+            self.workers, mp_context=context, initializer=_start_worker, initargs=(self.nice,)
+        )
         return self._pool
 
     def run(
@@ -178,8 +185,11 @@ class DaskExecutor:
             self.client.cancel([f for f in futures if f.key in remaining])
 
 
-def open_executor(kind: str, scheduler: str | None = None, workers: int | None = None) -> Executor:
-    """The executor ``kind`` (``"local"`` or ``"dask"``); ``scheduler`` only for Dask."""
+def open_executor(
+    kind: str, scheduler: str | None = None, workers: int | None = None, nice: int = 0
+) -> Executor:
+    """The executor ``kind`` (``"local"`` or ``"dask"``); ``scheduler`` only for Dask, ``nice`` (the
+    workers' priority below this process's) only for the local pool."""
     if kind == "dask":
         return DaskExecutor(scheduler, workers)
-    return LocalExecutor(workers)
+    return LocalExecutor(workers, nice)
