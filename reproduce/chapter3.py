@@ -7,7 +7,6 @@ Every run is a 1 mm step at 1 MHz: the chapter's results are continuous-time, an
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -321,39 +320,87 @@ def section_3_16(ctx: Context, cases: dict[float, MrcCase]) -> Section:
     return Section("Figure 3.16: MRC step with friction and the (3.70) error envelope", body)
 
 
+def l2_closed_form(k_mp: float, duration: float) -> float:
+    """l2 norm (m s^0.5) of the model error of MRC at ``k_mp`` over ``duration`` s, from the closed form
+    (3.48)-(3.51) at F_c = 1.5 (Figure 3.17)."""
+    grid = np.arange(0.0, duration, ANALYTIC_DT)
+    return l2_norm(piecewise_response(grid, R, OMEGA, ZETA, k_mp, FC).e, ANALYTIC_DT)
+
+
+def dense_gains(quick: bool) -> list[float]:
+    """The k_mp grid of Figure 3.17's dense curve: geometric over 0.5-1000, and fine steps where the
+    coarse sweep skips the rises (5-9 and 18-30)."""
+    coarse = np.geomspace(0.5, 1000.0, 7 if quick else 31)
+    fine = np.linspace(5.0, 9.0, 17)
+    fine2 = np.empty(0) if quick else np.linspace(18.0, 30.0, 13)
+    return sorted({round(float(k), 4) for k in np.concatenate([coarse, fine, fine2])})
+
+
+def rises(ks: list[float], values: list[float]) -> list[tuple[float, float, float, float]]:
+    """The stretches of ``ks`` (increasing) over which ``values`` increase: (k_from, value_from, k_to,
+    value_to) for each run of consecutive increases."""
+    out: list[tuple[float, float, float, float]] = []
+    i = 0
+    while i < len(ks) - 1:
+        if values[i + 1] > values[i]:
+            j = i + 1
+            while j < len(ks) - 1 and values[j + 1] > values[j]:
+                j += 1
+            out.append((ks[i], values[i], ks[j], values[j]))
+            i = j
+        else:
+            i += 1
+    return out
+
+
 def section_3_17(ctx: Context, cases: dict[float, MrcCase]) -> Section:
-    """Figure 3.17: l2 norm of the model error vs k_mp."""
+    """Figure 3.17: l2 norm of the model error vs k_mp, the sweep's gains simulated and a dense closed-form
+    curve."""
     ks = [k for k in cases if k > 0]
     sim = [cases[k].sim.model_l2 or 0.0 for k in ks]
     closed = [cases[k].l2 for k in ks]
+    duration = float(cases[ks[0]].sim.spec["duration"])
+    dense = dense_gains(ctx.quick)
+    dense_l2 = ctx.map(lambda k: l2_closed_form(k, duration), dense)
     fig, ax = figure()
     a = ax[0, 0]
-    a.loglog(ks, [v * 1e6 for v in sim], "o-", label="simulated")
-    a.loglog(ks, [v * 1e6 for v in closed], "x--", label="(3.48)-(3.51) closed form")
+    a.loglog(dense, [v * 1e6 for v in dense_l2], "-", lw=0.9, color="0.5", label="(3.48)-(3.51), dense")
+    a.loglog(ks, [v * 1e6 for v in sim], "o", label="simulated")
+    a.loglog(ks, [v * 1e6 for v in closed], "x", label="(3.48)-(3.51) closed form")
     a.set_xlabel("model reference gain k_mp (1)")
     a.set_ylabel("||e_y||_2 (µm s^0.5)")
-    a.set_title(
-        f"Figure 3.17: l2 norm of the model error vs k_mp (F_c = 1.5, {cases[ks[0]].t[-1]:.1f} s)",
-        fontsize=10,
-    )
+    a.set_title(f"Figure 3.17: l2 norm of the model error vs k_mp (F_c = 1.5, {duration:.1f} s)", fontsize=10)
     a.legend()
     a.grid(True, which="both", alpha=0.3)
-    monotone = all(b < a_ for a_, b in itertools.pairwise(sim))
+    up = rises(dense, dense_l2)
     rows = [
         [_gain_label(k), fmt(s * 1e6, ".4f"), fmt(c * 1e6, ".4f"), fmt((s - c) / c * 100, "+.2f")]
         for k, s, c in zip(ks, sim, closed, strict=True)
     ]
-    body = (
-        "l2 norm of e = y_m - y over the run (`metrics.l2_norm`), simulated and from the closed form. The "
-        "thesis gives only the plot:\n\n"
-        + table(["k_mp", "simulated (µm s^0.5)", "closed form (µm s^0.5)", "difference (%)"], rows)
-        + "\n\nOver this sweep the norm "
-        f"{'decreases monotonically' if monotone else 'does not decrease monotonically'}"
-        " with k_mp, as the thesis states.\n\n" + ctx.save(fig, "fig_3_17", "Figure 3.17")
+    times = f"{len(up)} time{'s' if len(up) > 1 else ''}"
+    stretches = "; ".join(
+        f"from {v0 * 1e6:.1f} at k_mp = {k0:g} to {v1 * 1e6:.1f} at {k1:g}" for k0, v0, k1, v1 in up
     )
-    if not monotone:
+    verdict = (
+        "decreases monotonically over this grid, as the thesis states"
+        if not up
+        else "does **not** decrease monotonically, as the thesis states it does: it falls on the whole "
+        f"(from {dense_l2[0] * 1e6:.1f} at k_mp = {dense[0]:g} to {dense_l2[-1] * 1e6:.2f} at {dense[-1]:g}) "
+        f"but rises {times}: {stretches} µm s^0.5: a cyclic dependence on k_mp, which the thesis's plot "
+        "samples too few gains to show"
+    )
+    body = (
+        "l2 norm of e = y_m - y over the run (`metrics.l2_norm`), simulated at the sweep's gains and from "
+        f"the closed form on a dense grid of {len(dense)} gains (`chapter3.l2_closed_form`; the two agree at "
+        "the sweep's gains, table below). The thesis gives only the plot:\n\n"
+        + table(["k_mp", "simulated (µm s^0.5)", "closed form (µm s^0.5)", "difference (%)"], rows)
+        + f"\n\nOn the dense grid the norm {verdict}.\n\n"
+        + ctx.save(fig, "fig_3_17", "Figure 3.17")
+    )
+    if up:
         ctx.finding(
-            "Figure 3.17's claim that the l2 error decreases monotonically with k_mp fails in this sweep."
+            "Figure 3.17's claim that the l2 error decreases monotonically with k_mp is false in the model: "
+            f"on a dense grid of gains it rises {times} ({stretches} µm s^0.5)."
         )
     return Section("Figure 3.17: l2 norm of the model error vs k_mp", body)
 

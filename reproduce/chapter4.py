@@ -34,7 +34,12 @@ ONOFF_FC = 1.3  # m/s^2, Section 7.1.1
 K_TABLE_43 = (5000.0, 6000.0, 7000.0, 7500.0, 8000.0, 9000.0, 10000.0)
 THESIS_41 = {1.5: (1.3117, 0.1883, 0.038), 1.65: (1.4182, 0.2318, 0.046), 1.8: (1.5248, 0.2752, 0.052)}
 THESIS_443 = (0.7103, 0.2897, 0.052)  # A1, A2, t2 (4.43)/(4.44)
-WITHHELD = "withheld in this copy"
+THESIS_EIG = (-886.63, complex(-3.43, 100.41), complex(-3.43, -100.41))  # printed after (4.39)
+# (4.41) as printed: 11.33/(s + 886.63) + (-11.33 s + 99.66)/((s + 3.43)^2 + 100.41^2)
+THESIS_441 = {"r": 11.33, "p": 886.63, "b1": -11.33, "b0": 99.66, "sigma": 3.43, "omega_d": 100.41}
+THESIS_42 = {"t1 (s)": 0.0, "t2 (s)": 0.0313, "A1": 0.5268, "A2": 0.4732}
+THESIS_43 = {6000.0: 0.0337, 7500.0: 0.0298, 9000.0: 0.0276}  # settling (2 %) of the reference model, s
+NOT_PRINTED = "not in Table 4.3"
 ComplexArray = NDArray[np.complex128]
 
 
@@ -63,6 +68,13 @@ def polynomial(k: float = K) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     num, den = signal.ss2tf(m.a, m.b[:, None], m.c[None, :], np.zeros((1, 1)))
     n = np.where(np.abs(num[0]) < 1e-9 * np.max(np.abs(num[0])), 0.0, num[0])
     return np.trim_zeros(n, "f"), np.asarray(den, dtype=np.float64)
+
+
+def dc_gain_441(b0: float = THESIS_441["b0"]) -> float:
+    """G(0) of (4.41) as printed, with the constant ``b0`` of the pair's numerator: the balance loop's DC
+    gain is 1 (K_MO = 0.8615), which needs b0 = 9966.2, not the printed 99.66."""
+    t = THESIS_441
+    return t["r"] / t["p"] + b0 / (t["sigma"] ** 2 + t["omega_d"] ** 2)
 
 
 def table_4_2(k: float = K) -> Impulses:
@@ -140,9 +152,10 @@ def _complex(z: complex, digits: int = 4) -> str:
 def section_eigenvalues(ctx: Context) -> Section:
     """Eigenvalues of (4.39) for Bal = 4, K = 7500, K_MO = 0.8615."""
     rows = []
-    for p in eigenvalues():
+    for p, th in zip(eigenvalues(), sorted(THESIS_EIG, key=lambda z: (z.real, -z.imag)), strict=True):
         wn = abs(p)
-        rows.append([_complex(p), fmt(wn, ".2f"), fmt(-p.real / wn, ".4f"), WITHHELD])
+        p_ = p if p.imag == 0 or (p.imag > 0) == (th.imag > 0) else p.conjugate()
+        rows.append([_complex(p_), fmt(wn, ".2f"), fmt(-p.real / wn, ".4f"), _complex(th, 2)])
     m = reference_model()
     body = (
         "A of (4.39) with the identified parameters (4.24) (d = 3.85 mm, R = 100 ohm, beta_0 = 4.4e-4, m = "
@@ -160,6 +173,8 @@ def section_transfer_function(ctx: Context) -> Section:
     num, den = polynomial()
     res, poles, direct = partial_fractions()
     terms = [[_complex(p), _complex(r)] for r, p in zip(res, poles, strict=True)]
+    th = THESIS_441
+    b0 = next(-2 * (r * np.conj(p)).real for r, p in zip(res, poles, strict=True) if p.imag > 0)
     pair = [(r, p) for r, p in zip(res, poles, strict=True) if p.imag > 0]
     real = [(r, p) for r, p in zip(res, poles, strict=True) if p.imag == 0]
     text = " + ".join(f"{r.real:.4f}/(s + {-p.real:.4f})" for r, p in real)
@@ -172,9 +187,21 @@ def section_transfer_function(ctx: Context) -> Section:
         f"{' '.join(f'{c:.6g}' for c in den)}.\n\n"
         + table(["pole p_i (1/s)", "residue r_i"], terms)
         + f"\n\nG(s) = sum r_i/(s - p_i), direct term {direct.tolist() or 0}; with the complex pair "
-        f"combined:\n\n`G(s) = {text}`\n\n(thesis (4.41): {WITHHELD}). G(0) = {num[-1] / den[-1]:.5f}."
+        f"combined:\n\n`G(s) = {text}`\n\nG(0) = {num[-1] / den[-1]:.5f}.\n\nThesis (4.41): `G(s) = "
+        f"{th['r']}/(s + {th['p']}) + ({th['b1']} s + {th['b0']})/((s + {th['sigma']})^2 + "
+        f"{th['omega_d']}^2)`. Residue, poles and the s coefficient agree to its rounding; the constant "
+        f"{th['b0']} does not: computed {b0:.1f}. **Misprint**: with {th['b0']} the printed G(0) is "
+        f"{dc_gain_441():.4f}, while the loop's DC gain is 1 (K_MO = 0.8615 is chosen for it, and (4.39) "
+        f"gives {num[-1] / den[-1]:.5f}); with 9966.2 the printed form gives G(0) = "
+        f"{dc_gain_441(9966.2):.4f}. 99.66 is 9966.2 with the decimal point moved two places."
     )
     return Section("Transfer function (4.41) in partial fractions", body)
+
+
+def partial_fractions_constant(k: float = K) -> float:
+    """The constant b0 of the complex pair's numerator (b1 s + b0) in (4.41), computed from (4.39)."""
+    res, poles, _ = partial_fractions(k)
+    return float(next(-2 * (r * np.conj(p)).real for r, p in zip(res, poles, strict=True) if p.imag > 0))
 
 
 def section_linearization(ctx: Context) -> Section:
@@ -208,6 +235,11 @@ def section_linearization(ctx: Context) -> Section:
         f"{z500:.5f} at 500 Hz: **the linear balance loop is unstable at the thesis's 500 Hz** (the hold "
         f"removes about omega T / 2 = {wn / ONOFF_RATE / 2:.3f} of damping from a zeta = {zeta:.4f} mode). "
         "In the 500 Hz runs of Chapter 7 Coulomb friction stops the slowly growing oscillation."
+    )
+    ctx.finding(
+        f"(4.41) prints the constant of the complex pair's numerator as {THESIS_441['b0']}; (4.39) gives "
+        f"{partial_fractions_constant():.1f}, and the printed form's DC gain is {dc_gain_441():.4f} instead "
+        "of the loop's 1: a misprint of 9966.2."
     )
     ctx.finding(
         f"The balance loop (4.39) sampled at the thesis's 500 Hz is linearly unstable (|z|max = {z500:.4f}; "
@@ -345,16 +377,15 @@ def section_table_4_2(ctx: Context) -> Section:
     s = table_4_2()
     wn, zeta = dominant_pair(reference_model())
     used = run(scenario(PLANT, "zvb", 0.3e-3, 0.05, initial=-0.65e-3, rate=10_000.0))
+    computed = {"t1 (s)": s.times[0], "t2 (s)": s.times[1], "A1": s.amplitudes[0], "A2": s.amplitudes[1]}
     rows = [
-        ["t1 (s)", fmt(s.times[0], ".5f"), WITHHELD],
-        ["t2 (s)", fmt(s.times[1], ".5f"), WITHHELD],
-        ["A1", fmt(s.amplitudes[0], ".4f"), WITHHELD],
-        ["A2", fmt(s.amplitudes[1], ".4f"), WITHHELD],
+        [k, fmt(v, ".5f" if k.startswith("t") else ".4f"), fmt(THESIS_42[k], ".4f"), delta(v, THESIS_42[k])]
+        for k, v in computed.items()
     ]
     body = (
         f"Dominant mode of (4.39) at K = 7500: omega_n = {wn:.3f} rad/s, zeta = {zeta:.5f}; ZV "
         "(3.17)-(3.20):\n\n"
-        + table(["quantity", "computed", "thesis"], rows)
+        + table(["quantity", "computed", "thesis", "diff"], rows)
         + "\n\nThe library's `zvb`/`mrzvb` controllers use this shaper (the `zvb` run's shaper lasts "
         f"{used.shaper_duration:.5f} s)."
     )
@@ -412,7 +443,8 @@ def section_table_4_3(ctx: Context) -> Section:
                 fmt(settle, ".4f"),
                 fmt(m.dc_gain, ".4f"),
                 fmt(K_MO / m.dc_gain, ".4f"),
-                WITHHELD,
+                fmt(THESIS_43[k], ".4f") if k in THESIS_43 else NOT_PRINTED,
+                delta(settle, THESIS_43.get(k)),
             ]
         )
         ax[0, 0].plot(t, _shaped_step(unit, s, 0.1, dt), label=f"K = {k:g}")
@@ -439,6 +471,7 @@ def section_table_4_3(ctx: Context) -> Section:
                 "DC gain at K_MO = 0.8615",
                 "K_MO for unit DC gain",
                 "thesis settling",
+                "diff",
             ],
             rows,
         )

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from reproduce.report import Context, Run, Section, delta, figure, fmt, run, scenario, table
+from reproduce.report import UNSTABLE_SAMPLED, Context, Run, Section, delta, figure, fmt, run, scenario, table
 from simulation.analysis import closed_loop, modes
 from simulation.controllers.base import LinearModel
 from simulation.controllers.piezo import MODE_1, MODE_3
@@ -31,6 +31,12 @@ THESIS_76: dict[float, tuple[float | None, ...]] = {  # experimental RMSE (µm),
     333.0: (1.0072, 0.2695, 0.2415, 0.2551, None),
     1000.0: (0.6744, 0.1645, 0.1570, 0.1573, None),
     3000.0: (0.4668, 0.4046, 0.3957, 0.4210, None),
+}
+THESIS_52: dict[float, tuple[float | None, ...]] = {  # simulated RMSE (µm), None = 'Unstable'; Kp columns
+    125.0: (None, 0.3666, 0.3284, 0.3092, 0.3802),
+    333.0: (None, 0.2753, 0.2557, 0.2561, 0.4022),
+    1000.0: (None, None, None, None, 0.5036),
+    3000.0: (None, None, None, None, None),
 }
 THESIS_53 = {"t12": 9.17e-4, "A11": 0.5627, "A12": 0.4373, "t22": 3.05e-4, "A21": 0.5036, "A22": 0.4961}
 THESIS_54 = ((0.0, 0.2834), (3.05e-4, 0.2792), (9.17e-4, 0.2202), (12.22e-4, 0.2169))
@@ -71,19 +77,30 @@ class PiCell:
     stable: bool  # continuous-time closed-loop poles (`analysis.closed_loop`, as `linearize` reports them)
     sampled_stable: bool  # zero-order-hold loop at 1 MHz
     max_real: float  # 1/s, rightmost continuous pole
+    max_z: float  # largest |z| of the sampled loop
     sim: Run
 
     @property
+    def sampled_diverges(self) -> bool:
+        """Continuous loop stable, but the sampled loop (or the simulated run) diverges."""
+        return self.stable and not (self.sim.stable and self.sampled_stable)
+
+    @property
     def rmse(self) -> float | None:
-        """Simulated RMSE (5.7) in µm, None where the continuous loop is unstable."""
-        return None if not self.stable or self.sim.metrics is None else self.sim.metrics.rmse * 1e6
+        """Simulated RMSE (5.7) in µm; None where the continuous or the sampled loop is unstable."""
+        if not self.stable or self.sampled_diverges or self.sim.metrics is None:
+            return None
+        return self.sim.metrics.rmse * 1e6
 
     @property
     def label(self) -> str:
-        """The cell as Table 5.2 prints it: RMSE in µm, or 'Unstable'."""
-        if self.rmse is None:
+        """The cell as Table 5.2 prints it: RMSE in µm, 'Unstable', or 'unstable (sampled)' (never a
+        number for a diverged run)."""
+        if not self.stable:
             return "Unstable"
-        return fmt(self.rmse, ".4f") + ("" if self.sim.stable and self.sampled_stable else " ‡")
+        if self.sampled_diverges:
+            return f"{UNSTABLE_SAMPLED} ‡"
+        return fmt(self.rmse, ".4f")
 
 
 def pi_cell(kp: float, ki: float) -> PiCell:
@@ -93,7 +110,9 @@ def pi_cell(kp: float, ki: float) -> PiCell:
     loop = closed_loop(prepared.plant, prepared.design, RATE)
     poles, zpoles = np.linalg.eigvals(loop.continuous.a), np.linalg.eigvals(loop.a_d)
     stable, sampled = bool(np.all(poles.real < 0)), bool(np.all(np.abs(zpoles) < 1))
-    return PiCell(kp, ki, stable, sampled, float(np.max(poles.real)), run(spec))
+    return PiCell(
+        kp, ki, stable, sampled, float(np.max(poles.real)), float(np.max(np.abs(zpoles))), run(spec)
+    )
 
 
 def table_5_2(ctx: Context) -> dict[tuple[float, float], PiCell]:
@@ -105,9 +124,21 @@ def table_5_2(ctx: Context) -> dict[tuple[float, float], PiCell]:
 def section_table_5_2(ctx: Context) -> Section:
     """Table 5.2 (simulated PI RMSE grid) beside the experimental Table 7.6."""
     cells = table_5_2(ctx)
-    sim_rows, exp_rows, diff_rows = [], [], []
+    sim_rows, exp_rows, diff_rows, th52_rows, diff52_rows = [], [], [], [], []
     for ki in KIS:
         sim_rows.append([f"{ki:g}", *(cells[kp, ki].label for kp in KPS)])
+        th52_rows.append([f"{ki:g}", *(fmt(v, ".4f") if v else "Unstable" for v in THESIS_52[ki])])
+        diff52_rows.append(
+            [
+                f"{ki:g}",
+                *(
+                    delta(cells[kp, ki].rmse, v)
+                    if v is not None and cells[kp, ki].rmse is not None
+                    else f"verdicts {'agree' if (v is None) == (cells[kp, ki].rmse is None) else 'differ'}"
+                    for kp, v in zip(KPS, THESIS_52[ki], strict=True)
+                ),
+            ]
+        )
         exp_rows.append([f"{ki:g}", *(fmt(v, ".4f") if v else "Unstable" for v in THESIS_76[ki])])
         diffs = []
         for kp, exp in zip(KPS, THESIS_76[ki], strict=True):
@@ -121,10 +152,11 @@ def section_table_5_2(ctx: Context) -> Section:
     best = min(
         (c for c in cells.values() if c.sim.stable), key=lambda c: math.inf if c.rmse is None else c.rmse
     )
-    odd = [c for c in cells.values() if c.stable and not (c.sim.stable and c.sampled_stable)]
+    odd = [c for c in cells.values() if c.sampled_diverges]
     notes = "".join(
         f" ‡ Kp = {c.kp:g}, Ki = {c.ki:g}: continuous poles stable (rightmost {c.max_real:.1f} 1/s) but the "
-        "1 MHz sampled loop is not, so the simulated response diverges slowly."
+        f"1 MHz sampled loop is not (largest |z| {c.max_z:.7f}), so the simulated response diverges: no "
+        "RMSE is given for it."
         for c in odd
     )
     headers = ["Ki \\ Kp", *(f"{kp:g}" for kp in KPS)]
@@ -148,9 +180,13 @@ def section_table_5_2(ctx: Context) -> Section:
         "PI (5.6) u = Kp (r - y) + Ki int(r - y) on the plant whose P loop is (5.4). 'Unstable' where the "
         "continuous closed-loop poles (`analysis.closed_loop`, the model behind `linearize`) are not all in "
         "the left half plane; otherwise the RMSE (5.7) in µm of a simulated 1 µm step over 0.2 s at 1 "
-        "MHz.\n\nSimulated (this library; thesis Table 5.2 values are withheld in this copy):\n\n"
+        "MHz.\n\nSimulated (this library):\n\n"
         + table(headers, sim_rows)
-        + f"\n\n{notes.strip()}\n\nExperimental Table 7.6 (thesis):\n\n"
+        + f"\n\n{notes.strip()}\n\nSimulated Table 5.2 (thesis):\n\n"
+        + table(headers, th52_rows)
+        + "\n\nDifference this library - thesis Table 5.2 (µm):\n\n"
+        + table(headers, diff52_rows)
+        + "\n\nExperimental Table 7.6 (thesis):\n\n"
         + table(headers, exp_rows)
         + "\n\nDifference simulated - experimental (µm):\n\n"
         + table(headers, diff_rows)

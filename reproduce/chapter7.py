@@ -25,7 +25,19 @@ from reproduce.chapter4 import (
     zvoo_params,
 )
 from reproduce.chapter5 import THESIS_76, identified_dc_gain
-from reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
+from reproduce.report import (
+    DASH,
+    UNSTABLE_SAMPLED,
+    Context,
+    Run,
+    Section,
+    delta,
+    figure,
+    fmt,
+    run,
+    scenario,
+    table,
+)
 from simulation.analysis import closed_loop, modes
 from simulation.controllers.base import dominant_pair
 from simulation.metrics import StepMetrics, mean_std, summarize
@@ -321,17 +333,18 @@ def section_solenoid(
                 duration = float(r.spec["duration"])
                 if m.settling_time is None or m.settling_time > 0.5 * duration:
                     cycling.append(f"{exp.label} at {rate:g} Hz with F_c = {fc:g}")
+                ok = r.stable
                 per_run.append(
                     [
                         exp.label if i == 0 else "",
                         f"{fc:g}",
-                        fmt(m.overshoot_percent, ".2f"),
+                        fmt(m.overshoot_percent, ".2f") if ok else UNSTABLE_SAMPLED,
                         fmt(pr.overshoot[i], ".2f"),
-                        settle,
+                        settle if ok else UNSTABLE_SAMPLED,
                         fmt(pr.settling[i], ".3f"),
-                        fmt(_steady(m, tab.final_position), ".4f"),
+                        fmt(_steady(m, tab.final_position), ".4f") if ok else UNSTABLE_SAMPLED,
                         fmt(pr.steady[i], ".3f"),
-                        "" if r.stable else "unstable",
+                        "" if ok else "diverged",
                     ]
                 )
                 a = ax[exp_i, rate_i]
@@ -355,19 +368,20 @@ def section_solenoid(
             if tab.final_position:
                 mean_ss = (SOL_SP + X_OFFSET) * 1e3 - mean_ss
             dev_ss = row.steady_state_error_std * 1e3
+            diverged = not all(r.stable for r in res.runs)
             summary.append(
                 [
                     exp.label,
-                    fmt(row.settling_time_mean, ".4f"),
+                    UNSTABLE_SAMPLED if diverged else fmt(row.settling_time_mean, ".4f"),
                     fmt(pr.mean_settling, ".4f"),
-                    delta(row.settling_time_mean, pr.mean_settling),
-                    fmt(mean_ss, ".4f"),
+                    DASH if diverged else delta(row.settling_time_mean, pr.mean_settling),
+                    UNSTABLE_SAMPLED if diverged else fmt(mean_ss, ".4f"),
                     fmt(pr.mean_steady, ".4f"),
-                    delta(mean_ss, pr.mean_steady),
-                    fmt(dev_ss, ".4f"),
+                    DASH if diverged else delta(mean_ss, pr.mean_steady),
+                    UNSTABLE_SAMPLED if diverged else fmt(dev_ss, ".4f"),
                     fmt(pr.dev_steady, ".4f"),
-                    delta(dev_ss, pr.dev_steady),
-                    fmt(row.overshoot_mean, ".2f"),
+                    DASH if diverged else delta(dev_ss, pr.dev_steady),
+                    UNSTABLE_SAMPLED if diverged else fmt(row.overshoot_mean, ".2f"),
                 ]
             )
             ts_sim[exp.label], ts_thesis[exp.label] = row.settling_time_mean, pr.mean_settling
@@ -615,6 +629,10 @@ def section_table_7_7(ctx: Context) -> Section:
                 delta(ss_dev, th[3]),
             ]
         )
+        if not all(r.stable for r in runs):  # a diverged run: no metric of it is printed
+            for cells, computed in ((rows_a[-1], (2, 4, 5, 7, 8)), (rows_b[-1], (2, 4, 5, 7, 8, 10))):
+                for j in computed:
+                    cells[j] = UNSTABLE_SAMPLED if j in (2, 5, 8) else DASH
     for sp in sorted({k[0] for k in results}):
         sim = {c[0]: summarize(c[0], _metrics(results[sp, c[0]])).rmse_mean for c in PZ_CONTROLLERS}
         thesis = {c[0]: THESIS_77[sp, c[0]][0] for c in PZ_CONTROLLERS}

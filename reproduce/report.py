@@ -26,6 +26,7 @@ from simulation.scenario import is_stable, prepare, simulate
 T = TypeVar("T")
 U = TypeVar("U")
 DASH = "—"
+UNSTABLE_SAMPLED = "unstable (sampled)"  # printed instead of any metric of a diverged sampled loop
 
 
 @dataclass(frozen=True)

@@ -177,3 +177,38 @@ def test_reproduce_without_matplotlib_exits_2_naming_the_extra(tmp_path: Path) -
     assert done.returncode == 2, done.stderr
     assert "stagelab[report]" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "report.md").exists()
+
+
+def test_figure_3_17_l2_rises_between_5_75_and_8() -> None:
+    # the closed form (3.48)-(3.51) over 2 s at F_c = 1.5: the thesis's "decreases monotonically" is false
+    low, high = chapter3.l2_closed_form(5.75, 2.0), chapter3.l2_closed_form(8.0, 2.0)
+    assert low == pytest.approx(31.16e-6, rel=2e-3) and high == pytest.approx(39.19e-6, rel=2e-3)
+    assert chapter3.l2_closed_form(100.0, 2.0) < low
+
+
+def test_rises_finds_each_stretch_of_increase() -> None:
+    ks = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    values = [9.0, 8.0, 8.5, 8.7, 3.0, 4.0, 2.0]
+    assert chapter3.rises(ks, values) == [(2.0, 8.0, 4.0, 8.7), (5.0, 3.0, 6.0, 4.0)]
+    assert chapter3.rises(ks, sorted(values, reverse=True)) == []
+    assert 5.75 in chapter3.dense_gains(quick=True) and 8.0 in chapter3.dense_gains(quick=True)
+
+
+def test_4_41_constant_is_a_misprint_of_9966() -> None:
+    assert chapter4.partial_fractions_constant() == pytest.approx(9966.2, abs=0.05)
+    assert chapter4.dc_gain_441() == pytest.approx(0.0226, abs=5e-4)  # as printed, 99.66
+    assert chapter4.dc_gain_441(9966.2) == pytest.approx(1.0, abs=5e-4)
+
+
+def test_sampled_divergence_has_no_number() -> None:
+    cell = chapter5.pi_cell(5.0, 1000.0)
+    assert cell.stable and cell.sampled_diverges
+    assert cell.rmse is None and cell.label.startswith("unstable (sampled)")
+
+
+def test_report_flags_its_own_claims(report: Path) -> None:
+    text = report.read_text()
+    assert "unstable (sampled)" in text and "348.73" not in text
+    assert "withheld in this copy" not in text
+    assert "**Misprint**" in text and "9966.2" in text
+    assert "does **not** decrease monotonically" in text and "as the thesis states.\n" not in text
