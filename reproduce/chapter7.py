@@ -47,6 +47,13 @@ from simulation.shapers import residual_vibration, zv
 SOL_X0, SOL_SP = -0.65e-3, 0.3e-3  # m (x' = 0.85 mm -> 1.8 mm)
 SOL_RATES = (500.0, 10_000.0)  # Hz
 SOL_FC = (0.72, 1.0, 1.3)  # m/s^2
+# VMRZVB's reading (Sections 4.6, 7.1.6): "k_m" runs the loop and the reference model at K; "k" keeps the
+# loop at 7500 and takes only the reference model and shaper from K. See docs/models.md.
+VMRZVB_READING = "k_m"
+VMRZVB_READINGS = {
+    "k_m": "loop and reference model both at K",
+    "k": "loop at K = 7500, reference model and shaper at K",
+}
 PZ_SETPOINTS = (0.5e-6, 1e-6, 1.2e-6)  # m
 PZ_NOISE = 0.5e-9  # m rms
 PZ_REPEATS = ((1, False), (2, False), (3, True))  # (noise seed, hysteresis)
@@ -190,9 +197,9 @@ def solenoid_tables(zvoo: dict[float, ZvooRow]) -> list[SolenoidTable]:
                     ),
                 ),
                 Experiment(
-                    "VMRZVB (k_m = 6000)",
+                    "VMRZVB (K = 6000)",
                     "vmrzvb",
-                    _same({"k_m": 6000.0, "k_mp": 0.2}),
+                    _same({"k_m": 6000.0, "k_mp": 0.2, "loop_gain": VMRZVB_READING}),
                     Printed(
                         (5.29, 5.79, 3.27),
                         (0.036, 0.036, 0.036),
@@ -224,9 +231,9 @@ def solenoid_tables(zvoo: dict[float, ZvooRow]) -> list[SolenoidTable]:
                     ),
                 ),
                 Experiment(
-                    "VMRZVB (k_m = 9000)",
+                    "VMRZVB (K = 9000)",
                     "vmrzvb",
-                    _same({"k_m": 9000.0, "k_mp": 0.2}),
+                    _same({"k_m": 9000.0, "k_mp": 0.2, "loop_gain": VMRZVB_READING}),
                     Printed(
                         (3.25, 0.54, 3.80),
                         (0.030, 0.032, 0.030),
@@ -257,27 +264,37 @@ class SolenoidResult:
         return [m for m in out if m is not None]
 
 
+def _specs(
+    ctx: Context, tab: SolenoidTable, exp: Experiment, rate: float, params: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """The scenarios of one controller's repeats at one rate, with controller parameters ``params``."""
+    return [
+        scenario(
+            "dual_solenoid",
+            exp.controller,
+            SOL_SP,
+            ctx.pick(1.0, 0.6),
+            plant_params={"coulomb": fc},
+            controller_params=params,
+            initial=SOL_X0,
+            rate=rate,
+            band=tab.band,
+        )
+        for fc in SOL_FC
+    ]
+
+
 def run_solenoid(
     ctx: Context, tables: Sequence[SolenoidTable]
 ) -> dict[tuple[str, str, float], SolenoidResult]:
     """Every repeat of every table at both rates, keyed by (table number, label, rate)."""
-    jobs = []
-    for tab in tables:
-        for exp in tab.experiments:
-            for rate in SOL_RATES:
-                for fc in SOL_FC:
-                    spec = scenario(
-                        "dual_solenoid",
-                        exp.controller,
-                        SOL_SP,
-                        ctx.pick(1.0, 0.6),
-                        plant_params={"coulomb": fc},
-                        controller_params=exp.params[rate],
-                        initial=SOL_X0,
-                        rate=rate,
-                        band=tab.band,
-                    )
-                    jobs.append(((tab.number, exp.label, rate), spec))
+    jobs = [
+        ((tab.number, exp.label, rate), spec)
+        for tab in tables
+        for exp in tab.experiments
+        for rate in SOL_RATES
+        for spec in _specs(ctx, tab, exp, rate, exp.params[rate])
+    ]
     runs = ctx.map(lambda job: run(job[1]), jobs)
     out: dict[tuple[str, str, float], SolenoidResult] = {}
     exps = {(t.number, e.label): e for t in tables for e in t.experiments}
@@ -746,17 +763,131 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
         "thesis identified 1.3 from its on-off runs and 0.72 from its balance runs, Sections 7.1.1/7.1.3). "
         f"ZVOO uses the (4.43) amplitudes (overshoot {OVERSHOOT_443}) and t2 = t_p - 0.008 s from the "
         f"simulated on-off step at each rate ({t2}); the thesis's experiments retuned t2 to 0.058 s (Table "
-        "7.1). MRZVB and VMRZVB use k_mp = 0.2 (Section 7.1.5); VMRZVB keeps the loop's K = 7500 and takes "
-        "its reference model and shaper from k_m."
+        "7.1). MRZVB and VMRZVB use k_mp = 0.2 (Section 7.1.5). **VMRZVB reading: "
+        f'{VMRZVB_READINGS[VMRZVB_READING]}** (`loop_gain = "{VMRZVB_READING}"`); the section \'VMRZVB: the '
+        "two readings' below compares it with the other."
     )
     out = [Section("Chapter 7: the experiments, in simulation", intro, level=2)]
     out += [section_solenoid(ctx, tab, results) for tab in tables]
+    out.append(section_vmrzvb_readings(ctx, tables, results))
     out.append(section_table_7_7(ctx))
     _solenoid_findings(ctx, results)
     return out
 
 
 KMP_PROBE = (0.2, 0.5, 1.0, 2.0, 5.0)
+
+
+@dataclass(frozen=True)
+class ReadingRow:
+    """VMRZVB at one K and rate under one reading: means over the repeats (None: a repeat never settled)."""
+
+    table: str
+    k: float
+    rate: float
+    reading: str
+    overshoot: float
+    settling: float | None
+    steady: float  # mm, r - x'
+    zvb_settling: float | None  # the same table's ZVB (K) at the same rate
+
+
+def vmrzvb_readings(
+    ctx: Context, tables: Sequence[SolenoidTable], results: dict[tuple[str, str, float], SolenoidResult]
+) -> list[ReadingRow]:
+    """VMRZVB of Tables 7.4/7.5 under both readings; the report's own reading is taken from ``results``,
+    the other is simulated here with the same repeats."""
+    other = next(r for r in VMRZVB_READINGS if r != VMRZVB_READING)
+    cases = [
+        (tab, exp, rate)
+        for tab in tables
+        for exp in tab.experiments
+        if exp.controller == "vmrzvb"
+        for rate in SOL_RATES
+    ]
+    jobs = [
+        (i, spec)
+        for i, (tab, exp, rate) in enumerate(cases)
+        for spec in _specs(ctx, tab, exp, rate, {**exp.params[rate], "loop_gain": other})
+    ]
+    runs = ctx.map(lambda job: run(job[1]), jobs)
+    by_case: dict[int, list[Run]] = {}
+    for (i, _), r in zip(jobs, runs, strict=True):
+        by_case.setdefault(i, []).append(r)
+    rows = []
+    for i, (tab, exp, rate) in enumerate(cases):
+        zvb = next(e for e in tab.experiments if e.controller == "zvb")
+        zvb_ts = summarize(zvb.label, results[tab.number, zvb.label, rate].metrics).settling_time_mean
+        for reading, rs in ((VMRZVB_READING, results[tab.number, exp.label, rate].runs), (other, by_case[i])):
+            row = summarize(exp.label, _metrics(rs))
+            rows.append(
+                ReadingRow(
+                    tab.number,
+                    float(exp.params[rate]["k_m"]),
+                    rate,
+                    reading,
+                    row.overshoot_mean,
+                    row.settling_time_mean,
+                    row.steady_state_error_mean * 1e3,
+                    zvb_ts,
+                )
+            )
+    return rows
+
+
+def section_vmrzvb_readings(
+    ctx: Context, tables: Sequence[SolenoidTable], results: dict[tuple[str, str, float], SolenoidResult]
+) -> Section:
+    """Which VMRZVB the thesis means: the two readings side by side against Tables 7.4/7.5."""
+    rows = vmrzvb_readings(ctx, tables, results)
+    printed = {
+        tab.number: exp.printed for tab in tables for exp in tab.experiments if exp.controller == "vmrzvb"
+    }
+    lines = []
+    for r in rows:
+        pr = printed[r.table]
+        sooner = None if r.settling is None or r.zvb_settling is None else r.settling < r.zvb_settling
+        lines.append(
+            [
+                f"{r.k:g}",
+                f"{r.rate:g}",
+                f"{VMRZVB_READINGS[r.reading]}{' (used)' if r.reading == VMRZVB_READING else ''}",
+                fmt(r.overshoot, ".2f"),
+                f"{min(pr.overshoot):.2f}-{max(pr.overshoot):.2f}",
+                fmt(r.settling, ".4f"),
+                fmt(pr.mean_settling, ".4f"),
+                fmt(r.zvb_settling, ".4f"),
+                DASH if sooner is None else ("yes" if sooner else "no"),
+                fmt(r.steady, ".4f"),
+                fmt(pr.mean_steady, ".4f"),
+            ]
+        )
+    body = (
+        "Sections 4.6 and 7.1.6 obtain the reference model's speed 'by varying K', and Tables 7.4/7.5 pair "
+        "VMRZVB with 'ZVB (K = 6000)' and 'ZVB (K = 9000)', whose loops run at that K. Two readings of "
+        "`vmrzvb` (`loop_gain`): **k_m**, the loop and the reference model both at K (the loop's K_MO stays "
+        "0.8615, the model's gives unit DC gain); **k**, the loop stays at K = 7500 and only the reference "
+        "model and its shaper come from K. Means over the repeats of each table:\n\n"
+        + table(
+            [
+                "K",
+                "rate (Hz)",
+                "reading",
+                "mean overshoot (%)",
+                "thesis runs",
+                "mean settling ±2 % (s)",
+                "thesis",
+                "ZVB (K) settling (s)",
+                "VMRZVB sooner than ZVB (thesis: yes)",
+                "mean ss error (mm)",
+                "thesis",
+            ],
+            lines,
+        )
+        + f"\n\nThe report uses the reading **{VMRZVB_READING}** ({VMRZVB_READINGS[VMRZVB_READING]}): the "
+        "reading that reproduces the thesis's results (why: docs/models.md, 'VMRZVB')."
+    )
+    return Section("VMRZVB: the two readings of Sections 4.6 and 7.1.6 against Tables 7.4/7.5", body)
 
 
 def _vmrzvb_stable(k_mp: float, k_m: float = 9000.0) -> bool:
@@ -787,7 +918,7 @@ def _solenoid_findings(ctx: Context, results: dict[tuple[str, str, float], Solen
         f"deviation' matches the printed {zvoo.dev_steady:.3f} mm but not the runs' own population std "
         f"({mean_std(zvoo.steady)[1]:.4f} mm)."
     )
-    v9 = mean(("7.5", "VMRZVB (k_m = 9000)", 500.0), "overshoot_percent")
+    v9 = mean(("7.5", "VMRZVB (K = 9000)", 500.0), "overshoot_percent")
     z9 = mean(("7.5", "ZVB (K = 9000)", 500.0), "overshoot_percent")
     b = mean(("7.3", "Balance", 500.0), "overshoot_percent")
     bs = [mean(("7.3", "Balance", rate), "settling_time") for rate in SOL_RATES]
@@ -795,14 +926,15 @@ def _solenoid_findings(ctx: Context, results: dict[tuple[str, str, float], Solen
     resid = residual_vibration(zv(w90, z90), w75, z75)
     first_unstable = next((f"{k:g}" for k in KMP_PROBE if not _vmrzvb_stable(k)), "none")
     ctx.finding(
-        f"Tables 7.4/7.5: VMRZVB with k_m = 9000 overshoots {v9:.1f} % at 500 Hz (ZVB at K = 9000: {z9:.1f} "
-        "%; thesis VMRZVB: 0.5-3.8 %). With k_mp = 0.2 the model-reference feedback is too weak to make the "
-        f"K = 7500 loop ({w75:.1f} rad/s, zeta {z75:.4f}) follow the k_m = 9000 model ({w90:.1f} rad/s), so "
-        f"the model's shaper leaves {resid * 100:.0f} % residual vibration (3.12) on the plant's own mode. "
-        "Raising k_mp does not help: the linearized VMRZVB loop is unstable in continuous time from k_mp = "
+        "Tables 7.4/7.5, VMRZVB: under the reading that keeps the loop at K = 7500 and takes only the "
+        "reference model and shaper from K (k_m = 9000), k_mp = 0.2 is too weak to make the K = 7500 loop "
+        f"({w75:.1f} rad/s, zeta {z75:.4f}) follow the K = 9000 model ({w90:.1f} rad/s), and the model's "
+        f"shaper leaves {resid * 100:.0f} % residual vibration (3.12) on the plant's own mode; raising k_mp "
+        "does not help: that loop is unstable in continuous time from k_mp = "
         f"{first_unstable} on (of {', '.join(f'{k:g}' for k in KMP_PROBE)}), as the effective position gain "
-        f"K (1 + K_MO k_mp) passes K = {undamped_gain():.0f}, where (4.39) loses its damping. The thesis's "
-        "VMRZVB results are not reproduced."
+        f"K (1 + K_MO k_mp) passes K = {undamped_gain():.0f}, where (4.39) loses its damping. The report "
+        f"therefore runs loop and model both at K (at 500 Hz, K = 9000: {v9:.1f} % overshoot; ZVB {z9:.1f} "
+        "%; thesis VMRZVB 0.5-3.8 %)."
     )
     ctx.finding(
         f"Table 7.3: the simulated balance overshoot at 500 Hz is {b:.1f} % (thesis 89.9-99.7 %); the linear "

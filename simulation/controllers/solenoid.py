@@ -3,6 +3,8 @@ MRZVB (4.50)-(4.53) and VMRZVB (Section 4.6)."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from simulation import kernel
@@ -66,6 +68,12 @@ class VmrzvbParams(MrzvbParams):
         9000.0, "V/m", "Balance gain of the reference model (Table 4.3: 6000 slow, 9000 fast)", gt=0.0
     )
     k_mo_m: float | None = quantity(None, "1", "K_MO of the reference model (default: unit DC gain)", gt=0.0)
+    loop_gain: Literal["k", "k_m"] = quantity(
+        "k",
+        "",
+        "Balance gain of the loop: 'k' (the loop keeps its own K, only the reference model and shaper use "
+        "k_m) or 'k_m' (loop and reference model both run at k_m, Sections 4.6 and 7.1.6)",
+    )
 
 
 def balance_model(plant: DualSolenoidParams, bal: float, k: float, k_mo: float) -> LinearModel:
@@ -125,8 +133,8 @@ def _solenoid(plant: PlantModel) -> DualSolenoidParams:
     return plant.params
 
 
-def _balance_vector(params: BalanceParams, k_mp: float = 0.0) -> np.ndarray:
-    return np.array([params.bal, params.k, params.k_mo, k_mp])
+def _balance_vector(params: BalanceParams, k_mp: float = 0.0, k: float | None = None) -> np.ndarray:
+    return np.array([params.bal, params.k if k is None else k, params.k_mo, k_mp])
 
 
 def build_on_off(params: OnOffParams, plant: PlantModel) -> ControllerDesign:
@@ -176,7 +184,8 @@ def build_mrzvb(params: MrzvbParams, plant: PlantModel) -> ControllerDesign:
 
 
 def build_vmrzvb(params: VmrzvbParams, plant: PlantModel) -> ControllerDesign:
-    """MRZVB whose reference model (and shaper) come from the balance gain ``k_m``."""
+    """MRZVB whose reference model (and shaper) come from the balance gain ``k_m``; the loop runs at
+    ``k`` or, with ``loop_gain = "k_m"``, at ``k_m`` too (its K_MO stays ``k_mo``)."""
     solenoid = _solenoid(plant)
     model = balance_model(
         solenoid, params.bal, params.k_m, params.k_mo if params.k_mo_m is None else params.k_mo_m
@@ -186,7 +195,7 @@ def build_vmrzvb(params: VmrzvbParams, plant: PlantModel) -> ControllerDesign:
     return ControllerDesign(
         "vmrzvb",
         kernel.CTRL_BALANCE,
-        _balance_vector(params, params.k_mp),
+        _balance_vector(params, params.k_mp, params.k_m if params.loop_gain == "k_m" else params.k),
         params,
         shaper=_shaper(params, solenoid, model, "k_m", params.k_m),
         reference=model,

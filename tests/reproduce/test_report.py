@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from reproduce import chapter3, chapter4, chapter5, write_report
-from reproduce.report import Context, delta, fmt, table
+from reproduce.report import Context, Run, delta, fmt, run, scenario, table
+from simulation.scenario import prepare
 
 HEADINGS = [
     "(3.22): ZV shaper",
@@ -212,3 +213,33 @@ def test_report_flags_its_own_claims(report: Path) -> None:
     assert "withheld in this copy" not in text
     assert "**Misprint**" in text and "9966.2" in text
     assert "does **not** decrease monotonically" in text and "as the thesis states.\n" not in text
+
+
+def _vmrzvb(params: dict[str, object], controller: str = "vmrzvb") -> Run:
+    spec = scenario(
+        "dual_solenoid",
+        controller,
+        0.3e-3,
+        0.6,
+        plant_params={"coulomb": 0.72},
+        controller_params=params,
+        initial=-0.65e-3,
+        rate=500.0,
+        band=0.02,
+    )
+    return run(spec)
+
+
+def test_vmrzvb_loop_gain_reading() -> None:
+    spec = scenario("dual_solenoid", "vmrzvb", 0.3e-3, 0.01, controller_params={"k_m": 9000.0})
+    assert prepare(spec).design.cp[1] == 7500.0  # default: the loop keeps its K
+    spec["controller"]["params"]["loop_gain"] = "k_m"
+    assert prepare(spec).design.cp[1] == 9000.0
+    # Table 7.5 at 500 Hz: only with the loop at K does VMRZVB overshoot a few % and beat ZVB (K = 9000)
+    own = _vmrzvb({"k_m": 9000.0, "k_mp": 0.2})
+    both = _vmrzvb({"k_m": 9000.0, "k_mp": 0.2, "loop_gain": "k_m"})
+    zvb = _vmrzvb({"k": 9000.0}, "zvb")
+    assert own.metrics and both.metrics and zvb.metrics
+    assert own.metrics.overshoot_percent > 10.0 and both.metrics.overshoot_percent < 5.0
+    assert both.metrics.settling_time and zvb.metrics.settling_time and own.metrics.settling_time
+    assert both.metrics.settling_time < zvb.metrics.settling_time < own.metrics.settling_time
