@@ -1,8 +1,9 @@
 """Chapter 7 in simulation: the dual solenoid experiments (Tables 7.2-7.5) and the piezo experiments
 (Table 7.7), three repeats each, in the thesis's table layout with its printed experimental numbers.
 
-Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) at the thesis's 500 Hz and at 10 kHz; the three
-repeats vary the Coulomb friction over the values the thesis observed (0.72, 1.0, 1.3 m/s^2). Piezo:
+Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) at the thesis's 500 Hz and at 10 kHz, with the
+Coulomb friction the thesis identified for each experiment (1.3 m/s^2 on-off, 0.72 balance); the three
+repeats vary it by -10 %, 0 and +10 %. Piezo:
 0.5, 1 and 1.2 µm steps at 1 MHz with a 0.5 nm rms sensor; the repeats vary the noise seed and turn
 the Bouc-Wen hysteresis on in the third. Statistics are the mean and population std (7.4).
 """
@@ -46,7 +47,18 @@ from simulation.shapers import residual_vibration, zv
 
 SOL_X0, SOL_SP = -0.65e-3, 0.3e-3  # m (x' = 0.85 mm -> 1.8 mm)
 SOL_RATES = (500.0, 10_000.0)  # Hz
-SOL_FC = (0.72, 1.0, 1.3)  # m/s^2
+# Coulomb friction per experiment (m/s^2), as the thesis identified it: 1.3 from its on-off runs (Section
+# 7.1.1, Figure 7.1: Table 7.2) and 0.72 from its balance runs (Section 7.1.3, Figure 7.3: Tables 7.3-7.5).
+# The three repeats vary it by -10 %, 0 and +10 % around the experiment's value.
+SOL_FC = {"7.2": 1.3, "7.3": 0.72, "7.4": 0.72, "7.5": 0.72}
+SOL_REPEATS = (0.9, 1.0, 1.1)
+
+
+def repeat_friction(table_number: str) -> list[float]:
+    """The Coulomb friction (m/s^2) of each repeat of a Chapter 7 solenoid table."""
+    return [round(SOL_FC[table_number] * f, 6) for f in SOL_REPEATS]
+
+
 # VMRZVB's reading (Sections 4.6, 7.1.6): "k_m" runs the loop and the reference model at K; "k" keeps the
 # loop at 7500 and takes only the reference model and shaper from K. See docs/models.md.
 VMRZVB_READING = "k_m"
@@ -280,7 +292,7 @@ def _specs(
             rate=rate,
             band=tab.band,
         )
-        for fc in SOL_FC
+        for fc in repeat_friction(tab.number)
     ]
 
 
@@ -329,8 +341,10 @@ def section_solenoid(
     """One of Tables 7.2-7.5: per-repeat table and summary table per sample rate, and a figure."""
     steady_name = "steady state x' (mm)" if tab.final_position else "steady-state error (mm)"
     parts = [
-        f"Settling band ±{tab.band * 100:.0f} %. Repeats: F_c = {', '.join(f'{fc:g}' for fc in SOL_FC)} "
-        "m/s^2 in the simulation; the thesis's three runs are unlabelled experiments (shown in row order). "
+        f"Settling band ±{tab.band * 100:.0f} %. Repeats: F_c = "
+        f"{', '.join(f'{fc:g}' for fc in repeat_friction(tab.number))} m/s^2 in the simulation (the "
+        f"thesis's {SOL_FC[tab.number]:g} for this experiment, -10 %, 0, +10 %); the thesis's three runs "
+        "are unlabelled experiments (shown in row order). "
         "Steady-state error is r - x' (the thesis's sign convention is not stated)."
     ]
     fig, ax = figure(len(tab.experiments), len(SOL_RATES), width=12.0, height=2.8 * len(tab.experiments))
@@ -345,7 +359,7 @@ def section_solenoid(
         for exp_i, exp in enumerate(tab.experiments):
             res = results[tab.number, exp.label, rate]
             ms, pr = res.metrics, exp.printed
-            for i, (fc, m, r) in enumerate(zip(SOL_FC, ms, res.runs, strict=True)):
+            for i, (fc, m, r) in enumerate(zip(repeat_friction(tab.number), ms, res.runs, strict=True)):
                 settle = "not settled" if m.settling_time is None else fmt(m.settling_time, ".4f")
                 duration = float(r.spec["duration"])
                 if m.settling_time is None or m.settling_time > 0.5 * duration:
@@ -759,8 +773,10 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
     t2 = ", ".join(f"{rate:g} Hz: t2 = {row.t2:.4f} s" for rate, row in zvoo.items())
     intro = (
         "Simulated versions of the thesis's experiments. Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) "
-        "at 500 Hz (the thesis's DAQ rate) and at 10 kHz, three repeats with F_c = 0.72, 1.0, 1.3 m/s^2 (the "
-        "thesis identified 1.3 from its on-off runs and 0.72 from its balance runs, Sections 7.1.1/7.1.3). "
+        "at 500 Hz (the thesis's DAQ rate) and at 10 kHz. Friction per experiment, as the thesis identified "
+        f"it: F_c = {SOL_FC['7.2']:g} m/s^2 for the on-off runs (Table 7.2, Section 7.1.1) and "
+        f"{SOL_FC['7.3']:g} for the balance runs (Tables 7.3-7.5, Section 7.1.3); the three repeats of each "
+        "table vary it by -10 %, 0 and +10 % (the thesis's repeats are unlabelled experiments). "
         f"ZVOO uses the (4.43) amplitudes (overshoot {OVERSHOOT_443}) and t2 = t_p - 0.008 s from the "
         f"simulated on-off step at each rate ({t2}); the thesis's experiments retuned t2 to 0.058 s (Table "
         "7.1). MRZVB and VMRZVB use k_mp = 0.2 (Section 7.1.5). **VMRZVB reading: "

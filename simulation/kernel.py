@@ -9,6 +9,7 @@ integer ``kind``; their parameter vectors are built by ``simulation.plants`` and
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -59,10 +60,20 @@ def _no_input_update(p: FloatArray, x: FloatArray, u: FloatArray) -> None:
 
 
 def _specialize(
-    name: str, derivatives: Any, constrain: Any, update_input: Any, coulomb_index: int
+    name: str,
+    derivatives: Any,
+    constrain: Any,
+    update_input: Any,
+    coulomb_index: int,
+    static_index: int = -1,
+    stribeck_index: int = -1,
 ) -> tuple[Any, Any]:
     """Compile ``advance`` and ``run`` for plant ``name`` (its functions are compile-time constants,
-    so numba inlines them); ``coulomb_index`` is the slot of F_c in ``p`` (-1: no friction).
+    so numba inlines them); ``coulomb_index`` is the slot of F_c in ``p`` (-1: no friction),
+    ``static_index`` and ``stribeck_index`` those of the static friction F_s >= F_c and the Stribeck
+    velocity v_s (-1: F_s = F_c). At rest the plant sticks while |free acceleration| <= F_s; sliding,
+    the friction ``F_c + (F_s - F_c) exp(-(v/v_s)^2)`` is frozen over each sub-step at its starting
+    velocity, as the Coulomb term is (with F_s = F_c it is exactly F_c).
 
     The integrator works on one 2-D array (rows ``X`` ... ``X0``) so that its calls pass few arrays.
     numba's on-disk cache cannot key closures over functions, so these compile once per process
@@ -99,14 +110,24 @@ def _specialize(
 
     free_acceleration = jit(free_acceleration)
 
+    def sliding(p: FloatArray, fc: float, fs: float, v: float) -> float:
+        """Friction magnitude while sliding at velocity ``v``: F_c, or the Stribeck curve if F_s > F_c."""
+        if fs > fc:
+            r = v / p[stribeck_index]
+            return fc + (fs - fc) * math.exp(-r * r)
+        return fc
+
+    sliding = jit(sliding)
+
     def substep(p: FloatArray, w: FloatArray, u: FloatArray, aux: FloatArray, h: float) -> None:
         fc = p[coulomb_index] if coulomb_index >= 0 else 0.0
-        if fc <= 0.0:
+        fs = p[static_index] if static_index >= 0 else fc
+        if fs <= 0.0:
             rk4(p, w, u, 0.0, False, h)
         else:
             if aux[0] > 0.0 or w[X, 1] == 0.0:
                 a = free_acceleration(p, w, u)
-                if abs(a) <= fc:
+                if abs(a) <= fs:
                     aux[0] = 1.0
                     w[X, 1] = 0.0
                     rk4(p, w, u, 0.0, True, h)
@@ -116,22 +137,23 @@ def _specialize(
                 sign = 1.0 if a > 0.0 else -1.0
             else:
                 sign = 1.0 if w[X, 1] > 0.0 else -1.0
+            f = sliding(p, fc, fs, w[X, 1])
             n = w.shape[1]
             for i in range(n):
                 w[X0, i] = w[X, i]
-            rk4(p, w, u, fc * sign, False, h)
+            rk4(p, w, u, f * sign, False, h)
             if w[X, 1] * sign < 0.0:
                 theta = w[X0, 1] / (w[X0, 1] - w[X, 1])
                 for i in range(n):
                     w[X, i] = w[X0, i]
-                rk4(p, w, u, fc * sign, False, theta * h)
+                rk4(p, w, u, f * sign, False, theta * h)
                 w[X, 1] = 0.0
                 a = free_acceleration(p, w, u)
-                if abs(a) <= fc:
+                if abs(a) <= fs:
                     aux[0] = 1.0
                     rk4(p, w, u, 0.0, True, (1.0 - theta) * h)
                 else:
-                    rk4(p, w, u, fc * (1.0 if a > 0.0 else -1.0), False, (1.0 - theta) * h)
+                    rk4(p, w, u, fs * (1.0 if a > 0.0 else -1.0), False, (1.0 - theta) * h)
         constrain(p, w, X)
 
     substep = jit(substep)
@@ -277,7 +299,9 @@ def controller_step(
 
 _KERNELS = {
     fo.KIND: _specialize("friction_oscillator", fo.derivatives, _no_constraint, _no_input_update, fo.COULOMB),
-    ds.KIND: _specialize("dual_solenoid", ds.derivatives, ds.constrain, _no_input_update, ds.COULOMB),
+    ds.KIND: _specialize(
+        "dual_solenoid", ds.derivatives, ds.constrain, _no_input_update, ds.COULOMB, ds.STATIC, ds.STRIBECK
+    ),
     pz.KIND: _specialize("piezo_cruciform", pz.derivatives, _no_constraint, pz.update_input, -1),
 }
 

@@ -7,6 +7,11 @@ Solenoid 2 pulls towards +x, solenoid 1 towards -x:
 ``di1/dt = (u1 - R i1)(d + x) / beta0 + i1 v / (d + x)``,
 ``di2/dt = (u2 - R i2)(d - x) / beta0 - i2 v / (d - x)``.
 As in (4.19)/(4.20) and (4.39), ``F_v`` and ``F_c`` enter the acceleration directly (per unit mass).
+
+Static friction (optional, off by default): at rest the plunger sticks while the friction-free
+acceleration is within ``F_s >= F_c``; sliding, the friction falls from ``F_s`` to ``F_c`` with the
+Stribeck curve ``F_c + (F_s - F_c) exp(-(v / v_s)^2)``. With ``F_s = F_c`` (the default) it is the
+Coulomb friction above, unchanged.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
 
 KIND = 1
-D, X_MAX, RESISTANCE, BETA0, MASS, VISCOUS, COULOMB = range(7)
+D, X_MAX, RESISTANCE, BETA0, MASS, VISCOUS, COULOMB, STATIC, STRIBECK = range(9)
 
 
 class DualSolenoidParams(Params):
@@ -31,6 +36,16 @@ class DualSolenoidParams(Params):
     mass: float = quantity(0.015, "kg", "Plunger mass m, (4.24)", gt=0.0)
     viscous: float = quantity(18.5, "1/s", "Viscous friction F_v (per unit mass), (4.24)", ge=0.0)
     coulomb: float = quantity(0.72, "m/s^2", "Coulomb friction F_c (per unit mass), Section 7.1.3", ge=0.0)
+    static: float | None = quantity(
+        None,
+        "m/s^2",
+        "Static friction F_s (per unit mass), >= F_c: the plunger at rest breaks away only above it "
+        "(default: equal to F_c, plain Coulomb friction)",
+        ge=0.0,
+    )
+    stribeck_velocity: float = quantity(
+        1e-3, "m/s", "Stribeck velocity v_s: sliding friction F_c + (F_s - F_c) exp(-(v/v_s)^2)", gt=0.0
+    )
     supply: float = quantity(10.0, "V", "Highest coil drive voltage (the DAQ's +10 V range)", gt=0.0)
 
 
@@ -63,11 +78,24 @@ def constrain(p: FloatArray, w: FloatArray, s: int) -> None:
 
 def build(params: DualSolenoidParams) -> PlantModel:
     """The kernel-ready model of the dual solenoid."""
+    static = params.coulomb if params.static is None else params.static
     p = np.array(
-        [params.d, params.x_max, params.resistance, params.beta0, params.mass, params.viscous, params.coulomb]
+        [
+            params.d,
+            params.x_max,
+            params.resistance,
+            params.beta0,
+            params.mass,
+            params.viscous,
+            params.coulomb,
+            static,
+            params.stribeck_velocity,
+        ]
     )
     if params.x_max >= params.d:
         raise ValueError("x_max: must be smaller than d (the gap constant d = x_max + d_0)")
+    if static < params.coulomb:
+        raise ValueError(f"static: must be >= coulomb ({params.coulomb:g} m/s^2), got {static:g}")
 
     def rest(position: float, u: FloatArray) -> FloatArray:
         i = np.maximum(np.asarray(u, dtype=float), 0.0) / params.resistance

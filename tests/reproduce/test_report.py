@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import chapter3, chapter4, chapter5, write_report
+from reproduce import chapter3, chapter4, chapter5, chapter7, write_report
 from reproduce.report import Context, Run, delta, fmt, run, scenario, table
 from simulation.scenario import prepare
 
@@ -243,3 +243,10 @@ def test_vmrzvb_loop_gain_reading() -> None:
     assert own.metrics.overshoot_percent > 10.0 and both.metrics.overshoot_percent < 5.0
     assert both.metrics.settling_time and zvb.metrics.settling_time and own.metrics.settling_time
     assert both.metrics.settling_time < zvb.metrics.settling_time < own.metrics.settling_time
+
+
+def test_friction_per_experiment() -> None:
+    # Section 7.1.1: F_c = 1.3 from the on-off runs (Table 7.2); 7.1.3: 0.72 from the balance runs
+    assert chapter7.repeat_friction("7.2") == pytest.approx([1.17, 1.3, 1.43])
+    for number in ("7.3", "7.4", "7.5"):
+        assert chapter7.repeat_friction(number) == pytest.approx([0.648, 0.72, 0.792])

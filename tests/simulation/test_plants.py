@@ -6,10 +6,12 @@ import control as ct
 import numpy as np
 import pytest
 
+from simulation import kernel
 from simulation.analysis import plant_jacobian
 from simulation.controllers.solenoid import balance_model
 from simulation.loop import Loop
 from simulation.plants import PLANTS, build_plant
+from simulation.plants import dual_solenoid as ds
 from simulation.plants.dual_solenoid import DualSolenoidParams
 from simulation.plants.piezo_cruciform import PiezoCruciformParams, closed_loop_matrices
 from tests.simulation.helpers import make
@@ -120,3 +122,46 @@ def test_piezo_creep_keeps_moving_after_the_step() -> None:
 def test_unknown_plant_parameter_is_refused(name: str) -> None:
     with pytest.raises(ValueError, match="no_such"):
         PLANTS[name][0](no_such=1.0)
+
+
+def _held(static: float | None, volts: float, coulomb: float = 0.5, seconds: float = 0.05) -> np.ndarray:
+    """Positions (m) of the compiled dual solenoid at rest at x = 0 with solenoid 2 held at ``volts``
+    (its current at u/R from the start), every 1 ms."""
+    params = DualSolenoidParams(coulomb=coulomb, static=static)
+    plant = build_plant("dual_solenoid", params)
+    u = np.array([0.0, volts])
+    x, aux = plant.rest_state(0.0, u), np.zeros(1)
+    out = []
+    for _ in range(round(seconds / 1e-3)):
+        kernel.advance(ds.KIND, plant.p, x, u, aux, 1e-3, 20)
+        out.append(x[0])
+    return np.array(out)
+
+
+def _pull(volts: float) -> float:
+    """The magnetic acceleration (m/s^2) of solenoid 2 at u/R on the plunger at x = 0, (4.20)."""
+    p = DualSolenoidParams()
+    return p.beta0 * (volts / p.resistance) ** 2 / (2 * p.mass * p.d**2)
+
+
+def test_solenoid_static_friction_holds_until_breakaway() -> None:
+    # 3 V pulls 0.89 m/s^2, 4 V 1.58 m/s^2: between and above F_c = 0.5 and F_s = 1.2
+    assert 0.5 < _pull(3.0) < 1.2 < _pull(4.0)
+    assert np.all(_held(1.2, 3.0) == 0.0)  # |force| < static: stuck for good
+    assert _held(None, 3.0)[-1] > 1e-4  # plain Coulomb friction (static = coulomb): it slides
+    moved = _held(1.2, 4.0)
+    assert moved[0] > 0.0 and np.all(np.diff(moved) > 0.0)  # above static: it breaks away
+    # once sliding, the friction falls towards F_c: it moves faster than under F_c = F_s = 1.2
+    assert moved[-1] > _held(1.2, 4.0, coulomb=1.2)[-1]
+
+
+def test_solenoid_static_equal_to_coulomb_changes_nothing() -> None:
+    spec_params = {"coulomb": 0.72}
+    runs = []
+    for extra in ({}, {"static": 0.72}, {"static": 0.72, "stribeck_velocity": 0.05}):
+        plant, ctrl = make("dual_solenoid", "mrzvb", {**spec_params, **extra})
+        runs.append(Loop(plant, ctrl, 500, initial_position=-0.65e-3).run(np.full(500, 0.3e-3)))
+    for other in runs[1:]:
+        assert np.array_equal(other.position, runs[0].position)  # bit-identical
+    with pytest.raises(ValueError, match="static"):
+        build_plant("dual_solenoid", DualSolenoidParams(coulomb=1.3, static=0.72))
