@@ -26,6 +26,7 @@ from reproduce.chapter4 import (
     zvoo_params,
 )
 from reproduce.chapter5 import THESIS_76, identified_dc_gain
+from reproduce.rankings import MetricRanking, Score, markdown, summary
 from reproduce.report import (
     DASH,
     UNSTABLE_SAMPLED,
@@ -335,10 +336,58 @@ def _rank(values: Mapping[str, float | None]) -> str:
     return f"{text} (not settled: {', '.join(missing)})".strip() if missing else text
 
 
+def _score(values: Sequence[float | None]) -> Score:
+    """Mean and population std of repeats; inf if one of them has no value (never settled, diverged)."""
+    if any(v is None for v in values):
+        return Score(math.inf)
+    mean, std = mean_std([float(v) for v in values if v is not None])
+    return Score(mean, std)
+
+
+def solenoid_rankings(
+    tab: SolenoidTable, rate: float, results: dict[tuple[str, str, float], SolenoidResult]
+) -> list[MetricRanking]:
+    """Every metric of a solenoid table at one rate: the thesis's scores (from its printed runs) and the
+    simulation's (from its repeats); a diverged repeat scores inf."""
+    metrics = (
+        "overshoot (%)",
+        "mean settling (s)",
+        "|mean steady-state error| (mm)",
+        "std steady state (mm)",
+    )
+    thesis: dict[str, dict[str, Score]] = {m: {} for m in metrics}
+    sim: dict[str, dict[str, Score]] = {m: {} for m in metrics}
+    for exp in tab.experiments:
+        pr, runs = exp.printed, results[tab.number, exp.label, rate].runs
+        errors = [1.8 - x for x in pr.steady] if tab.final_position else list(pr.steady)
+        err_std = mean_std(errors)[1]
+        printed_err = 1.8 - pr.mean_steady if tab.final_position else pr.mean_steady
+        thesis[metrics[0]][exp.label] = _score(pr.overshoot)
+        thesis[metrics[1]][exp.label] = Score(pr.mean_settling, mean_std(pr.settling)[1])
+        thesis[metrics[2]][exp.label] = Score(abs(printed_err), err_std)
+        thesis[metrics[3]][exp.label] = Score(pr.dev_steady)
+        ms = [r.metrics if r.stable else None for r in runs]
+        ok = [m for m in ms if m is not None]
+        if len(ok) < len(ms):
+            for m in metrics:
+                sim[m][exp.label] = Score(math.inf)
+            continue
+        sim[metrics[0]][exp.label] = _score([m.overshoot_percent for m in ok])
+        sim[metrics[1]][exp.label] = _score([m.settling_time for m in ok])
+        e = _score([m.steady_state_error * 1e3 for m in ok])
+        sim[metrics[2]][exp.label] = Score(abs(e.mean), e.spread)
+        sim[metrics[3]][exp.label] = Score(e.spread)
+    return [MetricRanking(tab.number, f"{rate:g} Hz", m, thesis[m], sim[m]) for m in metrics]
+
+
 def section_solenoid(
-    ctx: Context, tab: SolenoidTable, results: dict[tuple[str, str, float], SolenoidResult]
+    ctx: Context,
+    tab: SolenoidTable,
+    results: dict[tuple[str, str, float], SolenoidResult],
+    rankings: list[MetricRanking],
 ) -> Section:
-    """One of Tables 7.2-7.5: per-repeat table and summary table per sample rate, and a figure."""
+    """One of Tables 7.2-7.5: per-repeat table, summary table and rankings per sample rate, and a figure;
+    the rankings are also appended to ``rankings``."""
     steady_name = "steady state x' (mm)" if tab.final_position else "steady-state error (mm)"
     parts = [
         f"Settling band ±{tab.band * 100:.0f} %. Repeats: F_c = "
@@ -348,14 +397,9 @@ def section_solenoid(
         "Steady-state error is r - x' (the thesis's sign convention is not stated)."
     ]
     fig, ax = figure(len(tab.experiments), len(SOL_RATES), width=12.0, height=2.8 * len(tab.experiments))
-    mismatches: list[str] = []
     cycling: list[str] = []
     for rate_i, rate in enumerate(SOL_RATES):
         per_run, summary = [], []
-        ts_sim: dict[str, float | None] = {}
-        ts_thesis: dict[str, float | None] = {}
-        err_sim: dict[str, float | None] = {}
-        err_thesis: dict[str, float | None] = {}
         for exp_i, exp in enumerate(tab.experiments):
             res = results[tab.number, exp.label, rate]
             ms, pr = res.metrics, exp.printed
@@ -415,19 +459,12 @@ def section_solenoid(
                     UNSTABLE_SAMPLED if diverged else fmt(row.overshoot_mean, ".2f"),
                 ]
             )
-            ts_sim[exp.label], ts_thesis[exp.label] = row.settling_time_mean, pr.mean_settling
-            err = row.steady_state_error_mean * 1e3
-            err_sim[exp.label] = abs(err)
-            err_thesis[exp.label] = abs(pr.mean_steady - 1.8) if tab.final_position else abs(pr.mean_steady)
+        ranked = solenoid_rankings(tab, rate, results)
+        rankings.extend(ranked)
         ranks = (
-            f"Ranking by mean settling time: simulation {_rank(ts_sim)}; thesis {_rank(ts_thesis)} -> "
-            f"{'reproduced' if _rank(ts_sim) == _rank(ts_thesis) else 'NOT reproduced'}. By |mean "
-            f"steady-state error|: simulation {_rank(err_sim)}; thesis {_rank(err_thesis)} -> "
-            f"{'reproduced' if _rank(err_sim) == _rank(err_thesis) else 'NOT reproduced'}."
+            f"**{rate:g} Hz**, controller orderings, best first (`<`: differ by more than the repeats' "
+            "spread, `≈`: a tie):\n\n" + markdown(ranked)
         )
-        for what, sim, th in (("settling", ts_sim, ts_thesis), ("|steady-state error|", err_sim, err_thesis)):
-            if _rank(sim) != _rank(th):
-                mismatches.append(f"{what} at {rate:g} Hz: simulation {_rank(sim)}, thesis {_rank(th)}")
         parts.append(
             f"**{rate:g} Hz**, per repeat (simulated | thesis):\n\n"
             + table(
@@ -463,8 +500,6 @@ def section_solenoid(
             )
             + f"\n\n{ranks}"
         )
-    if mismatches:
-        ctx.finding(f"Table {tab.number}: controller order not reproduced for " + "; ".join(mismatches) + ".")
     if cycling:
         ctx.finding(
             f"Table {tab.number}: {', '.join(cycling)} keeps oscillating (no settling within the first half "
@@ -619,9 +654,57 @@ def _piezo_loops() -> str:
     )
 
 
-def section_table_7_7(ctx: Context) -> Section:
-    """Table 7.7: PI, 2-mode ZV and MRZV on the piezo, simulated vs experiment."""
+PZ_METRICS = (
+    "mean RMSE (µm)",
+    "mean settling ±5 % (s)",
+    "|mean steady-state error| (µm)",
+    "std steady-state error (µm)",
+    "std RMSE (µm)",
+)
+
+
+def piezo_rankings(results: dict[tuple[float, str], list[Run]]) -> list[MetricRanking]:
+    """Every metric of Table 7.7 per set point: the thesis's printed means with their printed deviations
+    as the spread (none for settling and the deviations themselves), and the simulation's repeats."""
+    out = []
+    for sp in sorted({k[0] for k in results}):
+        thesis: dict[str, dict[str, Score]] = {m: {} for m in PZ_METRICS}
+        sim: dict[str, dict[str, Score]] = {m: {} for m in PZ_METRICS}
+        for label, _, _ in PZ_CONTROLLERS:
+            rmse, settle, ss, dev_ss, dev_rmse = THESIS_77[sp, label]
+            for m, score in zip(
+                PZ_METRICS,
+                (
+                    Score(rmse, dev_rmse),
+                    Score(settle),
+                    Score(abs(ss), dev_ss),
+                    Score(dev_ss),
+                    Score(dev_rmse),
+                ),
+                strict=True,
+            ):
+                thesis[m][label] = score
+            runs = results[sp, label]
+            ms = [r.metrics for r in runs if r.stable and r.metrics is not None]
+            if len(ms) < len(runs):
+                for m in PZ_METRICS:
+                    sim[m][label] = Score(math.inf)
+                continue
+            r_ = _score([m.rmse * 1e6 for m in ms])
+            e = _score([m.steady_state_error * 1e6 for m in ms])
+            values = (r_, _score([m.settling_time for m in ms]), Score(abs(e.mean), e.spread))
+            for m, score in zip(PZ_METRICS, (*values, Score(e.spread), Score(r_.spread)), strict=True):
+                sim[m][label] = score
+        out += [MetricRanking("7.7", f"{sp:g} µm", m, thesis[m], sim[m]) for m in PZ_METRICS]
+    return out
+
+
+def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
+    """Table 7.7: PI, 2-mode ZV and MRZV on the piezo, simulated vs experiment; its rankings are also
+    appended to ``rankings``."""
     results = run_piezo(ctx)
+    ranked = piezo_rankings(results)
+    rankings.extend(ranked)
     loops = _piezo_loops()
     dc54 = identified_dc_gain()
     rows_a, rows_b = [], []
@@ -745,6 +828,9 @@ def section_table_7_7(ctx: Context) -> Section:
         )
         + "\n\n"
         + rank_text
+        + "\n\nController orderings with a margin, best first (`<`: differ by more than the spread, `≈`: a "
+        "tie; the thesis's spread is its printed deviation, where it prints one):\n\n"
+        + markdown(ranked)
         + "\n\n"
         + loops
         + "\n\n"
@@ -784,14 +870,49 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
         "two readings' below compares it with the other."
     )
     out = [Section("Chapter 7: the experiments, in simulation", intro, level=2)]
-    out += [section_solenoid(ctx, tab, results) for tab in tables]
+    rankings: list[MetricRanking] = []
+    out += [section_solenoid(ctx, tab, results, rankings) for tab in tables]
     out.append(section_vmrzvb_readings(ctx, tables, results))
-    out.append(section_table_7_7(ctx))
+    out.append(section_table_7_7(ctx, rankings))
+    out.append(section_rankings(ctx, rankings))
     _solenoid_findings(ctx, results)
     return out
 
 
 KMP_PROBE = (0.2, 0.5, 1.0, 2.0, 5.0)
+CALIBRATION = (
+    "uncalibrated, all tables"  # no table is fitted yet: every one predicts from the identified models
+)
+
+
+def ordering_summary(rankings: Sequence[MetricRanking]) -> str:
+    """The report's one ordering summary line: at the thesis's rates (solenoid 500 Hz, piezo), and with
+    the solenoid at 10 kHz."""
+    thesis_rates = [r for r in rankings if r.case != "10000 Hz"]
+    fast = [r for r in rankings if r.case != "500 Hz"]
+    return (
+        f"**Ordering summary ({CALIBRATION}):** "
+        f"{summary(thesis_rates, 'Tables 7.2-7.7 at the thesis rates')} (solenoid 500 Hz, piezo 10 kHz "
+        "DSP simulated at 1 MHz); "
+        f"{summary(fast, 'with the solenoid at 10 kHz')}."
+    )
+
+
+def section_rankings(ctx: Context, rankings: Sequence[MetricRanking]) -> Section:
+    """All the Chapter 7 orderings, and the summary line."""
+    line = ordering_summary(rankings)
+    ctx.finding(line.replace("**", ""))
+    body = (
+        f"{line}\n\nFor every metric of Tables 7.2-7.7 and every pair of controllers in a table, the "
+        "thesis's relation (better, worse, or a tie) against the simulation's. Every metric is lower-is-"
+        "better. Two controllers tie when their means differ by no more than the larger of their repeats' "
+        "spreads (population std (7.4) over the three runs; the thesis's printed deviations for Table 7.7; "
+        "none where a table prints one number, such as a deviation). A pair is reproduced when both give "
+        "the same relation, a tie only by a tie. A repeat that never settled or diverged counts as worse "
+        "than any value. No stage model is calibrated yet: every table is a prediction of the identified "
+        "models.\n\n" + markdown(rankings)
+    )
+    return Section("Controller rankings with a margin (Tables 7.2-7.7)", body)
 
 
 @dataclass(frozen=True)

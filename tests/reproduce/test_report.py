@@ -250,3 +250,14 @@ def test_friction_per_experiment() -> None:
     assert chapter7.repeat_friction("7.2") == pytest.approx([1.17, 1.3, 1.43])
     for number in ("7.3", "7.4", "7.5"):
         assert chapter7.repeat_friction(number) == pytest.approx([0.648, 0.72, 0.792])
+
+
+def test_report_has_the_ordering_summary_line(report: Path) -> None:
+    text = report.read_text()
+    found = re.search(
+        r"\*\*Ordering summary \(uncalibrated, all tables\):\*\* (\d+) of (\d+) pairwise orderings", text
+    )
+    assert found and 0 <= int(found[1]) <= int(found[2])
+    # 7.2: 2 controllers, 7.3: 3, 7.4, 7.5: 2 each -> 1 + 3 + 1 + 1 pairs x 4 metrics; 7.7: 3 pairs x 5 x 3
+    assert int(found[2]) == 6 * 4 + 3 * 5 * 3
+    assert "Controller rankings with a margin" in text
