@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint typecheck unit reproduce frontend frontend-test e2e chromium postgresql bench wheel clean
+.PHONY: install run test lint typecheck unit reproduce calibrate frontend frontend-test e2e chromium postgresql bench wheel clean
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -54,6 +54,10 @@ unit: install postgresql frontend
 
 reproduce: install
 	$(BIN)/stagelab reproduce --out reports/thesis
+
+# rerun the solenoid's friction fit of the reproduction (Tables 7.2/7.3) and print it
+calibrate: install
+	$(BIN)/python -m reproduce.calibration
 
 test: lint typecheck unit frontend-test e2e reproduce
 

@@ -17,6 +17,17 @@ from typing import Any
 
 import numpy as np
 
+from reproduce.calibration import (
+    FITTED,
+    PREDICTED,
+    REPEATS,
+    Friction,
+    calibrate,
+    family_of,
+    means,
+    residuals,
+    table_targets,
+)
 from reproduce.chapter4 import (
     OVERSHOOT_443,
     X_OFFSET,
@@ -52,7 +63,7 @@ SOL_RATES = (500.0, 10_000.0)  # Hz
 # 7.1.1, Figure 7.1: Table 7.2) and 0.72 from its balance runs (Section 7.1.3, Figure 7.3: Tables 7.3-7.5).
 # The three repeats vary it by -10 %, 0 and +10 % around the experiment's value.
 SOL_FC = {"7.2": 1.3, "7.3": 0.72, "7.4": 0.72, "7.5": 0.72}
-SOL_REPEATS = (0.9, 1.0, 1.1)
+SOL_REPEATS = REPEATS
 
 
 def repeat_friction(table_number: str) -> list[float]:
@@ -278,35 +289,51 @@ class SolenoidResult:
 
 
 def _specs(
-    ctx: Context, tab: SolenoidTable, exp: Experiment, rate: float, params: dict[str, Any]
+    ctx: Context,
+    tab: SolenoidTable,
+    exp: Experiment,
+    rate: float,
+    params: dict[str, Any],
+    plants: Sequence[dict[str, float]] | None = None,
 ) -> list[dict[str, Any]]:
-    """The scenarios of one controller's repeats at one rate, with controller parameters ``params``."""
+    """The scenarios of one controller's repeats at one rate, with controller parameters ``params`` and
+    the repeats' plant parameters ``plants`` (default: the experiment's Coulomb friction +-10 %)."""
     return [
         scenario(
             "dual_solenoid",
             exp.controller,
             SOL_SP,
             ctx.pick(1.0, 0.6),
-            plant_params={"coulomb": fc},
+            plant_params=plant,
             controller_params=params,
             initial=SOL_X0,
             rate=rate,
             band=tab.band,
         )
-        for fc in repeat_friction(tab.number)
+        for plant in plants or [{"coulomb": fc} for fc in repeat_friction(tab.number)]
     ]
 
 
 def run_solenoid(
-    ctx: Context, tables: Sequence[SolenoidTable]
+    ctx: Context,
+    tables: Sequence[SolenoidTable],
+    fitted: dict[str, Friction] | None = None,
+    rates: Sequence[float] = SOL_RATES,
 ) -> dict[tuple[str, str, float], SolenoidResult]:
-    """Every repeat of every table at both rates, keyed by (table number, label, rate)."""
+    """Every repeat of every table at ``rates``, keyed by (table number, label, rate); with ``fitted``,
+    each table's repeats use its family's calibrated friction (scaled by ``REPEATS``)."""
+
+    def plants(number: str) -> list[dict[str, float]] | None:
+        if fitted is None:
+            return None
+        return [fitted[family_of(number)].plant_params(f) for f in REPEATS]
+
     jobs = [
         ((tab.number, exp.label, rate), spec)
         for tab in tables
         for exp in tab.experiments
-        for rate in SOL_RATES
-        for spec in _specs(ctx, tab, exp, rate, exp.params[rate])
+        for rate in rates
+        for spec in _specs(ctx, tab, exp, rate, exp.params[rate], plants(tab.number))
     ]
     runs = ctx.map(lambda job: run(job[1]), jobs)
     out: dict[tuple[str, str, float], SolenoidResult] = {}
@@ -874,23 +901,38 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
     out += [section_solenoid(ctx, tab, results, rankings) for tab in tables]
     out.append(section_vmrzvb_readings(ctx, tables, results))
     out.append(section_table_7_7(ctx, rankings))
-    out.append(section_rankings(ctx, rankings))
+    fitted = calibrate(tables, ctx.quick, ctx.map)
+    calibrated_results = run_solenoid(ctx, tables, fitted, rates=(CAL_RATE,))
+    calibrated = [r for tab in tables for r in solenoid_rankings(tab, CAL_RATE, calibrated_results)]
+    out.append(section_calibration(ctx, tables, fitted, calibrated_results, calibrated))
+    out.append(section_rankings(ctx, rankings, calibrated))
     _solenoid_findings(ctx, results)
     return out
 
 
 KMP_PROBE = (0.2, 0.5, 1.0, 2.0, 5.0)
-CALIBRATION = (
-    "uncalibrated, all tables"  # no table is fitted yet: every one predicts from the identified models
-)
+CAL_RATE = 500.0  # Hz, the rate the solenoid's friction is fitted and its calibrated tables run at
+CALIBRATION = "uncalibrated, all tables"  # the identified models, every table a prediction
 
 
-def ordering_summary(rankings: Sequence[MetricRanking]) -> str:
-    """The report's one ordering summary line: at the thesis's rates (solenoid 500 Hz, piezo), and with
-    the solenoid at 10 kHz."""
+def ordering_summary(
+    rankings: Sequence[MetricRanking], calibrated: Sequence[MetricRanking] | None = None
+) -> str:
+    """The report's one ordering summary line: on the calibrated solenoid, fitted and predicted tables
+    apart; and uncalibrated, at the thesis's rates (solenoid 500 Hz, piezo) and with the solenoid at
+    10 kHz."""
     thesis_rates = [r for r in rankings if r.case != "10000 Hz"]
     fast = [r for r in rankings if r.case != "500 Hz"]
-    return (
+    cal = ""
+    if calibrated:
+        fit = [r for r in calibrated if r.table in FITTED]
+        pred = [r for r in calibrated if r.table in PREDICTED]
+        cal = (
+            f"**Ordering summary (calibrated solenoid, 500 Hz):** fitted Tables "
+            f"{', '.join(sorted(FITTED))}: {summary(fit, 'fitted')}; predicted Tables "
+            f"{', '.join(sorted(PREDICTED))}: {summary(pred, 'predicted')}. "
+        )
+    return cal + (
         f"**Ordering summary ({CALIBRATION}):** "
         f"{summary(thesis_rates, 'Tables 7.2-7.7 at the thesis rates')} (solenoid 500 Hz, piezo 10 kHz "
         "DSP simulated at 1 MHz); "
@@ -898,9 +940,105 @@ def ordering_summary(rankings: Sequence[MetricRanking]) -> str:
     )
 
 
-def section_rankings(ctx: Context, rankings: Sequence[MetricRanking]) -> Section:
+def section_calibration(
+    ctx: Context,
+    tables: Sequence[SolenoidTable],
+    fitted: dict[str, Friction],
+    results: dict[tuple[str, str, float], SolenoidResult],
+    calibrated: Sequence[MetricRanking],
+) -> Section:
+    """The calibrated solenoid: the fitted friction, residuals of the fitted and the predicted tables."""
+    identified = {"on-off": SOL_FC["7.2"], "balance": SOL_FC["7.3"]}
+    fit_rows = [
+        [
+            family,
+            ", ".join(n for n, f in {**FITTED, **PREDICTED}.items() if f == family and n in FITTED),
+            ", ".join(n for n, f in PREDICTED.items() if f == family) or DASH,
+            fmt(fr.coulomb, ".4g"),
+            fmt(fr.static, ".4g"),
+            f"{identified[family]:g}",
+            fmt(fr.cost, ".2f"),
+            str(fr.evaluations),
+        ]
+        for family, fr in fitted.items()
+    ]
+    rows: list[list[str]] = []
+    squares: dict[str, list[float]] = {"fit": [], "prediction": []}
+    for tab in tables:
+        role = "fit" if tab.number in FITTED else "prediction"
+        for target in table_targets(tab):
+            simulated = means(results[tab.number, target.label, CAL_RATE].runs)
+            res = residuals(target, simulated)
+            squares[role] += [v * v for v in res.values()]
+            for metric, name, spec in (
+                ("overshoot", "mean overshoot (%)", ".2f"),
+                ("settling", "mean settling (s)", ".4f"),
+                ("steady", "mean steady-state error r - x' (mm)", ".4f"),
+            ):
+                rows.append(
+                    [
+                        tab.number,
+                        role,
+                        target.label,
+                        name,
+                        fmt(target.means[metric], spec),
+                        UNSTABLE_SAMPLED if simulated is None else fmt(simulated[metric], spec),
+                        fmt(target.scales[metric], spec),
+                        fmt(res[metric], "+.2f"),
+                    ]
+                )
+    rms = {k: math.sqrt(sum(v) / len(v)) if v else math.nan for k, v in squares.items()}
+    fit_r = [r for r in calibrated if r.table in FITTED]
+    pred_r = [r for r in calibrated if r.table in PREDICTED]
+    body = (
+        "The identified model (4.24) with its friction fitted to the thesis's experiments "
+        "(`reproduce.calibration`, rerun with `python -m reproduce.calibration [--quick]`): a deterministic "
+        "two-stage grid over the Coulomb friction F_c and the static friction F_s >= F_c (Stribeck "
+        "velocity 1 mm/s), at 500 Hz, separately for the two experiment families whose friction the thesis "
+        "identified apart (on-off 1.3, balance 0.72, Sections 7.1.1/7.1.3). The cost is the sum of squared "
+        "residuals of each controller's mean overshoot, settling time and steady-state error over three "
+        "repeats (friction x0.9, x1, x1.1), each in units of the spread of the thesis's own three runs (at "
+        "least 1 %, 5 ms, 5 µm). Tables 7.2 and 7.3 are fitted; **Tables 7.4 and 7.5 are predictions** of "
+        "the balance family's fit, not used by it.\n\n"
+        + table(
+            [
+                "family",
+                "fitted on",
+                "predicts",
+                "F_c (m/s^2)",
+                "F_s (m/s^2)",
+                "thesis's identified F_c",
+                "cost",
+                "grid points",
+            ],
+            fit_rows,
+        )
+        + f"\n\nResiduals at 500 Hz (simulated mean - thesis mean, in units of the thesis's spread): RMS "
+        f"{rms['fit']:.2f} on the fitted tables, {rms['prediction']:.2f} on the predicted ones.\n\n"
+        + table(
+            [
+                "table",
+                "role",
+                "controller",
+                "metric",
+                "thesis mean",
+                "calibrated simulation",
+                "thesis spread",
+                "residual (spreads)",
+            ],
+            rows,
+        )
+        + f"\n\nOrderings on the calibrated stage: {summary(fit_r, 'fitted')}; "
+        f"{summary(pred_r, 'predicted')}.\n\n" + markdown(calibrated)
+    )
+    return Section("Calibrated solenoid stage: fit on Tables 7.2/7.3, prediction of Tables 7.4/7.5", body)
+
+
+def section_rankings(
+    ctx: Context, rankings: Sequence[MetricRanking], calibrated: Sequence[MetricRanking]
+) -> Section:
     """All the Chapter 7 orderings, and the summary line."""
-    line = ordering_summary(rankings)
+    line = ordering_summary(rankings, calibrated)
     ctx.finding(line.replace("**", ""))
     body = (
         f"{line}\n\nFor every metric of Tables 7.2-7.7 and every pair of controllers in a table, the "
@@ -909,8 +1047,9 @@ def section_rankings(ctx: Context, rankings: Sequence[MetricRanking]) -> Section
         "spreads (population std (7.4) over the three runs; the thesis's printed deviations for Table 7.7; "
         "none where a table prints one number, such as a deviation). A pair is reproduced when both give "
         "the same relation, a tie only by a tie. A repeat that never settled or diverged counts as worse "
-        "than any value. No stage model is calibrated yet: every table is a prediction of the identified "
-        "models.\n\n" + markdown(rankings)
+        "than any value. The uncalibrated tables below are predictions of the identified models; the "
+        "calibrated solenoid's orderings are in the section 'Calibrated solenoid stage'.\n\n"
+        + markdown(rankings)
     )
     return Section("Controller rankings with a margin (Tables 7.2-7.7)", body)
 

@@ -51,3 +51,16 @@ def test_tally_and_summary_line() -> None:
     assert summary([one, two], "uncalibrated") == (
         "1 of 2 pairwise orderings of the thesis reproduced (50 %), uncalibrated"
     )
+
+
+def test_calibration_residuals_in_units_of_the_thesis_spread() -> None:
+    from reproduce.calibration import FLOORS, Target, cost, residuals
+
+    target = Target(
+        "ZVB", "zvb", {}, 0.02, {"overshoot": 0.5, "settling": 0.04, "steady": 0.02}, dict(FLOORS)
+    )
+    res = residuals(target, {"overshoot": 1.5, "settling": 0.03, "steady": 0.03})  # floors 1 %, 5 ms, 5 µm
+    expected = {"overshoot": 1.0, "settling": -2.0, "steady": 2.0}
+    assert all(abs(res[k] - v) < 1e-9 for k, v in expected.items())
+    assert abs(cost([target], [{"overshoot": 1.5, "settling": 0.03, "steady": 0.03}]) - 9.0) < 1e-9
+    assert residuals(target, None) == dict.fromkeys(FLOORS, 100.0)  # a diverged controller

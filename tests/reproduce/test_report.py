@@ -261,3 +261,29 @@ def test_report_has_the_ordering_summary_line(report: Path) -> None:
     # 7.2: 2 controllers, 7.3: 3, 7.4, 7.5: 2 each -> 1 + 3 + 1 + 1 pairs x 4 metrics; 7.7: 3 pairs x 5 x 3
     assert int(found[2]) == 6 * 4 + 3 * 5 * 3
     assert "Controller rankings with a margin" in text
+
+
+def test_calibration_targets_are_the_thesis_printed_values(tmp_path: Path) -> None:
+    from reproduce.calibration import FLOORS, table_targets
+
+    row = chapter4.table_4_1(Context(tmp_path, quick=True))[-1]
+    tables = {t.number: t for t in chapter7.solenoid_tables({500.0: row, 10_000.0: row})}
+    balance = table_targets(tables["7.3"])[0]
+    assert balance.label == "Balance" and balance.means["settling"] == 0.5067
+    assert balance.means["overshoot"] == pytest.approx((99.71 + 89.99 + 89.85) / 3)
+    assert balance.scales["steady"] == pytest.approx(0.0316, abs=5e-5)  # (7.4) of -0.084, -0.149, -0.153
+    on_off = table_targets(tables["7.2"])[0]
+    assert on_off.means["steady"] == pytest.approx(1.8 - 1.795)  # Table 7.2 prints x', not r - x'
+    assert all(v >= FLOORS[k] for t in table_targets(tables["7.4"]) for k, v in t.scales.items())
+
+
+def test_report_calibrated_fit_and_prediction(report: Path) -> None:
+    text = report.read_text()
+    assert "### Calibrated solenoid stage: fit on Tables 7.2/7.3, prediction of Tables 7.4/7.5" in text
+    assert re.search(r"RMS \d+\.\d+ on the fitted tables, \d+\.\d+ on the predicted ones", text)
+    found = re.search(
+        r"\*\*Ordering summary \(calibrated solenoid, 500 Hz\):\*\* fitted Tables 7.2, 7.3: (\d+) of (\d+) "
+        r"pairwise orderings .*?predicted Tables 7.4, 7.5: (\d+) of (\d+)",
+        text,
+    )
+    assert found and int(found[2]) == (1 + 3) * 4 and int(found[4]) == (1 + 1) * 4
