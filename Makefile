@@ -57,7 +57,7 @@ reproduce: install
 
 # rerun the solenoid's friction fit of the reproduction (Tables 7.2/7.3) and print it
 calibrate: install
-	$(BIN)/python -m reproduce.calibration
+	$(BIN)/python -m reproduce.calibrate
 
 test: lint typecheck unit frontend-test e2e reproduce
 

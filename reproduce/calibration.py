@@ -12,19 +12,15 @@ The cost is the sum over a table's controllers of squared residuals (simulated -
 overshoot, mean settling time and mean steady-state error over the three repeats (F_c and F_s both
 scaled by ``REPEATS``), each divided by the spread of the thesis's own three runs of that metric (at
 least ``FLOORS``): a residual of 1 is one experimental repeat spread. A repeat that never settles counts
-its record length as its settling time. Command: ``python -m reproduce.calibration [--quick]`` prints
+its record length as its settling time. Command: ``python -m reproduce.calibrate [--quick]`` prints
 the fit.
 """
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -202,24 +198,3 @@ def calibrate(
 def family_of(table_number: str) -> str:
     """The experiment family whose fit a table uses."""
     return FITTED.get(table_number) or PREDICTED[table_number]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m reproduce.calibration [--quick]``: rerun the fit and print it as JSON."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
-    parser.add_argument("--quick", action="store_true", help="coarser grid, shorter records")
-    args = parser.parse_args(argv)
-    from reproduce.chapter4 import table_4_1
-    from reproduce.chapter7 import solenoid_tables
-    from reproduce.report import Context
-
-    ctx = Context(out=Path("."), quick=args.quick)
-    rows = {RATE: next(r for r in table_4_1(ctx, RATE) if math.isclose(r.setpoint_prime, 1.8e-3))}
-    rows[10_000.0] = rows[RATE]
-    fitted = calibrate(solenoid_tables(rows), args.quick, ctx.map)
-    print(json.dumps({k: asdict(v) for k, v in fitted.items()}, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

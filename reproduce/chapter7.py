@@ -992,7 +992,7 @@ def section_calibration(
     pred_r = [r for r in calibrated if r.table in PREDICTED]
     body = (
         "The identified model (4.24) with its friction fitted to the thesis's experiments "
-        "(`reproduce.calibration`, rerun with `python -m reproduce.calibration [--quick]`): a deterministic "
+        "(`reproduce.calibration`, rerun with `python -m reproduce.calibrate [--quick]`): a deterministic "
         "two-stage grid over the Coulomb friction F_c and the static friction F_s >= F_c (Stribeck "
         "velocity 1 mm/s), at 500 Hz, separately for the two experiment families whose friction the thesis "
         "identified apart (on-off 1.3, balance 0.72, Sections 7.1.1/7.1.3). The cost is the sum of squared "

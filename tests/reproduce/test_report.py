@@ -287,3 +287,15 @@ def test_report_calibrated_fit_and_prediction(report: Path) -> None:
         text,
     )
     assert found and int(found[2]) == (1 + 3) * 4 and int(found[4]) == (1 + 1) * 4
+
+
+def test_calibrate_command_prints_the_fit(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from reproduce import calibrate
+
+    assert calibrate.main(["--quick"]) == 0
+    fitted = json.loads(capsys.readouterr().out)
+    assert set(fitted) == {"on-off", "balance"}
+    for family in fitted.values():
+        assert 0.0 < family["coulomb"] <= family["static"] and family["evaluations"] >= 8
