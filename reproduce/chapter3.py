@@ -379,7 +379,7 @@ def section_3_17(ctx: Context, cases: dict[float, MrcCase]) -> Section:
     ]
     times = f"{len(up)} time{'s' if len(up) > 1 else ''}"
     stretches = "; ".join(
-        f"from {v0 * 1e6:.1f} at k_mp = {k0:g} to {v1 * 1e6:.1f} at {k1:g}" for k0, v0, k1, v1 in up
+        f"from {v0 * 1e6:.1f} at k_mp = {k0:.4g} to {v1 * 1e6:.1f} at {k1:.4g}" for k0, v0, k1, v1 in up
     )
     verdict = (
         "decreases monotonically over this grid, as the thesis states"
