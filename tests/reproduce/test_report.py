@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import chapter3, chapter4, chapter5, write_report
-from reproduce.report import Context, delta, fmt, table
+from reproduce import chapter3, chapter4, chapter5, chapter7, write_report
+from reproduce.report import Context, Run, delta, fmt, run, scenario, table
+from simulation.scenario import prepare
 
 HEADINGS = [
     "(3.22): ZV shaper",
@@ -177,3 +178,124 @@ def test_reproduce_without_matplotlib_exits_2_naming_the_extra(tmp_path: Path) -
     assert done.returncode == 2, done.stderr
     assert "stagelab[report]" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "report.md").exists()
+
+
+def test_figure_3_17_l2_rises_between_5_75_and_8() -> None:
+    # the closed form (3.48)-(3.51) over 2 s at F_c = 1.5: the thesis's "decreases monotonically" is false
+    low, high = chapter3.l2_closed_form(5.75, 2.0), chapter3.l2_closed_form(8.0, 2.0)
+    assert low == pytest.approx(31.16e-6, rel=2e-3) and high == pytest.approx(39.19e-6, rel=2e-3)
+    assert chapter3.l2_closed_form(100.0, 2.0) < low
+
+
+def test_rises_finds_each_stretch_of_increase() -> None:
+    ks = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    values = [9.0, 8.0, 8.5, 8.7, 3.0, 4.0, 2.0]
+    assert chapter3.rises(ks, values) == [(2.0, 8.0, 4.0, 8.7), (5.0, 3.0, 6.0, 4.0)]
+    assert chapter3.rises(ks, sorted(values, reverse=True)) == []
+    assert 5.75 in chapter3.dense_gains(quick=True) and 8.0 in chapter3.dense_gains(quick=True)
+
+
+def test_4_41_constant_is_a_misprint_of_9966() -> None:
+    assert chapter4.partial_fractions_constant() == pytest.approx(9966.2, abs=0.05)
+    assert chapter4.dc_gain_441() == pytest.approx(0.0226, abs=5e-4)  # as printed, 99.66
+    assert chapter4.dc_gain_441(9966.2) == pytest.approx(1.0, abs=5e-4)
+
+
+def test_sampled_divergence_has_no_number() -> None:
+    cell = chapter5.pi_cell(5.0, 1000.0)
+    assert cell.stable and cell.sampled_diverges
+    assert cell.rmse is None and cell.label.startswith("unstable (sampled)")
+
+
+def test_report_flags_its_own_claims(report: Path) -> None:
+    text = report.read_text()
+    assert "unstable (sampled)" in text and "348.73" not in text
+    assert "withheld in this copy" not in text
+    assert "**Misprint**" in text and "9966.2" in text
+    assert "does **not** decrease monotonically" in text and "as the thesis states.\n" not in text
+
+
+def _vmrzvb(params: dict[str, object], controller: str = "vmrzvb") -> Run:
+    spec = scenario(
+        "dual_solenoid",
+        controller,
+        0.3e-3,
+        0.6,
+        plant_params={"coulomb": 0.72},
+        controller_params=params,
+        initial=-0.65e-3,
+        rate=500.0,
+        band=0.02,
+    )
+    return run(spec)
+
+
+def test_vmrzvb_loop_gain_reading() -> None:
+    spec = scenario("dual_solenoid", "vmrzvb", 0.3e-3, 0.01, controller_params={"k_m": 9000.0})
+    assert prepare(spec).design.cp[1] == 7500.0  # default: the loop keeps its K
+    spec["controller"]["params"]["loop_gain"] = "k_m"
+    assert prepare(spec).design.cp[1] == 9000.0
+    # Table 7.5 at 500 Hz: only with the loop at K does VMRZVB overshoot a few % and beat ZVB (K = 9000)
+    own = _vmrzvb({"k_m": 9000.0, "k_mp": 0.2})
+    both = _vmrzvb({"k_m": 9000.0, "k_mp": 0.2, "loop_gain": "k_m"})
+    zvb = _vmrzvb({"k": 9000.0}, "zvb")
+    assert own.metrics and both.metrics and zvb.metrics
+    assert own.metrics.overshoot_percent > 10.0 and both.metrics.overshoot_percent < 5.0
+    assert both.metrics.settling_time and zvb.metrics.settling_time and own.metrics.settling_time
+    assert both.metrics.settling_time < zvb.metrics.settling_time < own.metrics.settling_time
+
+
+def test_friction_per_experiment() -> None:
+    # Section 7.1.1: F_c = 1.3 from the on-off runs (Table 7.2); 7.1.3: 0.72 from the balance runs
+    assert chapter7.repeat_friction("7.2") == pytest.approx([1.17, 1.3, 1.43])
+    for number in ("7.3", "7.4", "7.5"):
+        assert chapter7.repeat_friction(number) == pytest.approx([0.648, 0.72, 0.792])
+
+
+def test_report_has_the_ordering_summary_line(report: Path) -> None:
+    text = report.read_text()
+    found = re.search(
+        r"\*\*Ordering summary \(uncalibrated, all tables\):\*\* (\d+) of (\d+) pairwise orderings", text
+    )
+    assert found and 0 <= int(found[1]) <= int(found[2])
+    # 7.2: 2 controllers, 7.3: 3, 7.4, 7.5: 2 each -> 1 + 3 + 1 + 1 pairs x 4 metrics; 7.7: 3 pairs x 5 x 3
+    assert int(found[2]) == 6 * 4 + 3 * 5 * 3
+    assert "Controller rankings with a margin" in text
+
+
+def test_calibration_targets_are_the_thesis_printed_values(tmp_path: Path) -> None:
+    from reproduce.calibration import FLOORS, table_targets
+
+    row = chapter4.table_4_1(Context(tmp_path, quick=True))[-1]
+    tables = {t.number: t for t in chapter7.solenoid_tables({500.0: row, 10_000.0: row})}
+    balance = table_targets(tables["7.3"])[0]
+    assert balance.label == "Balance" and balance.means["settling"] == 0.5067
+    assert balance.means["overshoot"] == pytest.approx((99.71 + 89.99 + 89.85) / 3)
+    assert balance.scales["steady"] == pytest.approx(0.0316, abs=5e-5)  # (7.4) of -0.084, -0.149, -0.153
+    on_off = table_targets(tables["7.2"])[0]
+    assert on_off.means["steady"] == pytest.approx(1.8 - 1.795)  # Table 7.2 prints x', not r - x'
+    assert all(v >= FLOORS[k] for t in table_targets(tables["7.4"]) for k, v in t.scales.items())
+
+
+def test_report_calibrated_fit_and_prediction(report: Path) -> None:
+    text = report.read_text()
+    assert "### Calibrated solenoid stage: fit on Tables 7.2/7.3, prediction of Tables 7.4/7.5" in text
+    assert re.search(r"RMS \d+\.\d+ on the fitted tables, \d+\.\d+ on the predicted ones", text)
+    found = re.search(
+        r"\*\*Ordering summary \(calibrated solenoid, 500 Hz\):\*\* fitted Tables 7.2, 7.3: (\d+) of (\d+) "
+        r"pairwise orderings .*?predicted Tables 7.4, 7.5: (\d+) of (\d+)",
+        text,
+    )
+    assert found and int(found[2]) == (1 + 3) * 4 and int(found[4]) == (1 + 1) * 4
+
+
+def test_calibrate_command_prints_the_fit(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from reproduce import calibrate
+
+    assert calibrate.main(["--quick"]) == 0
+    fitted = json.loads(capsys.readouterr().out)
+    assert set(fitted) == {"on-off", "balance"}
+    for family in fitted.values():
+        assert 0.0 < family["coulomb"] <= family["static"] and family["evaluations"] >= 8
