@@ -15,6 +15,9 @@ from backend.settings import Settings
 PUBLIC_MUTATIONS = {"/api/login", "/api/logout"}
 # POST only to carry a body: pure computations that change nothing, so readers may call them
 PURE_COMPUTATIONS = {"/api/shapers/design", "/api/identifications/{identification_id}/predict"}
+# offline jobs that touch no rig: readers may run sweeps, as they may simulate (one at a time, below the
+# service's priority: backend/sweeps.py)
+OFFLINE_JOBS = {"/api/sweeps", "/api/sweeps/{sweep_id}/cancel"}
 
 
 def api_routes(routes: list[object]) -> list[APIRoute]:
@@ -42,7 +45,8 @@ def test_every_mutating_route_requires_the_operator(tmp_path: Path) -> None:
     unprotected = [
         r.path
         for r in mutating
-        if r.path not in PUBLIC_MUTATIONS | PURE_COMPUTATIONS and operator not in _calls(r.dependant)
+        if r.path not in PUBLIC_MUTATIONS | PURE_COMPUTATIONS | OFFLINE_JOBS
+        and operator not in _calls(r.dependant)
     ]
     assert unprotected == []
 
