@@ -1,8 +1,9 @@
 """Chapter 7 in simulation: the dual solenoid experiments (Tables 7.2-7.5) and the piezo experiments
 (Table 7.7), three repeats each, in the thesis's table layout with its printed experimental numbers.
 
-Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) at the thesis's 500 Hz and at 10 kHz; the three
-repeats vary the Coulomb friction over the values the thesis observed (0.72, 1.0, 1.3 m/s^2). Piezo:
+Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) at the thesis's 500 Hz and at 10 kHz, with the
+Coulomb friction the thesis identified for each experiment (1.3 m/s^2 on-off, 0.72 balance); the three
+repeats vary it by -10 %, 0 and +10 %. Piezo:
 0.5, 1 and 1.2 µm steps at 1 MHz with a 0.5 nm rms sensor; the repeats vary the noise seed and turn
 the Bouc-Wen hysteresis on in the third. Statistics are the mean and population std (7.4).
 """
@@ -16,6 +17,17 @@ from typing import Any
 
 import numpy as np
 
+from reproduce.calibration import (
+    FITTED,
+    PREDICTED,
+    REPEATS,
+    Friction,
+    calibrate,
+    family_of,
+    means,
+    residuals,
+    table_targets,
+)
 from reproduce.chapter4 import (
     OVERSHOOT_443,
     X_OFFSET,
@@ -25,7 +37,20 @@ from reproduce.chapter4 import (
     zvoo_params,
 )
 from reproduce.chapter5 import THESIS_76, identified_dc_gain
-from reproduce.report import DASH, Context, Run, Section, delta, figure, fmt, run, scenario, table
+from reproduce.rankings import MetricRanking, Score, markdown, summary
+from reproduce.report import (
+    DASH,
+    UNSTABLE_SAMPLED,
+    Context,
+    Run,
+    Section,
+    delta,
+    figure,
+    fmt,
+    run,
+    scenario,
+    table,
+)
 from simulation.analysis import closed_loop, modes
 from simulation.controllers.base import dominant_pair
 from simulation.metrics import StepMetrics, mean_std, summarize
@@ -34,7 +59,25 @@ from simulation.shapers import residual_vibration, zv
 
 SOL_X0, SOL_SP = -0.65e-3, 0.3e-3  # m (x' = 0.85 mm -> 1.8 mm)
 SOL_RATES = (500.0, 10_000.0)  # Hz
-SOL_FC = (0.72, 1.0, 1.3)  # m/s^2
+# Coulomb friction per experiment (m/s^2), as the thesis identified it: 1.3 from its on-off runs (Section
+# 7.1.1, Figure 7.1: Table 7.2) and 0.72 from its balance runs (Section 7.1.3, Figure 7.3: Tables 7.3-7.5).
+# The three repeats vary it by -10 %, 0 and +10 % around the experiment's value.
+SOL_FC = {"7.2": 1.3, "7.3": 0.72, "7.4": 0.72, "7.5": 0.72}
+SOL_REPEATS = REPEATS
+
+
+def repeat_friction(table_number: str) -> list[float]:
+    """The Coulomb friction (m/s^2) of each repeat of a Chapter 7 solenoid table."""
+    return [round(SOL_FC[table_number] * f, 6) for f in SOL_REPEATS]
+
+
+# VMRZVB's reading (Sections 4.6, 7.1.6): "k_m" runs the loop and the reference model at K; "k" keeps the
+# loop at 7500 and takes only the reference model and shaper from K. See docs/models.md.
+VMRZVB_READING = "k_m"
+VMRZVB_READINGS = {
+    "k_m": "loop and reference model both at K",
+    "k": "loop at K = 7500, reference model and shaper at K",
+}
 PZ_SETPOINTS = (0.5e-6, 1e-6, 1.2e-6)  # m
 PZ_NOISE = 0.5e-9  # m rms
 PZ_REPEATS = ((1, False), (2, False), (3, True))  # (noise seed, hysteresis)
@@ -178,9 +221,9 @@ def solenoid_tables(zvoo: dict[float, ZvooRow]) -> list[SolenoidTable]:
                     ),
                 ),
                 Experiment(
-                    "VMRZVB (k_m = 6000)",
+                    "VMRZVB (K = 6000)",
                     "vmrzvb",
-                    _same({"k_m": 6000.0, "k_mp": 0.2}),
+                    _same({"k_m": 6000.0, "k_mp": 0.2, "loop_gain": VMRZVB_READING}),
                     Printed(
                         (5.29, 5.79, 3.27),
                         (0.036, 0.036, 0.036),
@@ -212,9 +255,9 @@ def solenoid_tables(zvoo: dict[float, ZvooRow]) -> list[SolenoidTable]:
                     ),
                 ),
                 Experiment(
-                    "VMRZVB (k_m = 9000)",
+                    "VMRZVB (K = 9000)",
                     "vmrzvb",
-                    _same({"k_m": 9000.0, "k_mp": 0.2}),
+                    _same({"k_m": 9000.0, "k_mp": 0.2, "loop_gain": VMRZVB_READING}),
                     Printed(
                         (3.25, 0.54, 3.80),
                         (0.030, 0.032, 0.030),
@@ -245,27 +288,53 @@ class SolenoidResult:
         return [m for m in out if m is not None]
 
 
+def _specs(
+    ctx: Context,
+    tab: SolenoidTable,
+    exp: Experiment,
+    rate: float,
+    params: dict[str, Any],
+    plants: Sequence[dict[str, float]] | None = None,
+) -> list[dict[str, Any]]:
+    """The scenarios of one controller's repeats at one rate, with controller parameters ``params`` and
+    the repeats' plant parameters ``plants`` (default: the experiment's Coulomb friction +-10 %)."""
+    return [
+        scenario(
+            "dual_solenoid",
+            exp.controller,
+            SOL_SP,
+            ctx.pick(1.0, 0.6),
+            plant_params=plant,
+            controller_params=params,
+            initial=SOL_X0,
+            rate=rate,
+            band=tab.band,
+        )
+        for plant in plants or [{"coulomb": fc} for fc in repeat_friction(tab.number)]
+    ]
+
+
 def run_solenoid(
-    ctx: Context, tables: Sequence[SolenoidTable]
+    ctx: Context,
+    tables: Sequence[SolenoidTable],
+    fitted: dict[str, Friction] | None = None,
+    rates: Sequence[float] = SOL_RATES,
 ) -> dict[tuple[str, str, float], SolenoidResult]:
-    """Every repeat of every table at both rates, keyed by (table number, label, rate)."""
-    jobs = []
-    for tab in tables:
-        for exp in tab.experiments:
-            for rate in SOL_RATES:
-                for fc in SOL_FC:
-                    spec = scenario(
-                        "dual_solenoid",
-                        exp.controller,
-                        SOL_SP,
-                        ctx.pick(1.0, 0.6),
-                        plant_params={"coulomb": fc},
-                        controller_params=exp.params[rate],
-                        initial=SOL_X0,
-                        rate=rate,
-                        band=tab.band,
-                    )
-                    jobs.append(((tab.number, exp.label, rate), spec))
+    """Every repeat of every table at ``rates``, keyed by (table number, label, rate); with ``fitted``,
+    each table's repeats use its family's calibrated friction (scaled by ``REPEATS``)."""
+
+    def plants(number: str) -> list[dict[str, float]] | None:
+        if fitted is None:
+            return None
+        return [fitted[family_of(number)].plant_params(f) for f in REPEATS]
+
+    jobs = [
+        ((tab.number, exp.label, rate), spec)
+        for tab in tables
+        for exp in tab.experiments
+        for rate in rates
+        for spec in _specs(ctx, tab, exp, rate, exp.params[rate], plants(tab.number))
+    ]
     runs = ctx.map(lambda job: run(job[1]), jobs)
     out: dict[tuple[str, str, float], SolenoidResult] = {}
     exps = {(t.number, e.label): e for t in tables for e in t.experiments}
@@ -294,44 +363,90 @@ def _rank(values: Mapping[str, float | None]) -> str:
     return f"{text} (not settled: {', '.join(missing)})".strip() if missing else text
 
 
+def _score(values: Sequence[float | None]) -> Score:
+    """Mean and population std of repeats; inf if one of them has no value (never settled, diverged)."""
+    if any(v is None for v in values):
+        return Score(math.inf)
+    mean, std = mean_std([float(v) for v in values if v is not None])
+    return Score(mean, std)
+
+
+def solenoid_rankings(
+    tab: SolenoidTable, rate: float, results: dict[tuple[str, str, float], SolenoidResult]
+) -> list[MetricRanking]:
+    """Every metric of a solenoid table at one rate: the thesis's scores (from its printed runs) and the
+    simulation's (from its repeats); a diverged repeat scores inf."""
+    metrics = (
+        "overshoot (%)",
+        "mean settling (s)",
+        "|mean steady-state error| (mm)",
+        "std steady state (mm)",
+    )
+    thesis: dict[str, dict[str, Score]] = {m: {} for m in metrics}
+    sim: dict[str, dict[str, Score]] = {m: {} for m in metrics}
+    for exp in tab.experiments:
+        pr, runs = exp.printed, results[tab.number, exp.label, rate].runs
+        errors = [1.8 - x for x in pr.steady] if tab.final_position else list(pr.steady)
+        err_std = mean_std(errors)[1]
+        printed_err = 1.8 - pr.mean_steady if tab.final_position else pr.mean_steady
+        thesis[metrics[0]][exp.label] = _score(pr.overshoot)
+        thesis[metrics[1]][exp.label] = Score(pr.mean_settling, mean_std(pr.settling)[1])
+        thesis[metrics[2]][exp.label] = Score(abs(printed_err), err_std)
+        thesis[metrics[3]][exp.label] = Score(pr.dev_steady)
+        ms = [r.metrics if r.stable else None for r in runs]
+        ok = [m for m in ms if m is not None]
+        if len(ok) < len(ms):
+            for m in metrics:
+                sim[m][exp.label] = Score(math.inf)
+            continue
+        sim[metrics[0]][exp.label] = _score([m.overshoot_percent for m in ok])
+        sim[metrics[1]][exp.label] = _score([m.settling_time for m in ok])
+        e = _score([m.steady_state_error * 1e3 for m in ok])
+        sim[metrics[2]][exp.label] = Score(abs(e.mean), e.spread)
+        sim[metrics[3]][exp.label] = Score(e.spread)
+    return [MetricRanking(tab.number, f"{rate:g} Hz", m, thesis[m], sim[m]) for m in metrics]
+
+
 def section_solenoid(
-    ctx: Context, tab: SolenoidTable, results: dict[tuple[str, str, float], SolenoidResult]
+    ctx: Context,
+    tab: SolenoidTable,
+    results: dict[tuple[str, str, float], SolenoidResult],
+    rankings: list[MetricRanking],
 ) -> Section:
-    """One of Tables 7.2-7.5: per-repeat table and summary table per sample rate, and a figure."""
+    """One of Tables 7.2-7.5: per-repeat table, summary table and rankings per sample rate, and a figure;
+    the rankings are also appended to ``rankings``."""
     steady_name = "steady state x' (mm)" if tab.final_position else "steady-state error (mm)"
     parts = [
-        f"Settling band ±{tab.band * 100:.0f} %. Repeats: F_c = {', '.join(f'{fc:g}' for fc in SOL_FC)} "
-        "m/s^2 in the simulation; the thesis's three runs are unlabelled experiments (shown in row order). "
+        f"Settling band ±{tab.band * 100:.0f} %. Repeats: F_c = "
+        f"{', '.join(f'{fc:g}' for fc in repeat_friction(tab.number))} m/s^2 in the simulation (the "
+        f"thesis's {SOL_FC[tab.number]:g} for this experiment, -10 %, 0, +10 %); the thesis's three runs "
+        "are unlabelled experiments (shown in row order). "
         "Steady-state error is r - x' (the thesis's sign convention is not stated)."
     ]
     fig, ax = figure(len(tab.experiments), len(SOL_RATES), width=12.0, height=2.8 * len(tab.experiments))
-    mismatches: list[str] = []
     cycling: list[str] = []
     for rate_i, rate in enumerate(SOL_RATES):
         per_run, summary = [], []
-        ts_sim: dict[str, float | None] = {}
-        ts_thesis: dict[str, float | None] = {}
-        err_sim: dict[str, float | None] = {}
-        err_thesis: dict[str, float | None] = {}
         for exp_i, exp in enumerate(tab.experiments):
             res = results[tab.number, exp.label, rate]
             ms, pr = res.metrics, exp.printed
-            for i, (fc, m, r) in enumerate(zip(SOL_FC, ms, res.runs, strict=True)):
+            for i, (fc, m, r) in enumerate(zip(repeat_friction(tab.number), ms, res.runs, strict=True)):
                 settle = "not settled" if m.settling_time is None else fmt(m.settling_time, ".4f")
                 duration = float(r.spec["duration"])
                 if m.settling_time is None or m.settling_time > 0.5 * duration:
                     cycling.append(f"{exp.label} at {rate:g} Hz with F_c = {fc:g}")
+                ok = r.stable
                 per_run.append(
                     [
                         exp.label if i == 0 else "",
                         f"{fc:g}",
-                        fmt(m.overshoot_percent, ".2f"),
+                        fmt(m.overshoot_percent, ".2f") if ok else UNSTABLE_SAMPLED,
                         fmt(pr.overshoot[i], ".2f"),
-                        settle,
+                        settle if ok else UNSTABLE_SAMPLED,
                         fmt(pr.settling[i], ".3f"),
-                        fmt(_steady(m, tab.final_position), ".4f"),
+                        fmt(_steady(m, tab.final_position), ".4f") if ok else UNSTABLE_SAMPLED,
                         fmt(pr.steady[i], ".3f"),
-                        "" if r.stable else "unstable",
+                        "" if ok else "diverged",
                     ]
                 )
                 a = ax[exp_i, rate_i]
@@ -355,34 +470,28 @@ def section_solenoid(
             if tab.final_position:
                 mean_ss = (SOL_SP + X_OFFSET) * 1e3 - mean_ss
             dev_ss = row.steady_state_error_std * 1e3
+            diverged = not all(r.stable for r in res.runs)
             summary.append(
                 [
                     exp.label,
-                    fmt(row.settling_time_mean, ".4f"),
+                    UNSTABLE_SAMPLED if diverged else fmt(row.settling_time_mean, ".4f"),
                     fmt(pr.mean_settling, ".4f"),
-                    delta(row.settling_time_mean, pr.mean_settling),
-                    fmt(mean_ss, ".4f"),
+                    DASH if diverged else delta(row.settling_time_mean, pr.mean_settling),
+                    UNSTABLE_SAMPLED if diverged else fmt(mean_ss, ".4f"),
                     fmt(pr.mean_steady, ".4f"),
-                    delta(mean_ss, pr.mean_steady),
-                    fmt(dev_ss, ".4f"),
+                    DASH if diverged else delta(mean_ss, pr.mean_steady),
+                    UNSTABLE_SAMPLED if diverged else fmt(dev_ss, ".4f"),
                     fmt(pr.dev_steady, ".4f"),
-                    delta(dev_ss, pr.dev_steady),
-                    fmt(row.overshoot_mean, ".2f"),
+                    DASH if diverged else delta(dev_ss, pr.dev_steady),
+                    UNSTABLE_SAMPLED if diverged else fmt(row.overshoot_mean, ".2f"),
                 ]
             )
-            ts_sim[exp.label], ts_thesis[exp.label] = row.settling_time_mean, pr.mean_settling
-            err = row.steady_state_error_mean * 1e3
-            err_sim[exp.label] = abs(err)
-            err_thesis[exp.label] = abs(pr.mean_steady - 1.8) if tab.final_position else abs(pr.mean_steady)
+        ranked = solenoid_rankings(tab, rate, results)
+        rankings.extend(ranked)
         ranks = (
-            f"Ranking by mean settling time: simulation {_rank(ts_sim)}; thesis {_rank(ts_thesis)} -> "
-            f"{'reproduced' if _rank(ts_sim) == _rank(ts_thesis) else 'NOT reproduced'}. By |mean "
-            f"steady-state error|: simulation {_rank(err_sim)}; thesis {_rank(err_thesis)} -> "
-            f"{'reproduced' if _rank(err_sim) == _rank(err_thesis) else 'NOT reproduced'}."
+            f"**{rate:g} Hz**, controller orderings, best first (`<`: differ by more than the repeats' "
+            "spread, `≈`: a tie):\n\n" + markdown(ranked)
         )
-        for what, sim, th in (("settling", ts_sim, ts_thesis), ("|steady-state error|", err_sim, err_thesis)):
-            if _rank(sim) != _rank(th):
-                mismatches.append(f"{what} at {rate:g} Hz: simulation {_rank(sim)}, thesis {_rank(th)}")
         parts.append(
             f"**{rate:g} Hz**, per repeat (simulated | thesis):\n\n"
             + table(
@@ -418,8 +527,6 @@ def section_solenoid(
             )
             + f"\n\n{ranks}"
         )
-    if mismatches:
-        ctx.finding(f"Table {tab.number}: controller order not reproduced for " + "; ".join(mismatches) + ".")
     if cycling:
         ctx.finding(
             f"Table {tab.number}: {', '.join(cycling)} keeps oscillating (no settling within the first half "
@@ -574,9 +681,57 @@ def _piezo_loops() -> str:
     )
 
 
-def section_table_7_7(ctx: Context) -> Section:
-    """Table 7.7: PI, 2-mode ZV and MRZV on the piezo, simulated vs experiment."""
+PZ_METRICS = (
+    "mean RMSE (µm)",
+    "mean settling ±5 % (s)",
+    "|mean steady-state error| (µm)",
+    "std steady-state error (µm)",
+    "std RMSE (µm)",
+)
+
+
+def piezo_rankings(results: dict[tuple[float, str], list[Run]]) -> list[MetricRanking]:
+    """Every metric of Table 7.7 per set point: the thesis's printed means with their printed deviations
+    as the spread (none for settling and the deviations themselves), and the simulation's repeats."""
+    out = []
+    for sp in sorted({k[0] for k in results}):
+        thesis: dict[str, dict[str, Score]] = {m: {} for m in PZ_METRICS}
+        sim: dict[str, dict[str, Score]] = {m: {} for m in PZ_METRICS}
+        for label, _, _ in PZ_CONTROLLERS:
+            rmse, settle, ss, dev_ss, dev_rmse = THESIS_77[sp, label]
+            for m, score in zip(
+                PZ_METRICS,
+                (
+                    Score(rmse, dev_rmse),
+                    Score(settle),
+                    Score(abs(ss), dev_ss),
+                    Score(dev_ss),
+                    Score(dev_rmse),
+                ),
+                strict=True,
+            ):
+                thesis[m][label] = score
+            runs = results[sp, label]
+            ms = [r.metrics for r in runs if r.stable and r.metrics is not None]
+            if len(ms) < len(runs):
+                for m in PZ_METRICS:
+                    sim[m][label] = Score(math.inf)
+                continue
+            r_ = _score([m.rmse * 1e6 for m in ms])
+            e = _score([m.steady_state_error * 1e6 for m in ms])
+            values = (r_, _score([m.settling_time for m in ms]), Score(abs(e.mean), e.spread))
+            for m, score in zip(PZ_METRICS, (*values, Score(e.spread), Score(r_.spread)), strict=True):
+                sim[m][label] = score
+        out += [MetricRanking("7.7", f"{sp:g} µm", m, thesis[m], sim[m]) for m in PZ_METRICS]
+    return out
+
+
+def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
+    """Table 7.7: PI, 2-mode ZV and MRZV on the piezo, simulated vs experiment; its rankings are also
+    appended to ``rankings``."""
     results = run_piezo(ctx)
+    ranked = piezo_rankings(results)
+    rankings.extend(ranked)
     loops = _piezo_loops()
     dc54 = identified_dc_gain()
     rows_a, rows_b = [], []
@@ -615,6 +770,10 @@ def section_table_7_7(ctx: Context) -> Section:
                 delta(ss_dev, th[3]),
             ]
         )
+        if not all(r.stable for r in runs):  # a diverged run: no metric of it is printed
+            for cells, computed in ((rows_a[-1], (2, 4, 5, 7, 8)), (rows_b[-1], (2, 4, 5, 7, 8, 10))):
+                for j in computed:
+                    cells[j] = UNSTABLE_SAMPLED if j in (2, 5, 8) else DASH
     for sp in sorted({k[0] for k in results}):
         sim = {c[0]: summarize(c[0], _metrics(results[sp, c[0]])).rmse_mean for c in PZ_CONTROLLERS}
         thesis = {c[0]: THESIS_77[sp, c[0]][0] for c in PZ_CONTROLLERS}
@@ -696,6 +855,9 @@ def section_table_7_7(ctx: Context) -> Section:
         )
         + "\n\n"
         + rank_text
+        + "\n\nController orderings with a margin, best first (`<`: differ by more than the spread, `≈`: a "
+        "tie; the thesis's spread is its printed deviation, where it prints one):\n\n"
+        + markdown(ranked)
         + "\n\n"
         + loops
         + "\n\n"
@@ -724,21 +886,284 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
     t2 = ", ".join(f"{rate:g} Hz: t2 = {row.t2:.4f} s" for rate, row in zvoo.items())
     intro = (
         "Simulated versions of the thesis's experiments. Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) "
-        "at 500 Hz (the thesis's DAQ rate) and at 10 kHz, three repeats with F_c = 0.72, 1.0, 1.3 m/s^2 (the "
-        "thesis identified 1.3 from its on-off runs and 0.72 from its balance runs, Sections 7.1.1/7.1.3). "
+        "at 500 Hz (the thesis's DAQ rate) and at 10 kHz. Friction per experiment, as the thesis identified "
+        f"it: F_c = {SOL_FC['7.2']:g} m/s^2 for the on-off runs (Table 7.2, Section 7.1.1) and "
+        f"{SOL_FC['7.3']:g} for the balance runs (Tables 7.3-7.5, Section 7.1.3); the three repeats of each "
+        "table vary it by -10 %, 0 and +10 % (the thesis's repeats are unlabelled experiments). "
         f"ZVOO uses the (4.43) amplitudes (overshoot {OVERSHOOT_443}) and t2 = t_p - 0.008 s from the "
         f"simulated on-off step at each rate ({t2}); the thesis's experiments retuned t2 to 0.058 s (Table "
-        "7.1). MRZVB and VMRZVB use k_mp = 0.2 (Section 7.1.5); VMRZVB keeps the loop's K = 7500 and takes "
-        "its reference model and shaper from k_m."
+        "7.1). MRZVB and VMRZVB use k_mp = 0.2 (Section 7.1.5). **VMRZVB reading: "
+        f'{VMRZVB_READINGS[VMRZVB_READING]}** (`loop_gain = "{VMRZVB_READING}"`); the section \'VMRZVB: the '
+        "two readings' below compares it with the other."
     )
     out = [Section("Chapter 7: the experiments, in simulation", intro, level=2)]
-    out += [section_solenoid(ctx, tab, results) for tab in tables]
-    out.append(section_table_7_7(ctx))
+    rankings: list[MetricRanking] = []
+    out += [section_solenoid(ctx, tab, results, rankings) for tab in tables]
+    out.append(section_vmrzvb_readings(ctx, tables, results))
+    out.append(section_table_7_7(ctx, rankings))
+    fitted = calibrate(tables, ctx.quick, ctx.map)
+    calibrated_results = run_solenoid(ctx, tables, fitted, rates=(CAL_RATE,))
+    calibrated = [r for tab in tables for r in solenoid_rankings(tab, CAL_RATE, calibrated_results)]
+    out.append(section_calibration(ctx, tables, fitted, calibrated_results, calibrated))
+    out.append(section_rankings(ctx, rankings, calibrated))
     _solenoid_findings(ctx, results)
     return out
 
 
 KMP_PROBE = (0.2, 0.5, 1.0, 2.0, 5.0)
+CAL_RATE = 500.0  # Hz, the rate the solenoid's friction is fitted and its calibrated tables run at
+CALIBRATION = "uncalibrated, all tables"  # the identified models, every table a prediction
+
+
+def ordering_summary(
+    rankings: Sequence[MetricRanking], calibrated: Sequence[MetricRanking] | None = None
+) -> str:
+    """The report's one ordering summary line: on the calibrated solenoid, fitted and predicted tables
+    apart; and uncalibrated, at the thesis's rates (solenoid 500 Hz, piezo) and with the solenoid at
+    10 kHz."""
+    thesis_rates = [r for r in rankings if r.case != "10000 Hz"]
+    fast = [r for r in rankings if r.case != "500 Hz"]
+    cal = ""
+    if calibrated:
+        fit = [r for r in calibrated if r.table in FITTED]
+        pred = [r for r in calibrated if r.table in PREDICTED]
+        cal = (
+            f"**Ordering summary (calibrated solenoid, 500 Hz):** fitted Tables "
+            f"{', '.join(sorted(FITTED))}: {summary(fit, 'fitted')}; predicted Tables "
+            f"{', '.join(sorted(PREDICTED))}: {summary(pred, 'predicted')}. "
+        )
+    return cal + (
+        f"**Ordering summary ({CALIBRATION}):** "
+        f"{summary(thesis_rates, 'Tables 7.2-7.7 at the thesis rates')} (solenoid 500 Hz, piezo 10 kHz "
+        "DSP simulated at 1 MHz); "
+        f"{summary(fast, 'with the solenoid at 10 kHz')}."
+    )
+
+
+def section_calibration(
+    ctx: Context,
+    tables: Sequence[SolenoidTable],
+    fitted: dict[str, Friction],
+    results: dict[tuple[str, str, float], SolenoidResult],
+    calibrated: Sequence[MetricRanking],
+) -> Section:
+    """The calibrated solenoid: the fitted friction, residuals of the fitted and the predicted tables."""
+    identified = {"on-off": SOL_FC["7.2"], "balance": SOL_FC["7.3"]}
+    fit_rows = [
+        [
+            family,
+            ", ".join(n for n, f in {**FITTED, **PREDICTED}.items() if f == family and n in FITTED),
+            ", ".join(n for n, f in PREDICTED.items() if f == family) or DASH,
+            fmt(fr.coulomb, ".4g"),
+            fmt(fr.static, ".4g"),
+            f"{identified[family]:g}",
+            fmt(fr.cost, ".2f"),
+            str(fr.evaluations),
+        ]
+        for family, fr in fitted.items()
+    ]
+    rows: list[list[str]] = []
+    squares: dict[str, list[float]] = {"fit": [], "prediction": []}
+    for tab in tables:
+        role = "fit" if tab.number in FITTED else "prediction"
+        for target in table_targets(tab):
+            simulated = means(results[tab.number, target.label, CAL_RATE].runs)
+            res = residuals(target, simulated)
+            squares[role] += [v * v for v in res.values()]
+            for metric, name, spec in (
+                ("overshoot", "mean overshoot (%)", ".2f"),
+                ("settling", "mean settling (s)", ".4f"),
+                ("steady", "mean steady-state error r - x' (mm)", ".4f"),
+            ):
+                rows.append(
+                    [
+                        tab.number,
+                        role,
+                        target.label,
+                        name,
+                        fmt(target.means[metric], spec),
+                        UNSTABLE_SAMPLED if simulated is None else fmt(simulated[metric], spec),
+                        fmt(target.scales[metric], spec),
+                        fmt(res[metric], "+.2f"),
+                    ]
+                )
+    rms = {k: math.sqrt(sum(v) / len(v)) if v else math.nan for k, v in squares.items()}
+    fit_r = [r for r in calibrated if r.table in FITTED]
+    pred_r = [r for r in calibrated if r.table in PREDICTED]
+    body = (
+        "The identified model (4.24) with its friction fitted to the thesis's experiments "
+        "(`reproduce.calibration`, rerun with `python -m reproduce.calibrate [--quick]`): a deterministic "
+        "two-stage grid over the Coulomb friction F_c and the static friction F_s >= F_c (Stribeck "
+        "velocity 1 mm/s), at 500 Hz, separately for the two experiment families whose friction the thesis "
+        "identified apart (on-off 1.3, balance 0.72, Sections 7.1.1/7.1.3). The cost is the sum of squared "
+        "residuals of each controller's mean overshoot, settling time and steady-state error over three "
+        "repeats (friction x0.9, x1, x1.1), each in units of the spread of the thesis's own three runs (at "
+        "least 1 %, 5 ms, 5 µm). Tables 7.2 and 7.3 are fitted; **Tables 7.4 and 7.5 are predictions** of "
+        "the balance family's fit, not used by it.\n\n"
+        + table(
+            [
+                "family",
+                "fitted on",
+                "predicts",
+                "F_c (m/s^2)",
+                "F_s (m/s^2)",
+                "thesis's identified F_c",
+                "cost",
+                "grid points",
+            ],
+            fit_rows,
+        )
+        + f"\n\nResiduals at 500 Hz (simulated mean - thesis mean, in units of the thesis's spread): RMS "
+        f"{rms['fit']:.2f} on the fitted tables, {rms['prediction']:.2f} on the predicted ones.\n\n"
+        + table(
+            [
+                "table",
+                "role",
+                "controller",
+                "metric",
+                "thesis mean",
+                "calibrated simulation",
+                "thesis spread",
+                "residual (spreads)",
+            ],
+            rows,
+        )
+        + f"\n\nOrderings on the calibrated stage: {summary(fit_r, 'fitted')}; "
+        f"{summary(pred_r, 'predicted')}.\n\n" + markdown(calibrated)
+    )
+    return Section("Calibrated solenoid stage: fit on Tables 7.2/7.3, prediction of Tables 7.4/7.5", body)
+
+
+def section_rankings(
+    ctx: Context, rankings: Sequence[MetricRanking], calibrated: Sequence[MetricRanking]
+) -> Section:
+    """All the Chapter 7 orderings, and the summary line."""
+    line = ordering_summary(rankings, calibrated)
+    ctx.finding(line.replace("**", ""))
+    body = (
+        f"{line}\n\nFor every metric of Tables 7.2-7.7 and every pair of controllers in a table, the "
+        "thesis's relation (better, worse, or a tie) against the simulation's. Every metric is lower-is-"
+        "better. Two controllers tie when their means differ by no more than the larger of their repeats' "
+        "spreads (population std (7.4) over the three runs; the thesis's printed deviations for Table 7.7; "
+        "none where a table prints one number, such as a deviation). A pair is reproduced when both give "
+        "the same relation, a tie only by a tie. A repeat that never settled or diverged counts as worse "
+        "than any value. The uncalibrated tables below are predictions of the identified models; the "
+        "calibrated solenoid's orderings are in the section 'Calibrated solenoid stage'.\n\n"
+        + markdown(rankings)
+    )
+    return Section("Controller rankings with a margin (Tables 7.2-7.7)", body)
+
+
+@dataclass(frozen=True)
+class ReadingRow:
+    """VMRZVB at one K and rate under one reading: means over the repeats (None: a repeat never settled)."""
+
+    table: str
+    k: float
+    rate: float
+    reading: str
+    overshoot: float
+    settling: float | None
+    steady: float  # mm, r - x'
+    zvb_settling: float | None  # the same table's ZVB (K) at the same rate
+
+
+def vmrzvb_readings(
+    ctx: Context, tables: Sequence[SolenoidTable], results: dict[tuple[str, str, float], SolenoidResult]
+) -> list[ReadingRow]:
+    """VMRZVB of Tables 7.4/7.5 under both readings; the report's own reading is taken from ``results``,
+    the other is simulated here with the same repeats."""
+    other = next(r for r in VMRZVB_READINGS if r != VMRZVB_READING)
+    cases = [
+        (tab, exp, rate)
+        for tab in tables
+        for exp in tab.experiments
+        if exp.controller == "vmrzvb"
+        for rate in SOL_RATES
+    ]
+    jobs = [
+        (i, spec)
+        for i, (tab, exp, rate) in enumerate(cases)
+        for spec in _specs(ctx, tab, exp, rate, {**exp.params[rate], "loop_gain": other})
+    ]
+    runs = ctx.map(lambda job: run(job[1]), jobs)
+    by_case: dict[int, list[Run]] = {}
+    for (i, _), r in zip(jobs, runs, strict=True):
+        by_case.setdefault(i, []).append(r)
+    rows = []
+    for i, (tab, exp, rate) in enumerate(cases):
+        zvb = next(e for e in tab.experiments if e.controller == "zvb")
+        zvb_ts = summarize(zvb.label, results[tab.number, zvb.label, rate].metrics).settling_time_mean
+        for reading, rs in ((VMRZVB_READING, results[tab.number, exp.label, rate].runs), (other, by_case[i])):
+            row = summarize(exp.label, _metrics(rs))
+            rows.append(
+                ReadingRow(
+                    tab.number,
+                    float(exp.params[rate]["k_m"]),
+                    rate,
+                    reading,
+                    row.overshoot_mean,
+                    row.settling_time_mean,
+                    row.steady_state_error_mean * 1e3,
+                    zvb_ts,
+                )
+            )
+    return rows
+
+
+def section_vmrzvb_readings(
+    ctx: Context, tables: Sequence[SolenoidTable], results: dict[tuple[str, str, float], SolenoidResult]
+) -> Section:
+    """Which VMRZVB the thesis means: the two readings side by side against Tables 7.4/7.5."""
+    rows = vmrzvb_readings(ctx, tables, results)
+    printed = {
+        tab.number: exp.printed for tab in tables for exp in tab.experiments if exp.controller == "vmrzvb"
+    }
+    lines = []
+    for r in rows:
+        pr = printed[r.table]
+        sooner = None if r.settling is None or r.zvb_settling is None else r.settling < r.zvb_settling
+        lines.append(
+            [
+                f"{r.k:g}",
+                f"{r.rate:g}",
+                f"{VMRZVB_READINGS[r.reading]}{' (used)' if r.reading == VMRZVB_READING else ''}",
+                fmt(r.overshoot, ".2f"),
+                f"{min(pr.overshoot):.2f}-{max(pr.overshoot):.2f}",
+                fmt(r.settling, ".4f"),
+                fmt(pr.mean_settling, ".4f"),
+                fmt(r.zvb_settling, ".4f"),
+                DASH if sooner is None else ("yes" if sooner else "no"),
+                fmt(r.steady, ".4f"),
+                fmt(pr.mean_steady, ".4f"),
+            ]
+        )
+    body = (
+        "Sections 4.6 and 7.1.6 obtain the reference model's speed 'by varying K', and Tables 7.4/7.5 pair "
+        "VMRZVB with 'ZVB (K = 6000)' and 'ZVB (K = 9000)', whose loops run at that K. Two readings of "
+        "`vmrzvb` (`loop_gain`): **k_m**, the loop and the reference model both at K (the loop's K_MO stays "
+        "0.8615, the model's gives unit DC gain); **k**, the loop stays at K = 7500 and only the reference "
+        "model and its shaper come from K. Means over the repeats of each table:\n\n"
+        + table(
+            [
+                "K",
+                "rate (Hz)",
+                "reading",
+                "mean overshoot (%)",
+                "thesis runs",
+                "mean settling ±2 % (s)",
+                "thesis",
+                "ZVB (K) settling (s)",
+                "VMRZVB sooner than ZVB (thesis: yes)",
+                "mean ss error (mm)",
+                "thesis",
+            ],
+            lines,
+        )
+        + f"\n\nThe report uses the reading **{VMRZVB_READING}** ({VMRZVB_READINGS[VMRZVB_READING]}): the "
+        "reading that reproduces the thesis's results (why: docs/models.md, 'VMRZVB')."
+    )
+    return Section("VMRZVB: the two readings of Sections 4.6 and 7.1.6 against Tables 7.4/7.5", body)
 
 
 def _vmrzvb_stable(k_mp: float, k_m: float = 9000.0) -> bool:
@@ -769,7 +1194,7 @@ def _solenoid_findings(ctx: Context, results: dict[tuple[str, str, float], Solen
         f"deviation' matches the printed {zvoo.dev_steady:.3f} mm but not the runs' own population std "
         f"({mean_std(zvoo.steady)[1]:.4f} mm)."
     )
-    v9 = mean(("7.5", "VMRZVB (k_m = 9000)", 500.0), "overshoot_percent")
+    v9 = mean(("7.5", "VMRZVB (K = 9000)", 500.0), "overshoot_percent")
     z9 = mean(("7.5", "ZVB (K = 9000)", 500.0), "overshoot_percent")
     b = mean(("7.3", "Balance", 500.0), "overshoot_percent")
     bs = [mean(("7.3", "Balance", rate), "settling_time") for rate in SOL_RATES]
@@ -777,14 +1202,15 @@ def _solenoid_findings(ctx: Context, results: dict[tuple[str, str, float], Solen
     resid = residual_vibration(zv(w90, z90), w75, z75)
     first_unstable = next((f"{k:g}" for k in KMP_PROBE if not _vmrzvb_stable(k)), "none")
     ctx.finding(
-        f"Tables 7.4/7.5: VMRZVB with k_m = 9000 overshoots {v9:.1f} % at 500 Hz (ZVB at K = 9000: {z9:.1f} "
-        "%; thesis VMRZVB: 0.5-3.8 %). With k_mp = 0.2 the model-reference feedback is too weak to make the "
-        f"K = 7500 loop ({w75:.1f} rad/s, zeta {z75:.4f}) follow the k_m = 9000 model ({w90:.1f} rad/s), so "
-        f"the model's shaper leaves {resid * 100:.0f} % residual vibration (3.12) on the plant's own mode. "
-        "Raising k_mp does not help: the linearized VMRZVB loop is unstable in continuous time from k_mp = "
+        "Tables 7.4/7.5, VMRZVB: under the reading that keeps the loop at K = 7500 and takes only the "
+        "reference model and shaper from K (k_m = 9000), k_mp = 0.2 is too weak to make the K = 7500 loop "
+        f"({w75:.1f} rad/s, zeta {z75:.4f}) follow the K = 9000 model ({w90:.1f} rad/s), and the model's "
+        f"shaper leaves {resid * 100:.0f} % residual vibration (3.12) on the plant's own mode; raising k_mp "
+        "does not help: that loop is unstable in continuous time from k_mp = "
         f"{first_unstable} on (of {', '.join(f'{k:g}' for k in KMP_PROBE)}), as the effective position gain "
-        f"K (1 + K_MO k_mp) passes K = {undamped_gain():.0f}, where (4.39) loses its damping. The thesis's "
-        "VMRZVB results are not reproduced."
+        f"K (1 + K_MO k_mp) passes K = {undamped_gain():.0f}, where (4.39) loses its damping. The report "
+        f"therefore runs loop and model both at K (at 500 Hz, K = 9000: {v9:.1f} % overshoot; ZVB {z9:.1f} "
+        "%; thesis VMRZVB 0.5-3.8 %)."
     )
     ctx.finding(
         f"Table 7.3: the simulated balance overshoot at 500 Hz is {b:.1f} % (thesis 89.9-99.7 %); the linear "

@@ -10,6 +10,7 @@ multi-rate loop (``simulation.multirate``): several controllers, each on its own
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -85,8 +86,9 @@ def _no_coupling(p: FloatArray, w: FloatArray, k: int) -> None:
     """Plants without inertial coupling."""
 
 
-Friction = tuple[tuple[int, int, int], ...]
-"""A plant's friction degrees of freedom: (position state, velocity state, slot of F_c in ``p``)."""
+Friction = tuple[tuple[int, int, int, int, int], ...]
+"""A plant's friction degrees of freedom: (position state, velocity state, slots in ``p`` of F_c, of the
+static friction F_s >= F_c and of the Stribeck velocity v_s; -1: F_s = F_c)."""
 
 
 def _specialize(
@@ -96,10 +98,12 @@ def _specialize(
     constants, so numba inlines them).
 
     ``derivatives`` is the friction-free right-hand side; the kernel then applies each friction degree
-    of freedom's Coulomb term (or holds it when stuck), then ``couple`` adds the terms driven by the
+    of freedom's friction (or holds it when stuck), then ``couple`` adds the terms driven by the
     resulting accelerations (a stage's acceleration exciting what it carries). Each degree of freedom
-    sticks and slips on its own (Karnopp): a sub-step stops at the first velocity reversal, and each
-    degree of freedom is stopped at most once per sub-step.
+    sticks and slips on its own (Karnopp): at rest it sticks while |free acceleration| <= F_s; sliding,
+    the friction ``F_c + (F_s - F_c) exp(-(v/v_s)^2)`` is frozen over each sub-step at its starting
+    velocity (with F_s = F_c it is exactly F_c). A sub-step stops at the first velocity reversal, and
+    each degree of freedom is stopped at most once per sub-step.
 
     The integrator works on one 2-D array (rows ``X`` ... ``EV``) so that its calls pass few arrays.
     numba's on-disk cache cannot key closures over functions, so these compile once per process
@@ -109,6 +113,8 @@ def _specialize(
     fpos = tuple(f[0] for f in friction) if nf else (0,)
     fvel = tuple(f[1] for f in friction) if nf else (1,)
     fslot = tuple(f[2] for f in friction) if nf else (0,)
+    fstatic = tuple(f[3] for f in friction) if nf else (-1,)
+    fstribeck = tuple(f[4] for f in friction) if nf else (-1,)
 
     def jit(f: Any, allocates: bool = False) -> Any:
         f.__qualname__ = f"{f.__name__}_{name}"
@@ -143,35 +149,50 @@ def _specialize(
 
     rk4 = jit(rk4)
 
-    def restart(p: FloatArray, w: FloatArray, u: FloatArray, aux: FloatArray, j: int, fc: float) -> None:
-        """Degree of freedom ``j`` at zero velocity: stuck while its friction-free acceleration is
-        within ``fc``, otherwise sliding in that acceleration's direction (row ``K1`` holds it)."""
+    def restart(p: FloatArray, w: FloatArray, aux: FloatArray, j: int, fs: float) -> float:
+        """Degree of freedom ``j`` at zero velocity: stuck (returns 0) while its friction-free acceleration
+        (row ``K1``) is within ``fs``, otherwise the direction it breaks away in (+-1)."""
         a = w[K1, fvel[j]]
-        if abs(a) <= fc:
+        if abs(a) <= fs:
             aux[j] = 1.0
             w[X, fvel[j]] = 0.0
-            w[FR, j] = 0.0
             w[ST, j] = 1.0
-        else:
-            aux[j] = 0.0
-            w[FR, j] = fc * (1.0 if a > 0.0 else -1.0)
-            w[ST, j] = 0.0
+            return 0.0
+        aux[j] = 0.0
+        return 1.0 if a > 0.0 else -1.0
 
     restart = jit(restart)
+
+    def sliding(p: FloatArray, j: int, fc: float, fs: float, v: float) -> float:
+        """Friction magnitude of degree of freedom ``j`` sliding at ``v``: F_c, or the Stribeck curve."""
+        if fs > fc:
+            r = v / p[fstribeck[j]]
+            return fc + (fs - fc) * math.exp(-r * r)
+        return fc
+
+    sliding = jit(sliding)
+
+    def static(p: FloatArray, j: int) -> float:
+        """F_s of degree of freedom ``j`` (F_c when it has none)."""
+        return float(p[fstatic[j]]) if fstatic[j] >= 0 else float(p[fslot[j]])
+
+    static = jit(static)
 
     def substep(p: FloatArray, w: FloatArray, u: FloatArray, aux: FloatArray, h: float) -> None:
         n = w.shape[1]
         for j in range(nf):
-            fc = p[fslot[j]]
+            fc, fs = p[fslot[j]], static(p, j)
             w[FR, j] = 0.0
             w[ST, j] = 0.0
             w[EV, j] = 0.0
-            if fc > 0.0:
+            if fs > 0.0:
                 if aux[j] > 0.0 or w[X, fvel[j]] == 0.0:
                     derivatives(p, w, X, u, K1)
-                    restart(p, w, u, aux, j, fc)
+                    sign = restart(p, w, aux, j, fs)
                 else:
-                    w[FR, j] = fc * (1.0 if w[X, fvel[j]] > 0.0 else -1.0)
+                    sign = 1.0 if w[X, fvel[j]] > 0.0 else -1.0
+                if sign != 0.0:
+                    w[FR, j] = sliding(p, j, fc, fs, w[X, fvel[j]]) * sign
         left = h
         for _ in range(nf + 1):
             for i in range(n):
@@ -194,7 +215,8 @@ def _specialize(
             w[X, fvel[first]] = 0.0
             w[EV, first] = 1.0
             derivatives(p, w, X, u, K1)
-            restart(p, w, u, aux, first, p[fslot[first]])
+            fs = static(p, first)
+            w[FR, first] = fs * restart(p, w, aux, first, fs)
             left = (1.0 - theta) * left
         constrain(p, w, X)
 
@@ -434,8 +456,8 @@ def controller_step(
 
 
 _FRICTION: dict[int, Friction] = {
-    fo.KIND: ((0, 1, fo.COULOMB),),
-    ds.KIND: ((0, 1, ds.COULOMB),),
+    fo.KIND: ((0, 1, fo.COULOMB, -1, -1),),
+    ds.KIND: ((0, 1, ds.COULOMB, ds.STATIC, ds.STRIBECK),),
     pz.KIND: (),
     hx.KIND: hx.FRICTION,
 }

@@ -2,13 +2,14 @@
 
 The x dual solenoid (cores on the base) moves a stage that carries the y dual solenoid's cores; the y
 plunger carries the piezo's frame (Section 6.1). Each solenoid is (4.13)-(4.24) with its own stick-slip
-friction, each piezo axis the open-loop actuator of (5.3)/(5.4) (see ``piezo_cruciform``), its drive
-mixed with the other axis's by the cruciform's cross-axis coupling ``kappa``:
-``d_x = sat(u_x) + kappa sat(u_y)``, ``d_y = sat(u_y) + kappa sat(u_x)``, ``sat`` the amplifier's rails.
-The piezo's modal displacements are relative to its frame, which accelerates with its coarse stage:
-``dv_i/dt = (5.3 open loop) - Gamma_i a_c`` for mode ``i`` and coarse acceleration ``a_c`` (after friction,
-and as a velocity jump ``-Gamma_i dv_c`` when the plunger hits an end stop). The fine stage does not act
-back on the coarse (its moving mass is the target's, a small part of the plunger's).
+friction (static friction and the Stribeck curve included, as in ``dual_solenoid``), each piezo axis
+the open-loop actuator of (5.3)/(5.4) (see ``piezo_cruciform``), its drive mixed with the other
+axis's by the cruciform's cross-axis coupling ``kappa``: ``d_x = sat(u_x) + kappa sat(u_y)``,
+``d_y = sat(u_y) + kappa sat(u_x)``, ``sat`` the amplifier's rails. The piezo's modal displacements
+are relative to its frame, which accelerates with its coarse stage: ``dv_i/dt = (5.3 open loop) -
+Gamma_i a_c`` for mode ``i`` and coarse acceleration ``a_c`` (after friction, and as a velocity jump
+``-Gamma_i dv_c`` when the plunger hits an end stop). The fine stage does not act back on the coarse
+(its moving mass is the target's, a small part of the plunger's).
 
 State (26): ``[x, v_x, i1_x, i2_x, y, v_y, i1_y, i2_y]`` (m, m/s, A, A), then the piezo's 9 states of
 x and of y (``piezo_cruciform``). Inputs ``[u1_x, u2_x, u1_y, u2_y, u_x, u_y]``: coil voltages (V) and
@@ -40,12 +41,12 @@ from simulation.plants import piezo_cruciform as pz
 from simulation.plants.base import FloatArray, PlantModel
 
 KIND = 3
-N_DS, N_PZ = 7, 16  # parameter slots of one dual solenoid and of one piezo axis
+N_DS, N_PZ = ds.STRIBECK + 1, pz.TAU3 + 1  # parameter slots of one dual solenoid and of one piezo axis
 PX, PY, QX, QY = 0, N_DS, 2 * N_DS, 2 * N_DS + N_PZ  # their first slots in p
 CROSS, GAMMA1, GAMMA2, DRIVE_LIMIT = range(2 * N_DS + 2 * N_PZ, 2 * N_DS + 2 * N_PZ + 4)
 CX, CY, FX, FY = 0, 4, 8, 8 + pz.N_STATES  # first states of each part
 N_STATES = FY + pz.N_STATES
-FRICTION = ((CX, CX + 1, PX + ds.COULOMB), (CY, CY + 1, PY + ds.COULOMB))
+FRICTION = tuple((c, c + 1, q + ds.COULOMB, q + ds.STATIC, q + ds.STRIBECK) for c, q in ((CX, PX), (CY, PY)))
 """The two coarse stages' stick-slip degrees of freedom (see ``simulation.kernel.Friction``)."""
 OUTPUTS = ("position_x", "position_y", "coarse_x", "coarse_y", "fine_x", "fine_y")
 ADE_FULL_SCALE = 10.0  # V: the ADE 3800's output span, read by the DSP's +-10 V converter
@@ -94,6 +95,8 @@ class HybridXYParams(Params):
             stage: ds.DualSolenoidParams = getattr(self, axis)
             if stage.x_max >= stage.d:
                 raise ValueError(f"{axis}.x_max: must be smaller than {axis}.d (d = x_max + d_0)")
+            if stage.static is not None and stage.static < stage.coulomb:
+                raise ValueError(f"{axis}.static: must be >= {axis}.coulomb")
             if stage.x_max > self.coarse_sensor.half_travel:
                 raise ValueError(
                     f"{axis}.x_max: beyond the Fotonic's calibrated span coarse_sensor.half_travel"

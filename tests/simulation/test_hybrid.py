@@ -59,8 +59,10 @@ def test_at_rest_it_stays_at_rest() -> None:
     assert np.max(np.abs(states - x0)) < 1e-15
 
 
-def test_each_solenoid_reproduces_the_dual_solenoid_bit_for_bit() -> None:
-    plant, single = hybrid(), build_plant("dual_solenoid", DualSolenoidParams())
+@pytest.mark.parametrize("friction", [{}, {"coulomb": 0.5, "static": 1.2, "stribeck_velocity": 2e-3}])
+def test_each_solenoid_reproduces_the_dual_solenoid_bit_for_bit(friction: dict[str, float]) -> None:
+    solenoid = DualSolenoidParams(**friction)
+    plant, single = hybrid(coarse_x=solenoid, coarse_y=solenoid), build_plant("dual_solenoid", solenoid)
     for axis, cols, start in (("x", slice(0, 2), hx.CX), ("y", slice(2, 4), hx.CY)):
         v = coil_voltages(4000, seed=1 if axis == "x" else 2)
         u = np.zeros((v.shape[0], 6))
@@ -174,6 +176,7 @@ def test_the_sensors_read_each_axis_within_its_range() -> None:
         ({"fine_x": {"zeta_2": -0.1}}, "fine_x.zeta_2"),
         ({"coarse_x": {"x_max": 4e-3}}, "coarse_x.x_max"),
         ({"coarse_y": {"x_max": 2e-3, "d": 5e-3}}, "coarse_y.x_max"),
+        ({"coarse_x": {"coulomb": 1.3, "static": 0.72}}, "coarse_x.static"),
         ({"mass": 0.1}, "mass"),
     ],
 )
