@@ -6,13 +6,14 @@ import json
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import FastAPI, Request, status
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field
 
 from backend import stream
 from backend.api import (
@@ -37,6 +38,7 @@ from backend.ratelimit import RateLimiter
 from backend.records import Recorder, Store
 from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
+from backend.rigs.schema import TripCause
 from backend.scene import StageScene
 from backend.settings import Settings
 
@@ -44,6 +46,30 @@ VERSION = "0.1.0"
 PANEL = Path(__file__).resolve().parent.parent / "frontend" / "dist"
 ECHO_LIMIT = 200
 """Characters: the longest ``input`` (or ``ctx``) a 422 echoes back as JSON."""
+
+
+class RigHealth(BaseModel):
+    """One rig's liveness."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    running: bool = Field(description="Its loop runs")
+    ready: bool = Field(description="Its loop runs paced and answers")
+    answering: bool = Field(description="False while the watchdog finds it silent")
+    tripped: bool
+    trip_cause: TripCause | None = Field(description="The latched trip's cause (null: none)")
+    restarts: int = Field(description="Restarts of its loop process")
+
+
+class Health(BaseModel):
+    """The service's liveness."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    status: Literal["ok"]
+    ready: bool = Field(description="Every rig is ready")
+    version: str
+    rigs: dict[str, RigHealth]
 
 
 def _echo(value: Any) -> Any:
@@ -126,24 +152,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(ExposeTransport)  # outermost: it must see the server's own send
 
     @app.get("/api/health", tags=["service"])
-    def health() -> dict[str, Any]:
+    def health() -> Health:
         """Liveness: the service and its rigs' loops. A rig is ``ready`` while its loop runs paced and
         answers; ``answering`` is false while the watchdog finds it silent; ``trip_cause`` names a latched
         trip (``loop_stalled``, ``process_exit``, ``estop``, ...); ``restarts`` counts its loop process's
         restarts. The service is ``ready`` when every rig is."""
         rigs = {
-            r.id: {
-                "running": r.running,
-                "ready": r.running and r.answering and r.ready.is_set(),
-                "answering": r.answering,
-                "tripped": r.trip is not None,
-                "trip_cause": r.trip.get("cause") if r.trip is not None else None,
-                "restarts": r.restarts,
-            }
+            r.id: RigHealth(
+                running=r.running,
+                ready=r.running and r.answering and r.ready.is_set(),
+                answering=r.answering,
+                tripped=r.trip is not None,
+                trip_cause=r.trip.get("cause") if r.trip is not None else None,
+                restarts=r.restarts,
+            )
             for r in manager.rigs.values()
         }
-        ready = all(r["ready"] for r in rigs.values())
-        return {"status": "ok", "ready": ready, "version": VERSION, "rigs": rigs}
+        return Health(status="ok", ready=all(r.ready for r in rigs.values()), version=VERSION, rigs=rigs)
 
     app.include_router(session.router)
     app.include_router(rigs.router)

@@ -25,6 +25,7 @@ from typing import Any
 import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.websockets import WebSocketDisconnect
 
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
@@ -404,7 +405,30 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
             pass
 
 
-@router.get("/api/rigs/{rig_id}/stream")
+class ClientStats(BaseModel):
+    """One stream client (no address)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rig: str
+    decimation: int = Field(description="Samples per frame row")
+    operator: bool = Field(description="Whether it may send commands")
+    queued_bytes: int = Field(description="Bytes queued for it")
+    frames_sent: int
+    dropped: int = Field(description="Frames dropped (oldest first) because it fell behind")
+
+
+class StreamClients(BaseModel):
+    """Who watches a rig."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rig: str
+    queue_frames: int = Field(description="Frames a client's queue holds before it drops the oldest")
+    clients: list[ClientStats]
+
+
+@router.get("/api/rigs/{rig_id}/stream", response_model=StreamClients)
 def stream_clients(rig_id: str, request: Request, who: Reader) -> dict[str, Any]:
     """Who watches a rig: each stream client's decimation, queue, frames sent and dropped (no addresses)."""
     hub: StreamHub = request.app.state.stream

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from simulation import kernel
 from simulation.controllers.base import ControllerDesign, LinearModel
@@ -19,7 +20,14 @@ from simulation.loop import discretize
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve, validate_request
+from simulation.scenario import (
+    ControllerChoice,
+    PlantSpec,
+    ScenarioError,
+    ShaperImpulses,
+    resolve,
+    validate_request,
+)
 from simulation.shapers import Impulses, design
 
 
@@ -248,6 +256,54 @@ def _given(req: LinearizeRequest) -> str:
     if len(given) == 1:
         return given[0]
     return "controller.params" if req.controller.params else "plant.params"
+
+
+class Result(BaseModel):
+    """A result of the analysis: no field beyond those named."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class DominantMode(Result):
+    """A dominant oscillatory pole pair."""
+
+    omega_n: float = Field(description="rad/s")
+    zeta: float
+
+
+class ModeShare(DominantMode):
+    """An oscillatory pole pair and its share of the step."""
+
+    amplitude: float
+
+
+class LinearizationUnits(Result):
+    """Units of the linearization's fields."""
+
+    poles: str
+    discrete_poles: str
+    omega_n: str
+    times: str
+    shaped_settling_time: str
+
+
+class Linearization(Result):
+    """The ``stagelab linearize`` contract's answer (:func:`linearize`)."""
+
+    plant: str
+    controller: str
+    sample_rate: float = Field(description="Hz")
+    poles: list[tuple[float, float]] = Field(description="Closed-loop poles (real, imaginary), rad/s")
+    discrete_poles: list[tuple[float, float]] = Field(description="Sampled-loop poles (real, imaginary)")
+    stable: bool
+    discrete_stable: bool
+    max_discrete_pole_magnitude: float
+    dc_gain: float | None = Field(description="null: unstable")
+    dominant_mode: DominantMode | None
+    modes: list[ModeShare]
+    zv_shaper: ShaperImpulses | None
+    shaped_settling_time: float | None = Field(description="s")
+    units: LinearizationUnits
 
 
 def linearize(data: Any) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
 from simulation.loop import Block, Loop, Measurement
@@ -172,8 +172,76 @@ def _number(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
+class ScenarioMetrics(BaseModel):
+    """Step metrics of a scenario's position (:class:`simulation.metrics.StepMetrics`; all null without a
+    step, and then without ``peak_time``, ``final_value`` and ``rise_time``), and the largest
+    ``|model_position - position|`` (m; null without a reference model)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    overshoot_percent: float | None = Field(description="%")
+    settling_time: float | None = Field(description="s")
+    steady_state_error: float | None = Field(description="m")
+    rmse: float | None = Field(description="m")
+    peak_time: float | None = Field(None, description="s")
+    final_value: float | None = Field(None, description="m")
+    rise_time: float | None = Field(None, description="s")
+    max_model_error: float | None = Field(description="m")
+
+
+class TraceUnits(BaseModel):
+    """Units of the traces (``control``: one per plant input)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    t: str
+    position: str
+    command: str
+    model_position: str
+    control: list[str]
+
+
+class ShaperImpulses(BaseModel):
+    """An input shaper's impulses: times (s) and amplitudes (summing to 1)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    times: list[float]
+    amplitudes: list[float]
+
+
+class Traces(BaseModel):
+    """Decimated traces (null: ``include_traces`` false, or no reference model for ``model_position``);
+    ``control`` is samples x plant inputs. Non-finite samples read 0."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    t: list[float] | None
+    position: list[float] | None
+    command: list[float] | None
+    model_position: list[float] | None
+    control: list[list[float]] | None
+
+
+class ScenarioResult(BaseModel):
+    """The scenario contract's result (:func:`result`), SI units."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    stable: bool
+    tripped: bool
+    plant: str
+    controller: str
+    sample_rate: float = Field(description="Hz")
+    samples: int
+    metrics: ScenarioMetrics
+    units: TraceUnits
+    shaper: ShaperImpulses
+    traces: Traces
+
+
 def result(prepared: Prepared, block: Block) -> dict[str, Any]:
-    """The contract's result dict of a simulated block."""
+    """The contract's result dict of a simulated block (:class:`ScenarioResult`)."""
     s = prepared.scenario
     stable = is_stable(block, s.setpoint)
     metrics: dict[str, Any] = dict.fromkeys(

@@ -7,13 +7,14 @@ from typing import Any
 
 from fastapi import APIRouter, Body
 from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import unprocessable
 from backend.auth import Operator, Reader
-from simulation.analysis import linearize
+from simulation.analysis import Linearization, linearize
 from simulation.controllers import CONTROLLERS
 from simulation.plants import PLANTS
-from simulation.scenario import ScenarioError, run_scenario
+from simulation.scenario import ScenarioError, ScenarioResult, run_scenario
 
 router = APIRouter(prefix="/api", tags=["offline"])
 
@@ -22,6 +23,41 @@ SHAPERS = {
     "zvd": "Zero vibration and derivative: three impulses, robust to frequency error",
     "ei": "Extra-insensitive: three impulses, residual vibration within 5 % over a wide band",
 }
+
+
+JsonSchema = dict[str, Any]
+"""A JSON Schema document (of a parameter model: bounds, units, defaults): the forms' source."""
+
+
+class CatalogEntry(BaseModel):
+    """A parameter model: its JSON Schema and its defaults."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    json_schema: JsonSchema = Field(alias="schema", description="JSON Schema of the parameters")
+    defaults: dict[str, Any] = Field(description="Every parameter's default, SI units")
+
+
+class CatalogController(CatalogEntry):
+    """A controller of a plant."""
+
+    title: str
+    equations: str = Field(description="The thesis's equations it implements")
+
+
+class CatalogPlant(CatalogEntry):
+    """A plant and its controllers."""
+
+    controllers: dict[str, CatalogController]
+
+
+class Catalog(BaseModel):
+    """Every plant with its controllers, and the shaper kinds (name: description)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    plants: dict[str, CatalogPlant]
+    shapers: dict[str, str]
 
 
 def catalog() -> dict[str, Any]:
@@ -44,7 +80,7 @@ def catalog() -> dict[str, Any]:
     return {"plants": plants, "shapers": SHAPERS}
 
 
-@router.get("/catalog")
+@router.get("/catalog", response_model=Catalog)
 def get_catalog(who: Reader) -> dict[str, Any]:
     """Everything that can be simulated or run, with parameter schemas for generated forms."""
     return catalog()
@@ -58,13 +94,13 @@ async def _offline(work: Callable[[Any], dict[str, Any]], data: dict[str, Any]) 
         raise unprocessable(e.field, e.detail) from None
 
 
-@router.post("/simulations")
+@router.post("/simulations", response_model=ScenarioResult, response_model_exclude_unset=True)
 async def simulate(who: Operator, scenario: dict[str, Any] = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Run a scenario (the library's JSON contract) offline, as fast as possible."""
     return await _offline(run_scenario, scenario)
 
 
-@router.post("/analysis/linearize")
+@router.post("/analysis/linearize", response_model=Linearization)
 async def analyse(who: Operator, request: dict[str, Any] = Body(...)) -> dict[str, Any]:  # noqa: B008
     """Linear analysis of plant + controller: poles, sampled poles, DC gain, dominant mode, ZV shaper."""
     return await _offline(linearize, request)

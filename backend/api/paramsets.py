@@ -48,6 +48,14 @@ class ParamSetOut(BaseModel):
     created: datetime = Field(description="When it was saved, UTC")
 
 
+class ParamSetDeleted(BaseModel):
+    """A forgotten set."""
+
+    rig: str
+    name: str
+    deleted: bool
+
+
 def _out(row: ParamSetRow) -> ParamSetOut:
     return ParamSetOut.model_validate(row, from_attributes=True)
 
@@ -105,8 +113,8 @@ async def put_paramset(
 
 
 @router.delete("/{rig_id}/paramsets/{name}")
-async def delete_paramset(rig: RigDep, name: SetName, store: StoreDep, who: Operator) -> dict[str, Any]:
+async def delete_paramset(rig: RigDep, name: SetName, store: StoreDep, who: Operator) -> ParamSetDeleted:
     """Forget a set; 404 when there is none of that name."""
     if not await run_in_threadpool(store.delete_paramset, rig.id, name):
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no parameter set {name!r} on {rig.id}")
-    return {"rig": rig.id, "name": name, "deleted": True}
+    return ParamSetDeleted(rig=rig.id, name=name, deleted=True)

@@ -15,12 +15,32 @@ from pydantic import Field
 from backend.api.deps import RecordId, RigDep, RigsDep, refused
 from backend.auth import Operator, Reader
 from backend.rigs.rig import Capture, CommandError
+from backend.rigs.schema import (
+    ArmRecord,
+    CaptureFull,
+    CaptureSummary,
+    ControllerRecord,
+    DisturbanceRecord,
+    FaultRecord,
+    RigStatus,
+    SafeRecord,
+    SetpointRecord,
+    StatsRecord,
+    TimeScaleRecord,
+    TriggerRecord,
+)
 from simulation.controllers import CONTROLLERS
 from simulation.envelope import error_envelope
 from simulation.params import Params, quantity
 from simulation.plants.base import PlantModel
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
+
+
+def answers(model: Any) -> dict[str, Any]:
+    """A route's declared answer: ``model``, with the keys the rig did not send left out (a rig's own
+    fields: :mod:`backend.rigs.schema`)."""
+    return {"response_model": model, "response_model_exclude_unset": True}
 
 
 FORCE_DESCRIPTION = "Run a design unstable at the rig's sample rate anyway (audited as forced)"
@@ -85,19 +105,19 @@ async def _command(call: Any, *args: Any, **kwargs: Any) -> dict[str, Any]:
     return result
 
 
-@router.get("")
+@router.get("", **answers(list[RigStatus]))
 def list_rigs(rigs: RigsDep, who: Reader) -> list[dict[str, Any]]:
     """Every rig's status."""
     return [rig.status() for rig in rigs.rigs.values()]
 
 
-@router.get("/{rig_id}")
+@router.get("/{rig_id}", **answers(RigStatus))
 def rig_status(rig: RigDep, who: Reader) -> dict[str, Any]:
     """One rig's status: armed, tripped, controller, set point, loop timing, ..."""
     return rig.status()
 
 
-@router.put("/{rig_id}/controller")
+@router.put("/{rig_id}/controller", **answers(ControllerRecord))
 async def set_controller(rig: RigDep, body: ControllerBody, who: Operator) -> dict[str, Any]:
     """Switch the controller at the next sample (bumpless); 422 names an invalid parameter, 409 names
     ``trip`` while tripped and ``controller`` when the armed loop would be unstable at the rig's rate
@@ -105,7 +125,7 @@ async def set_controller(rig: RigDep, body: ControllerBody, who: Operator) -> di
     return await _command(rig.set_controller, body.name, body.params, who, force=body.force)
 
 
-@router.patch("/{rig_id}/controller/params")
+@router.patch("/{rig_id}/controller/params", **answers(ControllerRecord))
 async def patch_params(rig: RigDep, body: ParamsBody, who: Operator) -> dict[str, Any]:
     """Retune the active controller at the next sample; invalid values are refused (422 naming the field
     changed) and the old ones stay; 409 names ``controller`` when the armed loop would be unstable at the
@@ -113,33 +133,33 @@ async def patch_params(rig: RigDep, body: ParamsBody, who: Operator) -> dict[str
     return await _command(rig.patch_params, body.params, who, force=body.force)
 
 
-@router.post("/{rig_id}/controller/undo")
+@router.post("/{rig_id}/controller/undo", **answers(ControllerRecord))
 async def undo_params(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Return to the controller before the last change (multi-level); 409 names ``history`` when there is
     nothing to undo (the status's ``param_history`` counts what can be undone and redone)."""
     return await _command(rig.undo_params, who)
 
 
-@router.post("/{rig_id}/controller/redo")
+@router.post("/{rig_id}/controller/redo", **answers(ControllerRecord))
 async def redo_params(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Re-apply the change the last undo took back; 409 names ``history`` when there is nothing to redo."""
     return await _command(rig.redo_params, who)
 
 
-@router.post("/{rig_id}/setpoint")
+@router.post("/{rig_id}/setpoint", **answers(SetpointRecord))
 async def set_setpoint(rig: RigDep, body: SetpointBody, who: Operator) -> dict[str, Any]:
     """Move the set point at the next sample (shaped by the controller's shaper); starts a capture. 409
     names ``trip`` while tripped or e-stopped."""
     return await _command(rig.set_setpoint, body.position, who)
 
 
-@router.post("/{rig_id}/trigger")
+@router.post("/{rig_id}/trigger", **answers(TriggerRecord))
 async def trigger(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Trigger a capture now, like an oscilloscope's single shot; 409 names ``trip`` while tripped."""
     return await _command(rig.trigger, who)
 
 
-@router.post("/{rig_id}/arm")
+@router.post("/{rig_id}/arm", **answers(ArmRecord))
 async def arm(rig: RigDep, who: Operator, body: ArmBody | None = None) -> dict[str, Any]:
     """Arm the rig without moving it: the set point is reset to the measured position and the controller
     takes over from there; clears a latched trip. 409 names ``trip`` (with the cause) while the trip's
@@ -147,25 +167,25 @@ async def arm(rig: RigDep, who: Operator, body: ArmBody | None = None) -> dict[s
     return await _command(rig.arm, who, force=body is not None and body.force)
 
 
-@router.post("/{rig_id}/disarm")
+@router.post("/{rig_id}/disarm", **answers(SafeRecord))
 async def disarm(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Disarm: safe outputs from the next sample on."""
     return await _command(rig.disarm, who)
 
 
-@router.post("/{rig_id}/estop")
+@router.post("/{rig_id}/estop", **answers(SafeRecord))
 async def estop(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Emergency stop: safe outputs from the next sample on, latched until an explicit arm."""
     return await _command(rig.estop, who)
 
 
-@router.post("/{rig_id}/faults")
+@router.post("/{rig_id}/faults", **answers(FaultRecord))
 async def inject_fault(rig: RigDep, body: FaultBody, who: Operator) -> dict[str, Any]:
     """Inject a fault into a simulated rig (sensor_nan, sensor_stuck, converter_timeout)."""
     return await _command(rig.inject_fault, body.kind, body.duration, who)
 
 
-@router.post("/{rig_id}/disturbances")
+@router.post("/{rig_id}/disturbances", **answers(DisturbanceRecord))
 async def set_disturbance(rig: RigDep, body: DisturbanceBody, who: Operator) -> dict[str, Any]:
     """Change a simulated rig's plant parameters (Coulomb friction, drift) or its sensor noise."""
     changes = dict(body.plant)
@@ -179,19 +199,19 @@ async def set_disturbance(rig: RigDep, body: DisturbanceBody, who: Operator) -> 
     return result
 
 
-@router.put("/{rig_id}/time_scale")
+@router.put("/{rig_id}/time_scale", **answers(TimeScaleRecord))
 async def set_time_scale(rig: RigDep, body: TimeScaleBody, who: Operator) -> dict[str, Any]:
     """Run in slow motion: ``time_scale`` wall seconds per simulated second."""
     return await _command(rig.set_time_scale, body.time_scale, who)
 
 
-@router.post("/{rig_id}/loop/reset")
+@router.post("/{rig_id}/loop/reset", **answers(StatsRecord))
 async def reset_loop_stats(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Start the loop timing statistics in the status (blocks, overruns, lateness, CPU share) afresh."""
     return await _command(rig.reset_stats, who)
 
 
-@router.get("/{rig_id}/captures")
+@router.get("/{rig_id}/captures", **answers(list[CaptureSummary]))
 def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
     """The latest captures (without samples), oldest first. ``envelope`` says whether ``model_position -
     position`` left the predicted envelope (null without one): ``exceeded``, ``excess`` (m, the largest
@@ -200,7 +220,7 @@ def list_captures(rig: RigDep, who: Reader) -> list[dict[str, Any]]:
     return [c.summary() for c in rig.captures]
 
 
-@router.get("/{rig_id}/captures/{capture_id}")
+@router.get("/{rig_id}/captures/{capture_id}", **answers(CaptureFull))
 def get_capture(rig: RigDep, capture_id: RecordId, who: Reader) -> dict[str, Any]:
     """One capture with its full-rate samples (channels x samples lists, SI units), its ``envelope`` check
     (as in the list) and ``error_bound``: the predicted envelope of ``model_position - position`` per sample

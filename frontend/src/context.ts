@@ -2,7 +2,7 @@
 // event bus so panels react to each other without knowing each other.
 import { Api, ApiError } from "./api/client";
 import type { EventMessage } from "./stream/decoder";
-import type { CaptureSummary, Catalog, CatalogController, RigStatus } from "./types";
+import type { CaptureSummary, Catalog, CatalogController, RigStatus } from "./api/types";
 import { humanise, type LengthUnit } from "./units";
 
 export type Role = "operator" | "anonymous";
@@ -99,7 +99,7 @@ export class Context {
     const id = this.rigId;
     if (!id) return;
     try {
-      const s = (await this.api.call("get", "/api/rigs/{rig_id}", { path: { rig_id: id } })) as unknown as RigStatus;
+      const s = await this.api.call("get", "/api/rigs/{rig_id}", { path: { rig_id: id } });
       if (s.id === this.rigId) {
         this.status = s;
         this.emit("status", s);

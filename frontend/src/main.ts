@@ -16,7 +16,7 @@ import { ShaperPanel } from "./panels/shaper";
 import { LiveScope } from "./scope/live";
 import { StreamConnection } from "./stream/connection";
 import { tabs } from "./tabs";
-import type { Catalog, RigStatus } from "./types";
+import type { Catalog } from "./api/types";
 
 const api = new Api();
 const ctx = new Context(api);
@@ -84,9 +84,9 @@ async function boot(): Promise<void> {
       api.call("get", "/api/catalog"),
       api.call("get", "/api/rigs"),
     ]);
-    ctx.role = (session as { role?: string }).role === "operator" ? "operator" : "anonymous";
-    ctx.catalog = catalog as unknown as Catalog;
-    ctx.rigs = rigs as unknown as RigStatus[];
+    ctx.role = session.role;
+    ctx.catalog = catalog as Catalog; // its parameter schemas read as JSON Schema documents
+    ctx.rigs = rigs;
   } catch (e) {
     app.prepend(h("div", { class: "banner error", role: "alert" }, `The service does not answer: ${(e as Error).message}. Retrying…`));
     setTimeout(() => location.reload(), 3000);

@@ -2,7 +2,7 @@ import { describe, expect, it } from "vitest";
 import { Api, ApiError } from "../src/api/client";
 import { Context, setHold } from "../src/context";
 import { IdentifyPanel } from "../src/panels/identify";
-import type { RigStatus } from "../src/types";
+import type { RigStatus } from "../src/api/types";
 import { identification, result } from "./identify-fixture";
 
 // happy-dom has no 2D canvas: the charts draw on a context and paths whose methods do nothing
@@ -72,7 +72,7 @@ describe("identify panel", () => {
     await settle();
     expect($<HTMLButtonElement>("#ident-start").disabled).toBe(true);
     expect($("#ident-start-why").textContent).toMatch(/disarmed: arm it first/);
-    ctx.status = { ...STATUS, armed: false, tripped: true, trip: { reason: "position beyond the travel", sample: 1, time: 0 } };
+    ctx.status = { ...STATUS, armed: false, tripped: true, trip: { reason: "position beyond the travel", cause: "travel", sample: 1, time: 0 } };
     ctx.emit("status", ctx.status);
     expect($("#ident-start-why").textContent).toMatch(/^TRIPPED: position beyond the travel\. Re-arm/);
     ctx.status = STATUS;

@@ -1,6 +1,6 @@
 import { beforeAll, describe, expect, it, vi } from "vitest";
 import { checkNumber, defaultsOf, parseNumber, SchemaForm, sliderRange, unwrapNullable } from "../src/form/schema-form";
-import type { Catalog, JsonSchema } from "../src/types";
+import type { Catalog, JsonSchema } from "../src/api/types";
 import { hasPython, py } from "./python";
 
 const gains: JsonSchema = {

@@ -3,7 +3,7 @@ import { Api, ApiError } from "../src/api/client";
 import { Context } from "../src/context";
 import type { CapturePanel } from "../src/panels/captures";
 import { ShaperPanel } from "../src/panels/shaper";
-import type { CaptureFull } from "../src/types";
+import type { CaptureFull } from "../src/api/types";
 
 // happy-dom has no 2D canvas: the charts draw on a context and paths whose methods do nothing
 const inert = () =>

@@ -1146,6 +1146,76 @@ export interface components {
             force: boolean;
         };
         /**
+         * ArmRecord
+         * @description An arm.
+         */
+        ArmRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "arm";
+            /** Who */
+            who: string;
+            old: components["schemas"]["ArmedBefore"];
+            new: components["schemas"]["ArmedAfter"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /** Forced */
+            forced: boolean;
+        };
+        /**
+         * ArmRefusal
+         * @description What refuses an arm now.
+         */
+        ArmRefusal: {
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /** Detail */
+            detail: string;
+        };
+        /**
+         * ArmedAfter
+         * @description A rig's state after an arm: the set point is the measured position.
+         */
+        ArmedAfter: {
+            /**
+             * Armed
+             * @constant
+             */
+            armed: true;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+        };
+        /**
+         * ArmedBefore
+         * @description A rig's state before an arm.
+         */
+        ArmedBefore: {
+            /** Armed */
+            armed: boolean;
+            trip: components["schemas"]["Trip"] | null;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+        };
+        /**
          * AuditOut
          * @description One accepted rig command.
          */
@@ -1213,6 +1283,110 @@ export interface components {
             phase_deg: (number | null)[];
         };
         /**
+         * CaptureFull
+         * @description A capture with its full-rate samples (channels x samples lists, SI units).
+         */
+        CaptureFull: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["CaptureMetrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /** Channels */
+            channels: string[];
+            /** Data */
+            data: {
+                [key: string]: number[];
+            };
+            /**
+             * Error Bound
+             * @description The predicted envelope per sample, m
+             */
+            error_bound: number[] | null;
+            /**
+             * Error Bound Unit
+             * @constant
+             */
+            error_bound_unit: "m";
+        };
+        /**
+         * CaptureMetrics
+         * @description Step-response metrics of a capture (:class:`simulation.metrics.StepMetrics`); null where not
+         *     defined.
+         */
+        CaptureMetrics: {
+            /**
+             * Overshoot Percent
+             * @description %
+             */
+            overshoot_percent: number | null;
+            /**
+             * Settling Time
+             * @description s
+             */
+            settling_time: number | null;
+            /**
+             * Steady State Error
+             * @description m
+             */
+            steady_state_error: number | null;
+            /**
+             * Rmse
+             * @description m
+             */
+            rmse: number | null;
+            /**
+             * Peak Time
+             * @description s
+             */
+            peak_time?: number | null;
+            /**
+             * Final Value
+             * @description m
+             */
+            final_value?: number | null;
+            /**
+             * Rise Time
+             * @description s
+             */
+            rise_time?: number | null;
+        };
+        /**
          * CaptureOut
          * @description A stored capture (a full-rate window around a step), without its samples.
          */
@@ -1276,6 +1450,147 @@ export interface components {
             };
         };
         /**
+         * CaptureSummary
+         * @description A capture without its samples (:meth:`backend.rigs.rig.Capture.summary`).
+         */
+        CaptureSummary: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["CaptureMetrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+        };
+        /**
+         * Catalog
+         * @description Every plant with its controllers, and the shaper kinds (name: description).
+         */
+        Catalog: {
+            /** Plants */
+            plants: {
+                [key: string]: components["schemas"]["CatalogPlant"];
+            };
+            /** Shapers */
+            shapers: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * CatalogController
+         * @description A controller of a plant.
+         */
+        CatalogController: {
+            /**
+             * Schema
+             * @description JSON Schema of the parameters
+             */
+            schema: {
+                [key: string]: unknown;
+            };
+            /**
+             * Defaults
+             * @description Every parameter's default, SI units
+             */
+            defaults: {
+                [key: string]: unknown;
+            };
+            /** Title */
+            title: string;
+            /**
+             * Equations
+             * @description The thesis's equations it implements
+             */
+            equations: string;
+        };
+        /**
+         * CatalogPlant
+         * @description A plant and its controllers.
+         */
+        CatalogPlant: {
+            /**
+             * Schema
+             * @description JSON Schema of the parameters
+             */
+            schema: {
+                [key: string]: unknown;
+            };
+            /**
+             * Defaults
+             * @description Every parameter's default, SI units
+             */
+            defaults: {
+                [key: string]: unknown;
+            };
+            /** Controllers */
+            controllers: {
+                [key: string]: components["schemas"]["CatalogController"];
+            };
+        };
+        /**
+         * ClientStats
+         * @description One stream client (no address).
+         */
+        ClientStats: {
+            /** Rig */
+            rig: string;
+            /**
+             * Decimation
+             * @description Samples per frame row
+             */
+            decimation: number;
+            /**
+             * Operator
+             * @description Whether it may send commands
+             */
+            operator: boolean;
+            /**
+             * Queued Bytes
+             * @description Bytes queued for it
+             */
+            queued_bytes: number;
+            /** Frames Sent */
+            frames_sent: number;
+            /**
+             * Dropped
+             * @description Frames dropped (oldest first) because it fell behind
+             */
+            dropped: number;
+        };
+        /**
          * ControllerBody
          * @description Which controller, with which parameters (missing ones take their defaults).
          */
@@ -1318,6 +1633,52 @@ export interface components {
             };
         };
         /**
+         * ControllerRecord
+         * @description A controller switched, retuned, undone or redone.
+         */
+        ControllerRecord: {
+            /**
+             * Command
+             * @enum {string}
+             */
+            command: "controller" | "parameters" | "undo" | "redo";
+            /** Who */
+            who: string;
+            old: components["schemas"]["ControllerRef"];
+            new: components["schemas"]["ControllerRef"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Forced
+             * @description A refusal (unstable at the rig's rate) overridden by force
+             */
+            forced: boolean;
+            history: components["schemas"]["HistoryCounts"];
+        };
+        /**
+         * ControllerRef
+         * @description A controller and its complete parameters (SI units).
+         */
+        ControllerRef: {
+            /** Name */
+            name: string;
+            /**
+             * Params
+             * @description Parameters of the controller's model in the catalog
+             */
+            params: {
+                [key: string]: unknown;
+            };
+        };
+        /**
          * CurrentRun
          * @description The run in progress.
          */
@@ -1356,6 +1717,84 @@ export interface components {
              * @description Sensor noise, rms (at most the rig's travel span)
              */
             noise_std?: number | null;
+        };
+        /**
+         * DisturbanceRecord
+         * @description A simulated plant's parameters and sensor noise (``noise_std``, m rms) before and after.
+         */
+        DisturbanceRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "disturbance";
+            /** Who */
+            who: string;
+            /** Old */
+            old: {
+                [key: string]: unknown;
+            };
+            /** New */
+            new: {
+                [key: string]: unknown;
+            };
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * DominantMode
+         * @description A dominant oscillatory pole pair.
+         */
+        DominantMode: {
+            /**
+             * Omega N
+             * @description rad/s
+             */
+            omega_n: number;
+            /** Zeta */
+            zeta: number;
+        };
+        /**
+         * EnvelopeCheck
+         * @description Did ``model_position - position`` leave the predicted envelope? (:class:`simulation.envelope.
+         *     EnvelopeCheck`)
+         */
+        EnvelopeCheck: {
+            /** Exceeded */
+            exceeded: boolean;
+            /**
+             * Excess
+             * @description m, the largest |e| - e_max
+             */
+            excess: number;
+            /**
+             * First Exceeded
+             * @description s after the trigger (null: never)
+             */
+            first_exceeded: number | null;
+            /**
+             * Bound Max
+             * @description m
+             */
+            bound_max: number;
+            /**
+             * Error Max
+             * @description m
+             */
+            error_max: number;
+            /**
+             * Tolerance
+             * @description m
+             */
+            tolerance: number;
         };
         /**
          * EstopResult
@@ -1577,6 +2016,19 @@ export interface components {
             settling_band: number;
         };
         /**
+         * Fault
+         * @description An injected fault.
+         */
+        Fault: {
+            /** Kind */
+            kind: string;
+            /**
+             * Duration
+             * @description s
+             */
+            duration: number;
+        };
+        /**
          * FaultBody
          * @description A fault to inject into a simulated rig.
          */
@@ -1591,6 +2043,32 @@ export interface components {
              * @description How long the fault lasts
              */
             duration: number;
+        };
+        /**
+         * FaultRecord
+         * @description A fault injected.
+         */
+        FaultRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "fault";
+            /** Who */
+            who: string;
+            /** Old */
+            old: null;
+            new: components["schemas"]["Fault"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
         };
         /**
          * Fit
@@ -1654,6 +2132,60 @@ export interface components {
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /**
+         * HardwareTrip
+         * @description A trip latched by a station's interlocks or the target (:meth:`hardware.interlocks.Trip.as_dict`).
+         */
+        HardwareTrip: {
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /** Detail */
+            detail: string;
+            /** Sample */
+            sample: number;
+            /** Channel */
+            channel: string | null;
+            /**
+             * Value
+             * @description null: not finite
+             */
+            value: number | null;
+        };
+        /**
+         * Health
+         * @description The service's liveness.
+         */
+        Health: {
+            /**
+             * Status
+             * @constant
+             */
+            status: "ok";
+            /**
+             * Ready
+             * @description Every rig is ready
+             */
+            ready: boolean;
+            /** Version */
+            version: string;
+            /** Rigs */
+            rigs: {
+                [key: string]: components["schemas"]["RigHealth"];
+            };
+        };
+        /**
+         * HistoryCounts
+         * @description How many controller changes can be undone and redone.
+         */
+        HistoryCounts: {
+            /** Undo */
+            undo: number;
+            /** Redo */
+            redo: number;
         };
         /**
          * IdentificationCreated
@@ -1817,6 +2349,157 @@ export interface components {
             };
         };
         /**
+         * Interlocks
+         * @description A station rig's interlocks.
+         */
+        Interlocks: {
+            /** Armed */
+            armed: boolean;
+            /** Tripped */
+            tripped: boolean;
+            trip: components["schemas"]["HardwareTrip"] | null;
+            arm_refused_by: components["schemas"]["ArmRefusal"] | null;
+            /**
+             * Limited Samples
+             * @description Samples in which a clamp or slew limit changed a request
+             */
+            limited_samples: number;
+            /**
+             * Heat
+             * @description Duty accumulators of the outputs
+             */
+            heat: number[];
+        };
+        /**
+         * IoStatus
+         * @description A hardware rig's I/O (the target's with its address and decimation).
+         */
+        IoStatus: {
+            /** Kind */
+            kind: string;
+            /**
+             * File
+             * @description The rig file
+             */
+            file: string;
+            /**
+             * Rate
+             * @description Hz of the rig file
+             */
+            rate: number;
+            /** Address */
+            address?: string | null;
+            /** Decimation */
+            decimation?: number | null;
+        };
+        /**
+         * Linearization
+         * @description The ``stagelab linearize`` contract's answer (:func:`linearize`).
+         */
+        Linearization: {
+            /** Plant */
+            plant: string;
+            /** Controller */
+            controller: string;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /**
+             * Poles
+             * @description Closed-loop poles (real, imaginary), rad/s
+             */
+            poles: [
+                number,
+                number
+            ][];
+            /**
+             * Discrete Poles
+             * @description Sampled-loop poles (real, imaginary)
+             */
+            discrete_poles: [
+                number,
+                number
+            ][];
+            /** Stable */
+            stable: boolean;
+            /** Discrete Stable */
+            discrete_stable: boolean;
+            /** Max Discrete Pole Magnitude */
+            max_discrete_pole_magnitude: number;
+            /**
+             * Dc Gain
+             * @description null: unstable
+             */
+            dc_gain: number | null;
+            dominant_mode: components["schemas"]["DominantMode"] | null;
+            /** Modes */
+            modes: components["schemas"]["ModeShare"][];
+            zv_shaper: components["schemas"]["ShaperImpulses"] | null;
+            /**
+             * Shaped Settling Time
+             * @description s
+             */
+            shaped_settling_time: number | null;
+            units: components["schemas"]["LinearizationUnits"];
+        };
+        /**
+         * LinearizationUnits
+         * @description Units of the linearization's fields.
+         */
+        LinearizationUnits: {
+            /** Poles */
+            poles: string;
+            /** Discrete Poles */
+            discrete_poles: string;
+            /** Omega N */
+            omega_n: string;
+            /** Times */
+            times: string;
+            /** Shaped Settling Time */
+            shaped_settling_time: string;
+        };
+        /**
+         * LinkStatus
+         * @description A target rig's link: alive, the host's latched trip, the counters and round trips (s).
+         */
+        LinkStatus: {
+            /** Alive */
+            alive: boolean;
+            trip: components["schemas"]["HardwareTrip"] | null;
+            /** Rx Frames */
+            rx_frames: number | null;
+            /** Tx Frames */
+            tx_frames: number | null;
+            /** Telemetry Frames */
+            telemetry_frames: number | null;
+            /** Records */
+            records: number | null;
+            /** Events */
+            events: number | null;
+            /** Crc Errors */
+            crc_errors: number | null;
+            /** Malformed */
+            malformed: number | null;
+            /** Seq Gaps */
+            seq_gaps: number | null;
+            /** Stale */
+            stale: number | null;
+            /** Acks Missing */
+            acks_missing: number | null;
+            /**
+             * Round Trip P50
+             * @description s (null before any)
+             */
+            round_trip_p50: number | null;
+            /**
+             * Round Trip P99
+             * @description s (null before any)
+             */
+            round_trip_p99: number | null;
+        };
+        /**
          * LoginBody
          * @description The operator token.
          */
@@ -1826,6 +2509,75 @@ export interface components {
              * @description Operator token
              */
             token: string;
+        };
+        /**
+         * LoopStats
+         * @description Loop timing since the start or the last reset (:class:`backend.rigs.rig.LoopStats`).
+         */
+        LoopStats: {
+            /** Blocks */
+            blocks: number;
+            /** Overruns */
+            overruns: number;
+            /**
+             * Lateness P99
+             * @description s, of the last 2000 blocks
+             */
+            lateness_p99: number;
+            /**
+             * Lateness Max
+             * @description s
+             */
+            lateness_max: number;
+            /**
+             * Compute P99
+             * @description s, of the last 2000 blocks
+             */
+            compute_p99: number;
+            /**
+             * Cpu Share
+             * @description The loop thread's share of one core
+             */
+            cpu_share: number;
+        };
+        /**
+         * LoopStatus
+         * @description The loop's timing, whether it runs at real-time priority, and its process.
+         */
+        LoopStatus: {
+            /** Blocks */
+            blocks: number;
+            /** Overruns */
+            overruns: number;
+            /**
+             * Lateness P99
+             * @description s, of the last 2000 blocks
+             */
+            lateness_p99: number;
+            /**
+             * Lateness Max
+             * @description s
+             */
+            lateness_max: number;
+            /**
+             * Compute P99
+             * @description s, of the last 2000 blocks
+             */
+            compute_p99: number;
+            /**
+             * Cpu Share
+             * @description The loop thread's share of one core
+             */
+            cpu_share: number;
+            /** Realtime */
+            realtime: boolean;
+            /**
+             * Process
+             * @description The loop process's id
+             */
+            process: number;
+            /** @description A station rig's watchdog (null: none) */
+            watchdog?: components["schemas"]["Watchdog"] | null;
         };
         /**
          * Margins
@@ -1937,6 +2689,21 @@ export interface components {
             zeta: number;
         };
         /**
+         * ModeShare
+         * @description An oscillatory pole pair and its share of the step.
+         */
+        ModeShare: {
+            /**
+             * Omega N
+             * @description rad/s
+             */
+            omega_n: number;
+            /** Zeta */
+            zeta: number;
+            /** Amplitude */
+            amplitude: number;
+        };
+        /**
          * Nominal
          * @description The model's exact responses of the sampled loop (the rig's model of its plant; offline, the
          *     simulated plant itself), for comparison with the measured ones.
@@ -1944,6 +2711,29 @@ export interface components {
         Nominal: {
             plant: components["schemas"]["Bode"];
             closed_loop: components["schemas"]["Bode"];
+        };
+        /**
+         * NotYet
+         * @description An empty object: not known yet (the loop has not started).
+         */
+        NotYet: Record<string, never>;
+        /**
+         * Pacing
+         * @description The pacing schedule: block k after the anchor is computed at ``anchor_time + k * block_period``.
+         */
+        Pacing: {
+            /**
+             * Anchor Time
+             * @description UNIX time, s
+             */
+            anchor_time: number;
+            /** Anchor Sample */
+            anchor_sample: number;
+            /**
+             * Block Period
+             * @description Wall s
+             */
+            block_period: number;
         };
         /**
          * ParamSetBody
@@ -1962,6 +2752,18 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+        };
+        /**
+         * ParamSetDeleted
+         * @description A forgotten set.
+         */
+        ParamSetDeleted: {
+            /** Rig */
+            rig: string;
+            /** Name */
+            name: string;
+            /** Deleted */
+            deleted: boolean;
         };
         /**
          * ParamSetOut
@@ -2115,6 +2917,30 @@ export interface components {
             candidate: components["schemas"]["PredictedLoop"];
         };
         /**
+         * ProcessStatus
+         * @description The service's view of a rig's loop process.
+         */
+        ProcessStatus: {
+            /** Pid */
+            pid: number | null;
+            /** Running */
+            running: boolean;
+            /** Answering */
+            answering: boolean;
+            /**
+             * Last Block Age
+             * @description s since its last block
+             */
+            last_block_age: number;
+            /**
+             * Watchdog Timeout
+             * @description s of silence that latch loop_stalled
+             */
+            watchdog_timeout: number | null;
+            /** Restarts */
+            restarts: number;
+        };
+        /**
          * Progress
          * @description How far an experiment got.
          */
@@ -2239,6 +3065,159 @@ export interface components {
             };
         };
         /**
+         * RigHealth
+         * @description One rig's liveness.
+         */
+        RigHealth: {
+            /**
+             * Running
+             * @description Its loop runs
+             */
+            running: boolean;
+            /**
+             * Ready
+             * @description Its loop runs paced and answers
+             */
+            ready: boolean;
+            /**
+             * Answering
+             * @description False while the watchdog finds it silent
+             */
+            answering: boolean;
+            /** Tripped */
+            tripped: boolean;
+            /**
+             * Trip Cause
+             * @description The latched trip's cause (null: none)
+             */
+            trip_cause: ("estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent") | null;
+            /**
+             * Restarts
+             * @description Restarts of its loop process
+             */
+            restarts: number;
+        };
+        /**
+         * RigStatus
+         * @description Everything a front panel shows at a glance (:meth:`backend.rigs.rig.Rig.status`).
+         */
+        RigStatus: {
+            /** Id */
+            id: string;
+            /** Title */
+            title: string;
+            /** Plant */
+            plant: string;
+            /** Simulated */
+            simulated: boolean;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /** Block Samples */
+            block_samples: number;
+            /**
+             * Time Scale
+             * @description Wall seconds per simulated second
+             */
+            time_scale: number;
+            /**
+             * Ready
+             * @description The loop runs paced and answers
+             */
+            ready: boolean;
+            /** Armed */
+            armed: boolean;
+            /** Tripped */
+            tripped: boolean;
+            trip: components["schemas"]["Trip"] | null;
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: a design without a linear model */
+            stability: components["schemas"]["Stability"] | null;
+            /**
+             * Previous Params
+             * @description What an undo returns to (null: nothing)
+             */
+            previous_params: {
+                [key: string]: unknown;
+            } | null;
+            param_history: components["schemas"]["HistoryCounts"];
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Position
+             * @description Measured, m (null: not finite)
+             */
+            position: number | null;
+            /** Samples */
+            samples: number;
+            /**
+             * Time
+             * @description Rig time, s
+             */
+            time: number;
+            /**
+             * Outputs
+             * @description The plant's inputs now, their units (null: not finite)
+             */
+            outputs: (number | null)[];
+            /** Inputs */
+            inputs: string[];
+            /** Input Units */
+            input_units: string[];
+            /** Channels */
+            channels: string[];
+            /**
+             * Travel
+             * @description m
+             */
+            travel: [
+                number,
+                number
+            ];
+            /**
+             * Display Unit
+             * @enum {string}
+             */
+            display_unit: "m" | "mm" | "um" | "nm";
+            /**
+             * Faults
+             * @description Faults injected now (a simulated rig's)
+             */
+            faults: string[];
+            /** Plant Params */
+            plant_params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Noise Std
+             * @description Sensor noise, m rms (null: not a simulated rig)
+             */
+            noise_std: number | null;
+            loop: components["schemas"]["LoopStatus"];
+            /** Pacing */
+            pacing: components["schemas"]["Pacing"] | components["schemas"]["NotYet"];
+            /**
+             * Controllers
+             * @description The catalog's controllers of the rig's plant
+             */
+            controllers: string[];
+            /** @description A simulated rig's */
+            stuck_check?: components["schemas"]["StuckCheck"] | null;
+            /** @description A station rig's */
+            interlocks?: components["schemas"]["Interlocks"] | null;
+            /** @description A hardware rig's */
+            io?: components["schemas"]["IoStatus"] | null;
+            /** @description A target rig's */
+            link?: components["schemas"]["LinkStatus"] | null;
+            /** @description Of a rig in a loop process of its own */
+            process?: components["schemas"]["ProcessStatus"] | null;
+        };
+        /**
          * RigStop
          * @description What became of one rig's e-stop.
          */
@@ -2346,6 +3325,109 @@ export interface components {
             };
         };
         /**
+         * SafeRecord
+         * @description A disarm or an e-stop: whether the rig was armed, and now not.
+         */
+        SafeRecord: {
+            /**
+             * Command
+             * @enum {string}
+             */
+            command: "disarm" | "estop";
+            /** Who */
+            who: string;
+            /** Old */
+            old: boolean;
+            /**
+             * New
+             * @constant
+             */
+            new: false;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * ScenarioMetrics
+         * @description Step metrics of a scenario's position (:class:`simulation.metrics.StepMetrics`; all null without a
+         *     step, and then without ``peak_time``, ``final_value`` and ``rise_time``), and the largest
+         *     ``|model_position - position|`` (m; null without a reference model).
+         */
+        ScenarioMetrics: {
+            /**
+             * Overshoot Percent
+             * @description %
+             */
+            overshoot_percent: number | null;
+            /**
+             * Settling Time
+             * @description s
+             */
+            settling_time: number | null;
+            /**
+             * Steady State Error
+             * @description m
+             */
+            steady_state_error: number | null;
+            /**
+             * Rmse
+             * @description m
+             */
+            rmse: number | null;
+            /**
+             * Peak Time
+             * @description s
+             */
+            peak_time?: number | null;
+            /**
+             * Final Value
+             * @description m
+             */
+            final_value?: number | null;
+            /**
+             * Rise Time
+             * @description s
+             */
+            rise_time?: number | null;
+            /**
+             * Max Model Error
+             * @description m
+             */
+            max_model_error: number | null;
+        };
+        /**
+         * ScenarioResult
+         * @description The scenario contract's result (:func:`result`), SI units.
+         */
+        ScenarioResult: {
+            /** Stable */
+            stable: boolean;
+            /** Tripped */
+            tripped: boolean;
+            /** Plant */
+            plant: string;
+            /** Controller */
+            controller: string;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /** Samples */
+            samples: number;
+            metrics: components["schemas"]["ScenarioMetrics"];
+            units: components["schemas"]["TraceUnits"];
+            shaper: components["schemas"]["ShaperImpulses"];
+            traces: components["schemas"]["Traces"];
+        };
+        /**
          * SceneRig
          * @description How one rig is drawn.
          */
@@ -2396,6 +3478,17 @@ export interface components {
             };
         };
         /**
+         * Session
+         * @description Who the caller is: ``operator`` (the token, or its cookie) or ``anonymous``.
+         */
+        Session: {
+            /**
+             * Role
+             * @enum {string}
+             */
+            role: "operator" | "anonymous";
+        };
+        /**
          * SetpointBody
          * @description A new set point.
          */
@@ -2405,6 +3498,33 @@ export interface components {
              * @description Set point within the rig's travel
              */
             position: number;
+        };
+        /**
+         * SetpointRecord
+         * @description A set point moved (m).
+         */
+        SetpointRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "setpoint";
+            /** Who */
+            who: string;
+            /** Old */
+            old: number;
+            /** New */
+            new: number;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
         };
         /**
          * ShaperDesign
@@ -2462,6 +3582,16 @@ export interface components {
              * @description Residual vibration (3.12) of a mode at each ratio, with the design mode's damping
              */
             sensitivity: number[];
+        };
+        /**
+         * ShaperImpulses
+         * @description An input shaper's impulses: times (s) and amplitudes (summing to 1).
+         */
+        ShaperImpulses: {
+            /** Times */
+            times: number[];
+            /** Amplitudes */
+            amplitudes: number[];
         };
         /**
          * ShaperRequest
@@ -2562,6 +3692,51 @@ export interface components {
             samples: number;
         };
         /**
+         * Stability
+         * @description Whether the design's loop is stable on the rig's plant, in continuous time and sampled.
+         */
+        Stability: {
+            /** Continuous Stable */
+            continuous_stable: boolean;
+            /** Sampled Stable */
+            sampled_stable: boolean;
+            /**
+             * Max Pole Magnitude
+             * @description Largest |z| of the sampled loop (stable: < 1)
+             */
+            max_pole_magnitude: number;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+        };
+        /**
+         * StatsRecord
+         * @description The loop statistics started afresh.
+         */
+        StatsRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "reset_stats";
+            /** Who */
+            who: string;
+            old: components["schemas"]["LoopStats"];
+            new: components["schemas"]["LoopStats"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
          * StepSummary
          * @description Step metrics of one trace (None where not defined).
          */
@@ -2586,6 +3761,42 @@ export interface components {
              * @description m
              */
             rmse: number | null;
+        };
+        /**
+         * StreamClients
+         * @description Who watches a rig.
+         */
+        StreamClients: {
+            /** Rig */
+            rig: string;
+            /**
+             * Queue Frames
+             * @description Frames a client's queue holds before it drops the oldest
+             */
+            queue_frames: number;
+            /** Clients */
+            clients: components["schemas"]["ClientStats"][];
+        };
+        /**
+         * StuckCheck
+         * @description A simulated rig's stuck-sensor check.
+         */
+        StuckCheck: {
+            /**
+             * Window
+             * @description s (0: off)
+             */
+            window: number;
+            /**
+             * Motion
+             * @description Output motion that counts as driven, plant input units
+             */
+            motion: number;
+            /**
+             * Quiet
+             * @description s a noisy reading may repeat (null: the noise does not tell)
+             */
+            quiet: number | null;
         };
         /**
          * SummaryOut
@@ -2656,6 +3867,129 @@ export interface components {
              */
             time_scale: number;
         };
+        /**
+         * TimeScaleRecord
+         * @description A time scale changed.
+         */
+        TimeScaleRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "time_scale";
+            /** Who */
+            who: string;
+            /** Old */
+            old: number;
+            /** New */
+            new: number;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * TraceUnits
+         * @description Units of the traces (``control``: one per plant input).
+         */
+        TraceUnits: {
+            /** T */
+            t: string;
+            /** Position */
+            position: string;
+            /** Command */
+            command: string;
+            /** Model Position */
+            model_position: string;
+            /** Control */
+            control: string[];
+        };
+        /**
+         * Traces
+         * @description Decimated traces (null: ``include_traces`` false, or no reference model for ``model_position``);
+         *     ``control`` is samples x plant inputs. Non-finite samples read 0.
+         */
+        Traces: {
+            /** T */
+            t: number[] | null;
+            /** Position */
+            position: number[] | null;
+            /** Command */
+            command: number[] | null;
+            /** Model Position */
+            model_position: number[] | null;
+            /** Control */
+            control: number[][] | null;
+        };
+        /**
+         * TriggerRecord
+         * @description A capture triggered.
+         */
+        TriggerRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "trigger";
+            /** Who */
+            who: string;
+            /** Old */
+            old: null;
+            /** New */
+            new: null;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * Trip
+         * @description A latched trip (the first one's description is kept until an arm clears it).
+         */
+        Trip: {
+            /**
+             * Reason
+             * @description What happened, for a person
+             */
+            reason: string;
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /**
+             * Sample
+             * @description Rig sample index of the trip
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Channel
+             * @description The channel an interlock or the target tripped on
+             */
+            channel?: string | null;
+            /**
+             * Value
+             * @description The value that tripped it (null: not finite)
+             */
+            value?: number | null;
+        };
         /** ValidationError */
         ValidationError: {
             /** Location */
@@ -2668,6 +4002,21 @@ export interface components {
             input?: unknown;
             /** Context */
             ctx?: Record<string, never>;
+        };
+        /**
+         * Watchdog
+         * @description A station's output watchdog.
+         */
+        Watchdog: {
+            /**
+             * Timeout
+             * @description s
+             */
+            timeout: number;
+            /** Running */
+            running: boolean;
+            /** Expired */
+            expired: boolean;
         };
     };
     responses: never;
@@ -2693,9 +4042,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Health"];
                 };
             };
         };
@@ -2719,9 +4066,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
             /** @description Validation Error */
@@ -2750,9 +4095,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
         };
@@ -2772,9 +4115,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
         };
@@ -2794,9 +4135,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": components["schemas"]["RigStatus"][];
                 };
             };
         };
@@ -2818,9 +4157,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["RigStatus"];
                 };
             };
             /** @description Validation Error */
@@ -2855,9 +4192,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2892,9 +4227,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2925,9 +4258,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2958,9 +4289,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2995,9 +4324,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SetpointRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3028,9 +4355,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["TriggerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3065,9 +4390,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ArmRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3098,9 +4421,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SafeRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3131,9 +4452,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SafeRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3168,9 +4487,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["FaultRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3205,9 +4522,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["DisturbanceRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3242,9 +4557,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["TimeScaleRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3275,9 +4588,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["StatsRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3308,9 +4619,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": components["schemas"]["CaptureSummary"][];
                 };
             };
             /** @description Validation Error */
@@ -3343,9 +4652,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CaptureFull"];
                 };
             };
             /** @description Validation Error */
@@ -3394,9 +4701,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Catalog"];
                 };
             };
         };
@@ -3422,9 +4727,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ScenarioResult"];
                 };
             };
             /** @description Validation Error */
@@ -3459,9 +4762,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Linearization"];
                 };
             };
             /** @description Validation Error */
@@ -4430,9 +5731,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ParamSetDeleted"];
                 };
             };
             /** @description Validation Error */
@@ -4463,9 +5762,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["StreamClients"];
                 };
             };
             /** @description Validation Error */

@@ -1,7 +1,7 @@
 // Forms generated from a JSON Schema (the catalog's pydantic schemas): one field per property, with its
 // bounds, unit, default and description; numbers get a slider and a number box; invalid input is shown
 // inline and the form reports itself invalid, so the caller never sends it.
-import type { JsonSchema } from "../types";
+import type { JsonSchema } from "../api/types";
 import { fmt, unitLabel } from "../units";
 
 export interface FormResult {

@@ -2,7 +2,7 @@
 import type { components } from "../api/schema";
 import { holdText, type Hold } from "../context";
 import { latched } from "../panels/header";
-import type { RigStatus } from "../types";
+import type { RigStatus } from "../api/types";
 import { fmt, fmtSI, fmtTime, humanise } from "../units";
 
 type Identification = components["schemas"]["IdentificationOut"];

@@ -3,7 +3,7 @@
 // display unit), the plant input's unit (the rig's input_units) at the plant input.
 import type { components } from "../api/schema";
 import { parseNumber } from "../form/schema-form";
-import type { RigStatus } from "../types";
+import type { RigStatus } from "../api/types";
 import { fmtSI, lengthFactor, lengthLabel, unitLabel, type LengthUnit } from "../units";
 
 export type IdentificationSpec = components["schemas"]["IdentificationSpec"];

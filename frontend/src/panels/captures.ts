@@ -5,7 +5,7 @@ import type uPlot from "uplot";
 import type { Context } from "../context";
 import { h } from "../dom";
 import { Chart, PALETTE } from "../scope/chart";
-import type { CaptureFull, CaptureSummary } from "../types";
+import type { CaptureFull, CaptureSummary } from "../api/types";
 import { finerUnit, fmt, fmtTime, lengthFactor, lengthLabel } from "../units";
 
 const KEEP = 6;
@@ -92,7 +92,7 @@ export class CapturePanel {
 
   private async loadExisting(rig: string): Promise<void> {
     try {
-      const list = (await this.ctx.api.call("get", "/api/rigs/{rig_id}/captures", { path: { rig_id: rig } })) as unknown as CaptureSummary[];
+      const list = await this.ctx.api.call("get", "/api/rigs/{rig_id}/captures", { path: { rig_id: rig } });
       for (const c of list.slice(-KEEP)) await this.load(c);
     } catch {
       /* nothing to show */
@@ -102,9 +102,9 @@ export class CapturePanel {
 
   private async load(summary: CaptureSummary): Promise<void> {
     if (this.captures.some((c) => c.id === summary.id && c.rig === summary.rig)) return;
-    const full = (await this.ctx.api.call("get", "/api/rigs/{rig_id}/captures/{capture_id}", {
+    const full = await this.ctx.api.call("get", "/api/rigs/{rig_id}/captures/{capture_id}", {
       path: { rig_id: summary.rig, capture_id: summary.id },
-    })) as unknown as CaptureFull;
+    });
     if (full.rig !== this.ctx.rigId) return;
     this.captures.push(full);
     this.captures.sort((a, b) => a.id - b.id);

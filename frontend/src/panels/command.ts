@@ -5,7 +5,7 @@ import { ApiError } from "../api/client";
 import { act, holdText, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
-import type { CaptureSummary, RigStatus } from "../types";
+import type { CaptureSummary, RigStatus } from "../api/types";
 import { fmt, fmtLength, fmtTime, humanise, inUnit, lengthFactor, lengthLabel } from "../units";
 
 /** Round presets inside the travel: 80 %, 40 %, 0, 40 %, 80 % of each side, to 2 significant digits. */

@@ -6,7 +6,7 @@ import { ApiError } from "../api/client";
 import { act, holdText, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { SchemaForm, type FormResult } from "../form/schema-form";
-import type { Linearized, RigStatus } from "../types";
+import type { RigStatus } from "../api/types";
 import { fmt, humanise } from "../units";
 import { ParamSets } from "./paramsets";
 
@@ -108,9 +108,9 @@ export class ControllerPanel {
     if (key === this.checkedFor || !this.ctx.isOperator) return;
     this.checkedFor = key;
     try {
-      const r = (await this.ctx.api.call("post", "/api/analysis/linearize", {
+      const r = await this.ctx.api.call("post", "/api/analysis/linearize", {
         body: { plant: { model: s.plant, params: s.plant_params }, controller: { name: s.controller.name, params: s.controller.params }, sample_rate: s.sample_rate },
-      })) as unknown as Linearized;
+      });
       if (key !== this.checkedFor) return;
       const rate = `${fmt(s.sample_rate / 1000)} kHz`;
       const z = fmt(r.max_discrete_pole_magnitude, 6);

@@ -4,7 +4,7 @@ import { ApiError } from "../api/client";
 import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
-import type { JsonSchema, RigStatus } from "../types";
+import type { JsonSchema, RigStatus } from "../api/types";
 import { finerUnit, fmt, lengthFactor, lengthLabel } from "../units";
 
 const DISTURBANCE = /coulomb|viscous|friction|drift|hysteresis|creep|bw_/;
@@ -76,7 +76,8 @@ export class DisturbancePanel {
       this.form = new SchemaForm(disturbanceSchema(plant.schema), s.plant_params, { idPrefix: "plant" });
       this.formBox.append(this.form.element);
     }
-    this.noise.value = fmt(s.noise_std * lengthFactor(fine));
+    // null: the rig has no simulated sensor noise to set (a hardware rig)
+    this.noise.value = s.noise_std === null ? "" : fmt(s.noise_std * lengthFactor(fine));
   }
 
   private async apply(): Promise<void> {

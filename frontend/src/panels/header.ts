@@ -4,7 +4,7 @@ import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import type { LiveScope } from "../scope/live";
 import type { StreamConnection } from "../stream/connection";
-import type { RigStatus } from "../types";
+import type { RigStatus } from "../api/types";
 import { fmt, fmtLength, fmtSI, fmtTime } from "../units";
 
 /** The latched state of a rig in the operator's words: ESTOPPED or TRIPPED with the cause, or null. */

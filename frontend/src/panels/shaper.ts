@@ -10,7 +10,7 @@ import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
-import type { Linearized, StepMetricsJson } from "../types";
+import type { Linearization, CaptureMetrics } from "../api/types";
 import { fmt, fmtTime, humanise, lengthFactor, lengthLabel } from "../units";
 import type { CapturePanel } from "./captures";
 
@@ -174,7 +174,7 @@ export class ShaperPanel {
     if (!s) return;
     const r = (await act(this.out, "Linearise", () =>
       this.ctx.api.call("post", "/api/analysis/linearize", { body: { plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate } }),
-    )) as Linearized | null;
+    )) as Linearization | null;
     if (!r) return;
     this.out.textContent += ` — ${r.stable ? "stable" : "UNSTABLE"} in continuous time, ${r.discrete_stable ? "stable" : "UNSTABLE"} at ${fmt(r.sample_rate / 1000)} kHz (largest |z| = ${fmt(r.max_discrete_pole_magnitude, 6)})`;
     if (!r.discrete_stable && r.stable) this.out.dataset.kind = "error";
@@ -341,12 +341,10 @@ export class ShaperPanel {
       sample_rate: s.sample_rate,
       max_trace_points: 2000,
     };
-    const r = (await act(this.out, "Preview the predicted step", () => this.ctx.api.call("post", "/api/simulations", { body: scenario }))) as {
-      stable: boolean;
-      metrics: StepMetricsJson;
-      traces: { t: number[]; position: number[]; command: number[] };
-    } | null;
+    const r = await act(this.out, "Preview the predicted step", () => this.ctx.api.call("post", "/api/simulations", { body: scenario }));
     if (!r || shaper !== this.shaper) return;
+    const { t, position, command } = r.traces; // null only with include_traces false (not sent: true)
+    if (!t || !position || !command) return;
     const unit = this.ctx.unit;
     const f = lengthFactor(unit);
     this.previewText.textContent = `Predicted step ${fmt(s.setpoint * f)} → ${fmt(target * f)} ${lengthLabel(unit)} with this shaper on ${s.controller.name}: ${r.stable ? captureText(r.metrics) : "UNSTABLE"}.`;
@@ -365,7 +363,7 @@ export class ShaperPanel {
         ariaLabel: "Predicted step response with the designed shaper",
       });
     }
-    this.previewChart.setData([r.traces.t.map((t) => t * 1e3), r.traces.position.map((v) => v * f), r.traces.command.map((v) => v * f)]);
+    this.previewChart.setData([t.map((x) => x * 1e3), position.map((v) => v * f), command.map((v) => v * f)]);
     this.previewed = r.stable ? shaper : null;
     this.updateApply();
   }
@@ -380,7 +378,7 @@ export class ShaperPanel {
 }
 
 /** A step's overshoot, peak and settling time in words. */
-function captureText(m: StepMetricsJson): string {
+function captureText(m: CaptureMetrics): string {
   const os = m.overshoot_percent === null ? "–" : `${fmt(m.overshoot_percent, 3)} %`;
   return `overshoot ${os}, peak at ${fmtTime(m.peak_time ?? null)}, settles in ${fmtTime(m.settling_time)}`;
 }
