@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
-from backend import stream
+from backend import messages, stream
 from backend.api import (
     estop,
     experiments,
@@ -182,6 +182,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(paramsets.router)
     app.include_router(stream.router)
     app.include_router(scene.router)
+    generate = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        """FastAPI's schema, with the stream's messages among its components (no route answers them)."""
+        if app.openapi_schema is None:
+            schema = generate()
+            for name, definition in messages.openapi_components().items():
+                schema["components"]["schemas"].setdefault(name, definition)
+        return app.openapi_schema or generate()
+
+    app.openapi = openapi  # type: ignore[method-assign]
     if PANEL.is_dir():  # the built front panel (make run builds it), served at /
         app.mount("/", StaticFiles(directory=PANEL, html=True), name="panel")
     return app

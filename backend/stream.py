@@ -31,6 +31,7 @@ from starlette.websockets import WebSocketDisconnect
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.guard import too_deep
+from backend.messages import Hello
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
@@ -359,25 +360,22 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
     transport = ws.scope.get(TRANSPORT_KEY)
     outbox = SocketOutbox(transport, hub.queue_frames) if transport else AsgiOutbox(hub.queue_frames)
     client = StreamClient(rig.id, decimation, operator, f"operator@{host}" if operator else host, outbox)
-    outbox.put_message(
-        dumps(
-            {
-                "type": "hello",
-                "rig": rig.id,
-                "title": rig.config.title,
-                "format": FORMAT,
-                "version": VERSION,
-                "header_size": HEADER_SIZE,
-                "channels": list(rig.channels),
-                "units": channel_units(rig),
-                "sample_rate": rig.rate,
-                "decimation": decimation,
-                "block_samples": rig.block_samples,
-                "queue_frames": hub.queue_frames,
-                "operator": operator,
-            }
-        )
+    hello = Hello(
+        type="hello",
+        rig=rig.id,
+        title=rig.config.title,
+        format=FORMAT,
+        version=VERSION,
+        header_size=HEADER_SIZE,
+        channels=list(rig.channels),
+        units=channel_units(rig),
+        sample_rate=rig.rate,
+        decimation=decimation,
+        block_samples=rig.block_samples,
+        queue_frames=hub.queue_frames,
+        operator=operator,
     )
+    outbox.put_message(dumps(hello.model_dump()))
     hub.register(client)
     sender = asyncio.create_task(outbox.run(ws))
     receiver = asyncio.create_task(_receive_loop(ws, client, rig, settings))

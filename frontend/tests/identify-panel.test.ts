@@ -2,7 +2,7 @@ import { describe, expect, it } from "vitest";
 import { Api, ApiError } from "../src/api/client";
 import { Context, setHold } from "../src/context";
 import { IdentifyPanel } from "../src/panels/identify";
-import type { RigStatus } from "../src/api/types";
+import type { EventMessage, RigStatus } from "../src/api/types";
 import { identification, result } from "./identify-fixture";
 
 // happy-dom has no 2D canvas: the charts draw on a context and paths whose methods do nothing
@@ -59,7 +59,7 @@ function panel(api: FakeApi, status: Partial<RigStatus> = {}) {
   ctx.emit("role", "operator");
   ctx.emit("rig", ctx.status!);
   const $ = <T extends HTMLElement = HTMLElement>(sel: string) => p.element.querySelector<T>(sel)!;
-  const event = (event: string, fields: Record<string, unknown>) => ctx.emit("event", { type: "event", rig: "piezo-x", event, sample: 0, ...fields });
+  const event = (event: string, fields: Record<string, unknown>) => ctx.emit("event", { type: "event", rig: "piezo-x", event, sample: 0, ...fields } as EventMessage);
   return { ctx, p, $, handed, event };
 }
 

@@ -4,6 +4,8 @@ service never answers with a server error and the rigs' loops keep running."""
 
 from __future__ import annotations
 
+import json
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, get_args
@@ -69,6 +71,14 @@ def test_every_operation_answers_a_typed_schema(tmp_path: Path) -> None:
     spec = _openapi(tmp_path)
     assert len(spec["paths"]) >= 40
     assert untyped_operations(spec) == []
+
+
+def test_the_stream_messages_are_components_whose_references_resolve(tmp_path: Path) -> None:
+    spec = _openapi(tmp_path)
+    schemas = spec["components"]["schemas"]
+    assert {"StreamMessage", "Hello", "CaptureEvent", "TripEvent", "ReplyOk", "ReplyRefused"} <= set(schemas)
+    refs = set(re.findall(r'"\$ref": "#/components/schemas/([^"]+)"', json.dumps(spec)))
+    assert refs <= set(schemas)
 
 
 def test_the_count_sees_an_untyped_answer() -> None:

@@ -19,6 +19,7 @@ from websockets.sync.client import connect
 
 from backend.client import ApiError, Event, Frame, Reply, StagelabClient, Stream
 from backend.frames import HEADER_SIZE, FrameError, FrameHeader, decode_frame, encode_frame, with_dropped
+from backend.messages import SERVER_MESSAGES
 
 from .helpers import wait_for
 
@@ -383,3 +384,36 @@ def test_client_rest_api_round_trips(api: StagelabClient, anonymous: StagelabCli
     assert api.linearize({"plant": plant, "controller": controller, "sample_rate": 10_000.0})["plant"] == (
         "piezo_cruciform"
     )
+
+
+def test_every_stream_message_matches_its_model(api: StagelabClient) -> None:
+    """Hello, the events of arming, moving, capturing, retuning and disarming, and the replies (carried
+    out and refused) are what backend.messages describes, no key more."""
+    with api.stream(PIEZO, decimation=50) as s:
+        seen: list[dict[str, Any]] = [s.hello]
+
+        def read_until(*kinds: str) -> None:
+            deadline = time.monotonic() + 10.0
+            while not set(kinds) <= {m.get("event") or m["id"] for m in seen[1:]}:
+                item = s.recv(max(0.0, deadline - time.monotonic()))
+                if isinstance(item, (Event, Reply)):
+                    seen.append(item)
+
+        start = api.rig(PIEZO)["setpoint"]
+        try:
+            seen.append(s.send_command("arm"))
+            seen.append(s.send_command("setpoint", position=start + 1e-6))
+            seen.append(s.send_command("trigger"))
+            seen.append(s.send_command("params", params={}))
+            seen.append(s.send_command("setpoint", position=1.0))  # refused: beyond the travel
+            seen.append(s.send_command("fly"))
+            s.connection.send('{"type": "config", "id": "c", "decimation": 20}')
+            read_until("c", "capture")
+        finally:
+            api.setpoint(PIEZO, start)
+            api.disarm(PIEZO)
+        read_until("disarmed")
+    kinds = {m.get("event") or m["type"] for m in seen}
+    assert {"hello", "reply", "armed", "command", "capture", "parameters_changed", "disarmed"} <= kinds, kinds
+    for message in seen:
+        SERVER_MESSAGES.validate_python(dict(message))

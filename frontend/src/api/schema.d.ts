@@ -4018,6 +4018,606 @@ export interface components {
             /** Expired */
             expired: boolean;
         };
+        /**
+         * CaptureEvent
+         * @description A capture is ready: its summary (``GET /api/rigs/{rig}/captures/{id}`` has its samples).
+         */
+        CaptureEvent: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["CaptureMetrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "capture";
+            /**
+             * Sample
+             * @description Sample at which it was announced
+             */
+            sample: number;
+        };
+        /**
+         * CommandEvent
+         * @description An accepted command, as audited: the fields of its REST answer.
+         */
+        CommandEvent: {
+            /** Command */
+            command: string;
+            /** Who */
+            who: string;
+            /**
+             * Old
+             * @description The value before the command
+             */
+            old: unknown;
+            /**
+             * New
+             * @description The value after it
+             */
+            new: unknown;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "command";
+            /**
+             * Forced
+             * @description A controller change's or an arm's
+             */
+            forced?: boolean | null;
+            /** @description A controller change's */
+            history?: components["schemas"]["HistoryCounts"] | null;
+            /**
+             * Start
+             * @description An excitation's first sample
+             */
+            start?: number | null;
+        };
+        /**
+         * CommandOutcomeEvent
+         * @description What became of a command answered ``pending`` (its id) or cancelled.
+         */
+        CommandOutcomeEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "command_outcome";
+            /** Id */
+            id: number;
+            /** Command */
+            command: string;
+            /** Status */
+            status: string;
+        };
+        /**
+         * ConfigResult
+         * @description A ``config`` message's answer: the stream's decimation from the next block.
+         */
+        ConfigResult: {
+            /** Decimation */
+            decimation: number;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+        };
+        /**
+         * ControllerEvent
+         * @description A controller switched in, or the active one retuned.
+         */
+        ControllerEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "controller_switched" | "parameters_changed";
+            /** Sample */
+            sample: number;
+            /** Name */
+            name: string;
+            /** Params */
+            params: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * DisturbanceEvent
+         * @description A simulated plant's parameters or sensor noise changed.
+         */
+        DisturbanceEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "disturbance";
+            /** Sample */
+            sample: number;
+            /** Changes */
+            changes: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * ExcitationEvent
+         * @description An identification's excitation started or finished playing.
+         */
+        ExcitationEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "excitation_finished" | "excitation_started";
+            /** Sample */
+            sample: number;
+            /**
+             * Start
+             * @description Its first sample
+             */
+            start: number;
+            /** Played */
+            played: number;
+            /** Total */
+            total: number;
+            /**
+             * Outcome
+             * @description completed, stopped, tripped or disarmed (null: playing)
+             */
+            outcome: string | null;
+            /** Reason */
+            reason: string | null;
+            /** Injection */
+            injection: string;
+        };
+        /**
+         * ExperimentProgressEvent
+         * @description An experiment's progress.
+         */
+        ExperimentProgressEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_progress";
+            /** Experiment */
+            experiment: number;
+            /** Fraction */
+            fraction: number;
+            /** Completed Runs */
+            completed_runs: number;
+            /** Total Runs */
+            total_runs: number;
+            current: components["schemas"]["CurrentRun"] | null;
+            /** Cancelling */
+            cancelling: boolean;
+        };
+        /**
+         * FaultClearedEvent
+         * @description An injected fault's time is over.
+         */
+        FaultClearedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "fault_cleared";
+            /** Sample */
+            sample: number;
+            /** Kind */
+            kind: string;
+        };
+        /**
+         * FaultEvent
+         * @description A fault injected into a simulated rig.
+         */
+        FaultEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "fault";
+            /** Sample */
+            sample: number;
+            /** Kind */
+            kind: string;
+            /**
+             * Duration
+             * @description s
+             */
+            duration: number;
+        };
+        /**
+         * Hello
+         * @description The first message of a stream: what its frames hold.
+         */
+        Hello: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "hello";
+            /** Rig */
+            rig: string;
+            /** Title */
+            title: string;
+            /**
+             * Format
+             * @description The binary frames' format
+             * @constant
+             */
+            format: "SLF1";
+            /**
+             * Version
+             * @description The frame format's version
+             */
+            version: number;
+            /**
+             * Header Size
+             * @description Bytes of a frame's header
+             */
+            header_size: number;
+            /**
+             * Channels
+             * @description The frames' columns, in order
+             */
+            channels: string[];
+            /**
+             * Units
+             * @description Every channel's SI unit
+             */
+            units: {
+                [key: string]: string;
+            };
+            /**
+             * Sample Rate
+             * @description The rig's full sample rate, Hz
+             */
+            sample_rate: number;
+            /**
+             * Decimation
+             * @description Samples per frame row
+             */
+            decimation: number;
+            /**
+             * Block Samples
+             * @description Samples of one loop block
+             */
+            block_samples: number;
+            /**
+             * Queue Frames
+             * @description Frames this client's queue holds before it drops the oldest
+             */
+            queue_frames: number;
+            /**
+             * Operator
+             * @description Whether this stream may send commands
+             */
+            operator: boolean;
+        };
+        /**
+         * IdentificationProgressEvent
+         * @description An identification's progress.
+         */
+        IdentificationProgressEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "identification_progress";
+            /** Identification */
+            identification: number;
+            /** Fraction */
+            fraction: number;
+            /** Played */
+            played: number;
+            /** Total */
+            total: number;
+            /** Phase */
+            phase: string;
+            /** Cancelling */
+            cancelling: boolean;
+        };
+        /**
+         * JobFinishedEvent
+         * @description An experiment or an identification ended.
+         */
+        JobFinishedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_finished" | "identification_finished";
+            /** Experiment */
+            experiment?: number | null;
+            /** Identification */
+            identification?: number | null;
+            /** Status */
+            status: string;
+            /** Message */
+            message: string | null;
+        };
+        /**
+         * ReplyError
+         * @description A refused message: ``field`` names the offending input; a job's refusal names the job, a command
+         *     the loop did not carry out its id and status.
+         */
+        ReplyError: {
+            /** Field */
+            field: string;
+            /** Message */
+            message: string;
+            /** Experiment */
+            experiment?: number | null;
+            /** Identification */
+            identification?: number | null;
+            /** Command */
+            command?: number | null;
+            /** Status */
+            status?: ("cancelled" | "pending") | null;
+        };
+        /**
+         * ReplyOk
+         * @description A message carried out: a command's record (as its REST answer) or a config's result.
+         */
+        ReplyOk: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "reply";
+            /**
+             * Id
+             * @description The request's id, as sent
+             */
+            id: unknown;
+            /**
+             * Ok
+             * @constant
+             */
+            ok: true;
+            /** Result */
+            result: components["schemas"]["SetpointRecord"] | components["schemas"]["TriggerRecord"] | components["schemas"]["ControllerRecord"] | components["schemas"]["ArmRecord"] | components["schemas"]["SafeRecord"] | components["schemas"]["ConfigResult"];
+        };
+        /**
+         * ReplyRefused
+         * @description A refused message.
+         */
+        ReplyRefused: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "reply";
+            /**
+             * Id
+             * @description The request's id, as sent (null: the message had none, or no JSON)
+             */
+            id: unknown;
+            /**
+             * Ok
+             * @constant
+             */
+            ok: false;
+            error: components["schemas"]["ReplyError"];
+        };
+        /**
+         * RestoreFailedEvent
+         * @description An experiment could not give the rig its controller back.
+         */
+        RestoreFailedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_restore_failed";
+            /** Experiment */
+            experiment: number;
+            /** Controller */
+            controller: string;
+            /** Reason */
+            reason: string;
+        };
+        /**
+         * StateEvent
+         * @description The rig armed, disarmed, or its loop answering again after a silence.
+         */
+        StateEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "armed" | "disarmed" | "loop_answering";
+            /** Sample */
+            sample: number;
+        };
+        /**
+         * TripEvent
+         * @description A latched trip.
+         */
+        TripEvent: {
+            /**
+             * Reason
+             * @description What happened, for a person
+             */
+            reason: string;
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /**
+             * Sample
+             * @description Rig sample index of the trip
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Channel
+             * @description The channel an interlock or the target tripped on
+             */
+            channel?: string | null;
+            /**
+             * Value
+             * @description The value that tripped it (null: not finite)
+             */
+            value?: number | null;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "trip";
+        };
+        /** @description A stream message */
+        StreamMessage: components["schemas"]["Hello"] | (components["schemas"]["CommandEvent"] | components["schemas"]["TripEvent"] | components["schemas"]["StateEvent"] | components["schemas"]["CaptureEvent"] | components["schemas"]["ControllerEvent"] | components["schemas"]["FaultEvent"] | components["schemas"]["FaultClearedEvent"] | components["schemas"]["DisturbanceEvent"] | components["schemas"]["ExcitationEvent"] | components["schemas"]["CommandOutcomeEvent"] | components["schemas"]["ExperimentProgressEvent"] | components["schemas"]["JobFinishedEvent"] | components["schemas"]["RestoreFailedEvent"] | components["schemas"]["IdentificationProgressEvent"]) | components["schemas"]["ReplyOk"] | components["schemas"]["ReplyRefused"];
     };
     responses: never;
     parameters: never;

@@ -25,6 +25,12 @@ export type EnvelopeCheck = Schemas["EnvelopeCheck"];
 export type Linearization = Schemas["Linearization"];
 export type ScenarioResult = Schemas["ScenarioResult"];
 
+// The stream's JSON messages (backend/messages.py, docs/stream.md)
+export type StreamMessage = Schemas["StreamMessage"];
+export type HelloMessage = Schemas["Hello"];
+export type EventMessage = Extract<StreamMessage, { type: "event" }>;
+export type ReplyMessage = Schemas["ReplyOk"] | Schemas["ReplyRefused"];
+
 /** A JSON Schema document (a parameter model's, from the catalog): what the schema-driven forms read. */
 export interface JsonSchema {
   type?: string | string[];

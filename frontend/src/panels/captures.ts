@@ -75,7 +75,7 @@ export class CapturePanel {
       this.table,
     );
     ctx.on("event", (e) => {
-      if (e.event === "capture" && e.rig === ctx.rigId) void this.load(e as unknown as CaptureSummary);
+      if (e.event === "capture" && e.rig === ctx.rigId) void this.load(e);
     });
     ctx.on("rig", (s) => {
       if (this.loadedFor === s.id) return;

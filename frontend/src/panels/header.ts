@@ -96,7 +96,7 @@ export class Header {
   /** E-stop every rig (POST /api/estop); the button latches at once, before the next status. */
   private async stopAll(): Promise<void> {
     if (!this.ctx.isOperator) return;
-    const r = await act(this.out, "E-stop (every rig)", () => this.ctx.api.request("post", "/api/estop"));
+    const r = await act(this.out, "E-stop (every rig)", () => this.ctx.api.call("post", "/api/estop"));
     if (r) this.showLatch("ESTOPPED");
     await this.ctx.refreshStatus();
   }

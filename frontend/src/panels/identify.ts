@@ -336,17 +336,18 @@ export class IdentifyPanel {
 
   private onEvent(e: EventMessage): void {
     if (e.rig !== this.ctx.rigId) return;
-    const id = Number(e.identification);
     if (e.event === "identification_progress") {
+      const id = e.identification;
       if (this.current === null) {
         this.follow(id); // started elsewhere (another operator, a script): shown here too
         void this.loadHistory(id);
       }
       if (id !== this.current) return;
       this.lastHeard = Date.now();
-      this.showProgress(id, "running", e as unknown as Parameters<typeof progressText>[2]);
+      this.showProgress(id, "running", e);
     } else if (e.event === "identification_finished") {
-      if (id !== this.current) return void this.loadHistory(); // one that ran elsewhere: listed
+      const id = e.identification ?? null; // null: an experiment's end
+      if (id === null || id !== this.current) return void this.loadHistory(); // one that ran elsewhere: listed
       this.lastHeard = Date.now();
       void this.get(id).then((d) => this.current === id && this.finished(d));
     }

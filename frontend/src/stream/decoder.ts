@@ -1,6 +1,8 @@
 // The SLF1 binary frame (docs/stream.md, backend/stream.py): a 40-byte little-endian header, then
 // samples x channels float32, row by row. Readers skip to header_size and accept any version.
 
+import type { EventMessage, HelloMessage, ReplyMessage, StreamMessage } from "../api/types";
+
 export const MAGIC = "SLF1";
 export const HEADER_SIZE = 40;
 export const FLAG_ARMED = 1;
@@ -99,39 +101,8 @@ export function encodeFrame(
 
 // ---- JSON messages --------------------------------------------------------------------------------
 
-export interface HelloMessage {
-  type: "hello";
-  rig: string;
-  title?: string;
-  format: string;
-  version: number;
-  header_size: number;
-  channels: string[];
-  units: Record<string, string>;
-  sample_rate: number;
-  decimation: number;
-  block_samples: number;
-  queue_frames: number;
-  operator: boolean;
-}
-
-export interface EventMessage {
-  type: "event";
-  rig: string;
-  event: string;
-  sample: number;
-  [field: string]: unknown;
-}
-
-export interface ReplyMessage {
-  type: "reply";
-  id: unknown;
-  ok: boolean;
-  result?: unknown;
-  error?: { field: string; message: string };
-}
-
-export type StreamMessage = HelloMessage | EventMessage | ReplyMessage;
+// Their types are generated from the backend's models (src/api/types.ts).
+export type { EventMessage, HelloMessage, ReplyMessage, StreamMessage };
 
 export function parseMessage(text: string): StreamMessage | null {
   try {
