@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
 FloatArray = NDArray[np.float64]
 
@@ -67,6 +68,30 @@ class StepMetrics:
     def as_dict(self) -> dict[str, float | None]:
         """Field names mapped to values, for tables and JSON."""
         return {field.name: getattr(self, field.name) for field in fields(self)}
+
+
+class Metrics(BaseModel):
+    """:class:`StepMetrics` as JSON (a capture's, a run's, a scenario's): null where not defined or not
+    finite; ``peak_time``, ``final_value`` and ``rise_time`` are left out (or null) where no step was
+    measured."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    overshoot_percent: float | None = Field(
+        description="Peak beyond the final value in the step's direction, % of the step"
+    )
+    settling_time: float | None = Field(
+        description="Time after the step until it stays in the band, s (None: not settled within the record)"
+    )
+    steady_state_error: float | None = Field(description="Set point minus final value, m")
+    rmse: float | None = Field(
+        description="RMS error against the set point over the record after the step, m"
+    )
+    peak_time: float | None = Field(
+        None, description="Time of the peak after the step, s (None: no overshoot)"
+    )
+    final_value: float | None = Field(None, description="Mean of the last 10 % of the record, m")
+    rise_time: float | None = Field(None, description="10 % to 90 % rise time, s")
 
 
 def _first_crossing(t: FloatArray, progress: FloatArray, level: float) -> float | None:

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
 from simulation.loop import Block, Loop, Measurement
-from simulation.metrics import step_metrics
+from simulation.metrics import Metrics, step_metrics
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import FloatArray, PlantModel
@@ -172,20 +172,11 @@ def _number(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-class ScenarioMetrics(BaseModel):
-    """Step metrics of a scenario's position (:class:`simulation.metrics.StepMetrics`; all null without a
-    step, and then without ``peak_time``, ``final_value`` and ``rise_time``), and the largest
-    ``|model_position - position|`` (m; null without a reference model)."""
+class ScenarioMetrics(Metrics):
+    """A scenario's step metrics (all null without a step, and then without ``peak_time``,
+    ``final_value`` and ``rise_time``), and the largest ``|model_position - position|`` (m; null without a
+    reference model)."""
 
-    model_config = ConfigDict(extra="forbid")
-
-    overshoot_percent: float | None = Field(description="%")
-    settling_time: float | None = Field(description="s")
-    steady_state_error: float | None = Field(description="m")
-    rmse: float | None = Field(description="m")
-    peak_time: float | None = Field(None, description="s")
-    final_value: float | None = Field(None, description="m")
-    rise_time: float | None = Field(None, description="s")
     max_model_error: float | None = Field(description="m")
 
 

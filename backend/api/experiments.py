@@ -21,6 +21,7 @@ from backend.records.export import table_csv, trace_csv, trace_mat
 from backend.records.models import AuditRow, CaptureRow, ExperimentRow, RunRow
 from backend.records.store import Store, Trace
 from backend.rigs.rig import CommandError
+from simulation.metrics import Metrics
 
 router = APIRouter(prefix="/api", tags=["records"])
 
@@ -45,27 +46,6 @@ ExperimentsDep = Annotated[ExperimentManager, Depends(get_experiments)]
 
 
 # ---- response models -------------------------------------------------------------------------------
-
-
-class Metrics(BaseModel):
-    """Step-response metrics (:class:`simulation.metrics.StepMetrics`); None where not defined."""
-
-    overshoot_percent: float | None = Field(
-        None, description="Peak beyond the final value in the step's direction, % of the step"
-    )
-    settling_time: float | None = Field(
-        None,
-        description="Time after the step until it stays in the band, s (None: not settled within the record)",
-    )
-    steady_state_error: float | None = Field(None, description="Set point minus final value, m")
-    rmse: float | None = Field(
-        None, description="RMS error against the set point over the record after the step, m"
-    )
-    peak_time: float | None = Field(
-        None, description="Time of the peak after the step, s (None: no overshoot)"
-    )
-    final_value: float | None = Field(None, description="Mean of the last 10 % of the record, m")
-    rise_time: float | None = Field(None, description="10 % to 90 % rise time, s")
 
 
 class AuditOut(BaseModel):

@@ -14,6 +14,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from simulation.metrics import Metrics
+
 TripCause = Literal[
     # the rigs' own
     "estop",
@@ -364,19 +366,6 @@ class EnvelopeCheck(Strict):
     tolerance: float = Field(description="m")
 
 
-class CaptureMetrics(Strict):
-    """Step-response metrics of a capture (:class:`simulation.metrics.StepMetrics`); null where not
-    defined."""
-
-    overshoot_percent: float | None = Field(description="%")
-    settling_time: float | None = Field(description="s")
-    steady_state_error: float | None = Field(description="m")
-    rmse: float | None = Field(description="m")
-    peak_time: float | None = Field(None, description="s")
-    final_value: float | None = Field(None, description="m")
-    rise_time: float | None = Field(None, description="s")
-
-
 class CaptureSummary(Strict):
     """A capture without its samples (:meth:`backend.rigs.rig.Capture.summary`)."""
 
@@ -389,7 +378,7 @@ class CaptureSummary(Strict):
     samples: int
     setpoint: float = Field(description="m")
     initial: float = Field(description="m")
-    metrics: CaptureMetrics
+    metrics: Metrics
     controller: ControllerRef
     envelope: EnvelopeCheck | None = Field(description="null: no envelope (no reference model, no step)")
 

@@ -1323,7 +1323,7 @@ export interface components {
              * @description m
              */
             initial: number;
-            metrics: components["schemas"]["CaptureMetrics"];
+            metrics: components["schemas"]["Metrics"];
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
@@ -1343,48 +1343,6 @@ export interface components {
              * @constant
              */
             error_bound_unit: "m";
-        };
-        /**
-         * CaptureMetrics
-         * @description Step-response metrics of a capture (:class:`simulation.metrics.StepMetrics`); null where not
-         *     defined.
-         */
-        CaptureMetrics: {
-            /**
-             * Overshoot Percent
-             * @description %
-             */
-            overshoot_percent: number | null;
-            /**
-             * Settling Time
-             * @description s
-             */
-            settling_time: number | null;
-            /**
-             * Steady State Error
-             * @description m
-             */
-            steady_state_error: number | null;
-            /**
-             * Rmse
-             * @description m
-             */
-            rmse: number | null;
-            /**
-             * Peak Time
-             * @description s
-             */
-            peak_time?: number | null;
-            /**
-             * Final Value
-             * @description m
-             */
-            final_value?: number | null;
-            /**
-             * Rise Time
-             * @description s
-             */
-            rise_time?: number | null;
         };
         /**
          * CaptureOut
@@ -1490,7 +1448,7 @@ export interface components {
              * @description m
              */
             initial: number;
-            metrics: components["schemas"]["CaptureMetrics"];
+            metrics: components["schemas"]["Metrics"];
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
@@ -2607,29 +2565,31 @@ export interface components {
         };
         /**
          * Metrics
-         * @description Step-response metrics (:class:`simulation.metrics.StepMetrics`); None where not defined.
+         * @description :class:`StepMetrics` as JSON (a capture's, a run's, a scenario's): null where not defined or not
+         *     finite; ``peak_time``, ``final_value`` and ``rise_time`` are left out (or null) where no step was
+         *     measured.
          */
         Metrics: {
             /**
              * Overshoot Percent
              * @description Peak beyond the final value in the step's direction, % of the step
              */
-            overshoot_percent?: number | null;
+            overshoot_percent: number | null;
             /**
              * Settling Time
              * @description Time after the step until it stays in the band, s (None: not settled within the record)
              */
-            settling_time?: number | null;
+            settling_time: number | null;
             /**
              * Steady State Error
              * @description Set point minus final value, m
              */
-            steady_state_error?: number | null;
+            steady_state_error: number | null;
             /**
              * Rmse
              * @description RMS error against the set point over the record after the step, m
              */
-            rmse?: number | null;
+            rmse: number | null;
             /**
              * Peak Time
              * @description Time of the peak after the step, s (None: no overshoot)
@@ -3356,44 +3316,44 @@ export interface components {
         };
         /**
          * ScenarioMetrics
-         * @description Step metrics of a scenario's position (:class:`simulation.metrics.StepMetrics`; all null without a
-         *     step, and then without ``peak_time``, ``final_value`` and ``rise_time``), and the largest
-         *     ``|model_position - position|`` (m; null without a reference model).
+         * @description A scenario's step metrics (all null without a step, and then without ``peak_time``,
+         *     ``final_value`` and ``rise_time``), and the largest ``|model_position - position|`` (m; null without a
+         *     reference model).
          */
         ScenarioMetrics: {
             /**
              * Overshoot Percent
-             * @description %
+             * @description Peak beyond the final value in the step's direction, % of the step
              */
             overshoot_percent: number | null;
             /**
              * Settling Time
-             * @description s
+             * @description Time after the step until it stays in the band, s (None: not settled within the record)
              */
             settling_time: number | null;
             /**
              * Steady State Error
-             * @description m
+             * @description Set point minus final value, m
              */
             steady_state_error: number | null;
             /**
              * Rmse
-             * @description m
+             * @description RMS error against the set point over the record after the step, m
              */
             rmse: number | null;
             /**
              * Peak Time
-             * @description s
+             * @description Time of the peak after the step, s (None: no overshoot)
              */
             peak_time?: number | null;
             /**
              * Final Value
-             * @description m
+             * @description Mean of the last 10 % of the record, m
              */
             final_value?: number | null;
             /**
              * Rise Time
-             * @description s
+             * @description 10 % to 90 % rise time, s
              */
             rise_time?: number | null;
             /**
@@ -4059,7 +4019,7 @@ export interface components {
              * @description m
              */
             initial: number;
-            metrics: components["schemas"]["CaptureMetrics"];
+            metrics: components["schemas"]["Metrics"];
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
