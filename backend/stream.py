@@ -25,11 +25,13 @@ from typing import Any
 import anyio.to_thread
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.websockets import WebSocketDisconnect
 
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.guard import too_deep
+from backend.messages import Hello
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
@@ -358,25 +360,22 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
     transport = ws.scope.get(TRANSPORT_KEY)
     outbox = SocketOutbox(transport, hub.queue_frames) if transport else AsgiOutbox(hub.queue_frames)
     client = StreamClient(rig.id, decimation, operator, f"operator@{host}" if operator else host, outbox)
-    outbox.put_message(
-        dumps(
-            {
-                "type": "hello",
-                "rig": rig.id,
-                "title": rig.config.title,
-                "format": FORMAT,
-                "version": VERSION,
-                "header_size": HEADER_SIZE,
-                "channels": list(rig.channels),
-                "units": channel_units(rig),
-                "sample_rate": rig.rate,
-                "decimation": decimation,
-                "block_samples": rig.block_samples,
-                "queue_frames": hub.queue_frames,
-                "operator": operator,
-            }
-        )
+    hello = Hello(
+        type="hello",
+        rig=rig.id,
+        title=rig.config.title,
+        format=FORMAT,
+        version=VERSION,
+        header_size=HEADER_SIZE,
+        channels=list(rig.channels),
+        units=channel_units(rig),
+        sample_rate=rig.rate,
+        decimation=decimation,
+        block_samples=rig.block_samples,
+        queue_frames=hub.queue_frames,
+        operator=operator,
     )
+    outbox.put_message(dumps(hello.model_dump()))
     hub.register(client)
     sender = asyncio.create_task(outbox.run(ws))
     receiver = asyncio.create_task(_receive_loop(ws, client, rig, settings))
@@ -404,7 +403,30 @@ async def stream(ws: WebSocket, rig_id: str) -> None:
             pass
 
 
-@router.get("/api/rigs/{rig_id}/stream")
+class ClientStats(BaseModel):
+    """One stream client (no address)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rig: str
+    decimation: int = Field(description="Samples per frame row")
+    operator: bool = Field(description="Whether it may send commands")
+    queued_bytes: int = Field(description="Bytes queued for it")
+    frames_sent: int
+    dropped: int = Field(description="Frames dropped (oldest first) because it fell behind")
+
+
+class StreamClients(BaseModel):
+    """Who watches a rig."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rig: str
+    queue_frames: int = Field(description="Frames a client's queue holds before it drops the oldest")
+    clients: list[ClientStats]
+
+
+@router.get("/api/rigs/{rig_id}/stream", response_model=StreamClients)
 def stream_clients(rig_id: str, request: Request, who: Reader) -> dict[str, Any]:
     """Who watches a rig: each stream client's decimation, queue, frames sent and dropped (no addresses)."""
     hub: StreamHub = request.app.state.stream

@@ -13,11 +13,11 @@ from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
 from simulation.loop import Block, Loop, Measurement
-from simulation.metrics import StepMetrics, step_metrics
+from simulation.metrics import Metrics, StepMetrics, step_metrics
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import FloatArray, PlantModel
@@ -186,6 +186,65 @@ def _number(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
+class ScenarioMetrics(Metrics):
+    """A scenario's step metrics (all null without a step, and then without ``peak_time``,
+    ``final_value`` and ``rise_time``), and the largest ``|model_position - position|`` (m; null without a
+    reference model)."""
+
+    max_model_error: float | None = Field(description="m")
+
+
+class TraceUnits(BaseModel):
+    """Units of the traces (``control``: one per plant input)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    t: str
+    position: str
+    command: str
+    model_position: str
+    control: list[str]
+
+
+class ShaperImpulses(BaseModel):
+    """An input shaper's impulses: times (s) and amplitudes (summing to 1)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    times: list[float]
+    amplitudes: list[float]
+
+
+class Traces(BaseModel):
+    """Decimated traces (null: ``include_traces`` false, or no reference model for ``model_position``);
+    ``control`` is samples x plant inputs. Non-finite samples read 0."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    t: list[float] | None
+    position: list[float] | None
+    command: list[float] | None
+    model_position: list[float] | None
+    control: list[list[float]] | None
+
+
+class ScenarioResult(BaseModel):
+    """The scenario contract's result (:func:`result`), SI units."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    stable: bool
+    tripped: bool
+    plant: str
+    controller: str
+    sample_rate: float = Field(description="Hz")
+    samples: int
+    metrics: ScenarioMetrics
+    units: TraceUnits
+    shaper: ShaperImpulses
+    traces: Traces
+
+
 METRICS = (*(f.name for f in fields(StepMetrics)), "max_model_error")
 """Names of the metrics a scenario can report (:class:`~simulation.metrics.StepMetrics` and the largest
 distance to the reference model, m)."""
@@ -209,7 +268,7 @@ def metric_values(prepared: Prepared, block: Block) -> dict[str, float | None]:
 
 
 def result(prepared: Prepared, block: Block) -> dict[str, Any]:
-    """The contract's result dict of a simulated block."""
+    """The contract's result dict of a simulated block (:class:`ScenarioResult`)."""
     s = prepared.scenario
     stable = is_stable(block, s.setpoint)
     metrics = metric_values(prepared, block)

@@ -61,6 +61,18 @@ class SweepOut(BaseModel):
     links: dict[str, str]
 
 
+class RowError(BaseModel):
+    """Why a scenario did not run: the offending field (dotted path) and what is wrong with it."""
+
+    field: str
+    message: str
+
+
+SweepTableRow = dict[str, float | int | str | bool | RowError | None]
+"""One scenario's row: each varied field by its dotted name, ``stable``, each metric by name (SI units,
+null where undefined) and ``error`` (null, or a :class:`RowError`)."""
+
+
 class SweepCreated(BaseModel):
     """A started sweep."""
 
@@ -155,7 +167,7 @@ def sweep_rows(
     who: Reader,
     offset: Annotated[int, Query(ge=0)] = 0,
     limit: Annotated[int, Query(ge=1, le=100_000)] = 10_000,
-) -> list[dict[str, Any]]:
+) -> list[SweepTableRow]:
     """The stored rows in the sweep's order: each varied field by its dotted name, ``stable``, each
     metric by name (SI units, null where undefined) and ``error`` (null, or ``{"field", "message"}``)."""
     _sweep(store, sweep_id)

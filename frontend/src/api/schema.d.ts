@@ -404,7 +404,7 @@ export interface paths {
          * @description The latest captures (without samples), oldest first. ``envelope`` says whether ``model_position -
          *     position`` left the predicted envelope (null without one): ``exceeded``, ``excess`` (m, the largest
          *     ``|e| - e_max``), ``first_exceeded`` (s after the trigger, null if never), ``bound_max`` and
-         *     ``error_max`` (m), ``tolerance`` (m).
+         *     ``error_max`` (m), ``tolerance`` (m) and the sensor ``noise`` it allows for (m rms).
          */
         get: operations["list_captures_api_rigs__rig_id__captures_get"];
         put?: never;
@@ -957,6 +957,115 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sweeps": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Sweeps
+         * @description The latest sweeps, newest first.
+         */
+        get: operations["list_sweeps_api_sweeps_get"];
+        put?: never;
+        /**
+         * Start Sweep
+         * @description Run a sweep (docs/sweeps.md: a base scenario, grid axes and random designs over any scenario
+         *     field, the metrics to keep, the executor) in the background. 422 names a bad spec field
+         *     (``grid.controller.params.k_mp``, ``base.duration``); 409 ``sweep`` while another sweep runs.
+         */
+        post: operations["start_sweep_api_sweeps_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sweeps/{sweep_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Sweep
+         * @description State, progress and spec of a sweep.
+         */
+        get: operations["get_sweep_api_sweeps__sweep_id__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sweeps/{sweep_id}/cancel": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Cancel Sweep
+         * @description Stop the sweep after the chunks that are running; the rows computed so far are kept.
+         */
+        post: operations["cancel_sweep_api_sweeps__sweep_id__cancel_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sweeps/{sweep_id}/rows": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Sweep Rows
+         * @description The stored rows in the sweep's order: each varied field by its dotted name, ``stable``, each
+         *     metric by name (SI units, null where undefined) and ``error`` (null, or ``{"field", "message"}``).
+         */
+        get: operations["sweep_rows_api_sweeps__sweep_id__rows_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sweeps/{sweep_id}/data.{kind}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Sweep Table
+         * @description The stored rows as a table: ``csv`` (the error flattened into ``error.field`` and
+         *     ``error.message``), ``jsonl`` (one row a line) or ``parquet`` (the metrics as float64, the error a
+         *     struct column).
+         */
+        get: operations["sweep_table_api_sweeps__sweep_id__data__kind__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/replays": {
         parameters: {
             query?: never;
@@ -1146,6 +1255,76 @@ export interface components {
             force: boolean;
         };
         /**
+         * ArmRecord
+         * @description An arm.
+         */
+        ArmRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "arm";
+            /** Who */
+            who: string;
+            old: components["schemas"]["ArmedBefore"];
+            new: components["schemas"]["ArmedAfter"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /** Forced */
+            forced: boolean;
+        };
+        /**
+         * ArmRefusal
+         * @description What refuses an arm now.
+         */
+        ArmRefusal: {
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /** Detail */
+            detail: string;
+        };
+        /**
+         * ArmedAfter
+         * @description A rig's state after an arm: the set point is the measured position.
+         */
+        ArmedAfter: {
+            /**
+             * Armed
+             * @constant
+             */
+            armed: true;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+        };
+        /**
+         * ArmedBefore
+         * @description A rig's state before an arm.
+         */
+        ArmedBefore: {
+            /** Armed */
+            armed: boolean;
+            trip: components["schemas"]["Trip"] | null;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+        };
+        /**
          * AuditOut
          * @description One accepted rig command.
          */
@@ -1197,6 +1376,35 @@ export interface components {
             forced: boolean;
         };
         /**
+         * Axis
+         * @description One grid axis: explicit values (a JSON list), or ``linspace``/``logspace`` ``[start, stop, n]``.
+         */
+        Axis: {
+            /**
+             * Values
+             * @description Explicit values
+             */
+            values?: (number | string | boolean)[] | null;
+            /**
+             * Linspace
+             * @description n values from start to stop
+             */
+            linspace?: [
+                number,
+                number,
+                number
+            ] | null;
+            /**
+             * Logspace
+             * @description n values from start to stop (both > 0), evenly spaced in log
+             */
+            logspace?: [
+                number,
+                number,
+                number
+            ] | null;
+        };
+        /**
          * Bode
          * @description A response on the answer's frequencies.
          */
@@ -1211,6 +1419,68 @@ export interface components {
              * @description Unwrapped phase, deg
              */
             phase_deg: (number | null)[];
+        };
+        /**
+         * CaptureFull
+         * @description A capture with its full-rate samples (channels x samples lists, SI units).
+         */
+        CaptureFull: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["Metrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /** Channels */
+            channels: string[];
+            /** Data */
+            data: {
+                [key: string]: number[];
+            };
+            /**
+             * Error Bound
+             * @description The predicted envelope per sample, m
+             */
+            error_bound: number[] | null;
+            /**
+             * Error Bound Unit
+             * @constant
+             */
+            error_bound_unit: "m";
         };
         /**
          * CaptureOut
@@ -1276,6 +1546,147 @@ export interface components {
             };
         };
         /**
+         * CaptureSummary
+         * @description A capture without its samples (:meth:`backend.rigs.rig.Capture.summary`).
+         */
+        CaptureSummary: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["Metrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+        };
+        /**
+         * Catalog
+         * @description Every plant with its controllers, and the shaper kinds (name: description).
+         */
+        Catalog: {
+            /** Plants */
+            plants: {
+                [key: string]: components["schemas"]["CatalogPlant"];
+            };
+            /** Shapers */
+            shapers: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * CatalogController
+         * @description A controller of a plant.
+         */
+        CatalogController: {
+            /**
+             * Schema
+             * @description JSON Schema of the parameters
+             */
+            schema: {
+                [key: string]: unknown;
+            };
+            /**
+             * Defaults
+             * @description Every parameter's default, SI units
+             */
+            defaults: {
+                [key: string]: unknown;
+            };
+            /** Title */
+            title: string;
+            /**
+             * Equations
+             * @description The thesis's equations it implements
+             */
+            equations: string;
+        };
+        /**
+         * CatalogPlant
+         * @description A plant and its controllers.
+         */
+        CatalogPlant: {
+            /**
+             * Schema
+             * @description JSON Schema of the parameters
+             */
+            schema: {
+                [key: string]: unknown;
+            };
+            /**
+             * Defaults
+             * @description Every parameter's default, SI units
+             */
+            defaults: {
+                [key: string]: unknown;
+            };
+            /** Controllers */
+            controllers: {
+                [key: string]: components["schemas"]["CatalogController"];
+            };
+        };
+        /**
+         * ClientStats
+         * @description One stream client (no address).
+         */
+        ClientStats: {
+            /** Rig */
+            rig: string;
+            /**
+             * Decimation
+             * @description Samples per frame row
+             */
+            decimation: number;
+            /**
+             * Operator
+             * @description Whether it may send commands
+             */
+            operator: boolean;
+            /**
+             * Queued Bytes
+             * @description Bytes queued for it
+             */
+            queued_bytes: number;
+            /** Frames Sent */
+            frames_sent: number;
+            /**
+             * Dropped
+             * @description Frames dropped (oldest first) because it fell behind
+             */
+            dropped: number;
+        };
+        /**
          * ControllerBody
          * @description Which controller, with which parameters (missing ones take their defaults).
          */
@@ -1318,6 +1729,52 @@ export interface components {
             };
         };
         /**
+         * ControllerRecord
+         * @description A controller switched, retuned, undone or redone.
+         */
+        ControllerRecord: {
+            /**
+             * Command
+             * @enum {string}
+             */
+            command: "controller" | "parameters" | "undo" | "redo";
+            /** Who */
+            who: string;
+            old: components["schemas"]["ControllerRef"];
+            new: components["schemas"]["ControllerRef"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Forced
+             * @description A refusal (unstable at the rig's rate) overridden by force
+             */
+            forced: boolean;
+            history: components["schemas"]["HistoryCounts"];
+        };
+        /**
+         * ControllerRef
+         * @description A controller and its complete parameters (SI units).
+         */
+        ControllerRef: {
+            /** Name */
+            name: string;
+            /**
+             * Params
+             * @description Parameters of the controller's model in the catalog
+             */
+            params: {
+                [key: string]: unknown;
+            };
+        };
+        /**
          * CurrentRun
          * @description The run in progress.
          */
@@ -1340,6 +1797,28 @@ export interface components {
             phase: string;
         };
         /**
+         * Distribution
+         * @description One randomly drawn field: ``uniform [low, high]``, ``normal [mean, std]`` or
+         *     ``log_uniform [low, high]`` (0 < low), in the field's unit.
+         */
+        Distribution: {
+            /** Uniform */
+            uniform?: [
+                number,
+                number
+            ] | null;
+            /** Normal */
+            normal?: [
+                number,
+                number
+            ] | null;
+            /** Log Uniform */
+            log_uniform?: [
+                number,
+                number
+            ] | null;
+        };
+        /**
          * DisturbanceBody
          * @description Disturbances of a simulated rig: plant parameter changes (friction, drift) and sensor noise.
          */
@@ -1356,6 +1835,89 @@ export interface components {
              * @description Sensor noise, rms (at most the rig's travel span)
              */
             noise_std?: number | null;
+        };
+        /**
+         * DisturbanceRecord
+         * @description A simulated plant's parameters and sensor noise (``noise_std``, m rms) before and after.
+         */
+        DisturbanceRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "disturbance";
+            /** Who */
+            who: string;
+            /** Old */
+            old: {
+                [key: string]: unknown;
+            };
+            /** New */
+            new: {
+                [key: string]: unknown;
+            };
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * DominantMode
+         * @description A dominant oscillatory pole pair.
+         */
+        DominantMode: {
+            /**
+             * Omega N
+             * @description rad/s
+             */
+            omega_n: number;
+            /** Zeta */
+            zeta: number;
+        };
+        /**
+         * EnvelopeCheck
+         * @description Did ``model_position - position`` leave the predicted envelope? (:class:`simulation.envelope.
+         *     EnvelopeCheck`)
+         */
+        EnvelopeCheck: {
+            /** Exceeded */
+            exceeded: boolean;
+            /**
+             * Excess
+             * @description m, the largest |e| - e_max
+             */
+            excess: number;
+            /**
+             * First Exceeded
+             * @description s after the trigger (null: never)
+             */
+            first_exceeded: number | null;
+            /**
+             * Bound Max
+             * @description m
+             */
+            bound_max: number;
+            /**
+             * Error Max
+             * @description m
+             */
+            error_max: number;
+            /**
+             * Tolerance
+             * @description m: 1e-4 of the step plus 6 rms of the sensor noise
+             */
+            tolerance: number;
+            /**
+             * Noise
+             * @description m rms: the sensor noise measured on the pre-trigger readings
+             */
+            noise: number;
         };
         /**
          * EstopResult
@@ -1577,6 +2139,19 @@ export interface components {
             settling_band: number;
         };
         /**
+         * Fault
+         * @description An injected fault.
+         */
+        Fault: {
+            /** Kind */
+            kind: string;
+            /**
+             * Duration
+             * @description s
+             */
+            duration: number;
+        };
+        /**
          * FaultBody
          * @description A fault to inject into a simulated rig.
          */
@@ -1591,6 +2166,32 @@ export interface components {
              * @description How long the fault lasts
              */
             duration: number;
+        };
+        /**
+         * FaultRecord
+         * @description A fault injected.
+         */
+        FaultRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "fault";
+            /** Who */
+            who: string;
+            /** Old */
+            old: null;
+            new: components["schemas"]["Fault"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
         };
         /**
          * Fit
@@ -1654,6 +2255,60 @@ export interface components {
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /**
+         * HardwareTrip
+         * @description A trip latched by a station's interlocks or the target (:meth:`hardware.interlocks.Trip.as_dict`).
+         */
+        HardwareTrip: {
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /** Detail */
+            detail: string;
+            /** Sample */
+            sample: number;
+            /** Channel */
+            channel: string | null;
+            /**
+             * Value
+             * @description null: not finite
+             */
+            value: number | null;
+        };
+        /**
+         * Health
+         * @description The service's liveness.
+         */
+        Health: {
+            /**
+             * Status
+             * @constant
+             */
+            status: "ok";
+            /**
+             * Ready
+             * @description Every rig is ready
+             */
+            ready: boolean;
+            /** Version */
+            version: string;
+            /** Rigs */
+            rigs: {
+                [key: string]: components["schemas"]["RigHealth"];
+            };
+        };
+        /**
+         * HistoryCounts
+         * @description How many controller changes can be undone and redone.
+         */
+        HistoryCounts: {
+            /** Undo */
+            undo: number;
+            /** Redo */
+            redo: number;
         };
         /**
          * IdentificationCreated
@@ -1817,6 +2472,157 @@ export interface components {
             };
         };
         /**
+         * Interlocks
+         * @description A station rig's interlocks.
+         */
+        Interlocks: {
+            /** Armed */
+            armed: boolean;
+            /** Tripped */
+            tripped: boolean;
+            trip: components["schemas"]["HardwareTrip"] | null;
+            arm_refused_by: components["schemas"]["ArmRefusal"] | null;
+            /**
+             * Limited Samples
+             * @description Samples in which a clamp or slew limit changed a request
+             */
+            limited_samples: number;
+            /**
+             * Heat
+             * @description Duty accumulators of the outputs
+             */
+            heat: number[];
+        };
+        /**
+         * IoStatus
+         * @description A hardware rig's I/O (the target's with its address and decimation).
+         */
+        IoStatus: {
+            /** Kind */
+            kind: string;
+            /**
+             * File
+             * @description The rig file
+             */
+            file: string;
+            /**
+             * Rate
+             * @description Hz of the rig file
+             */
+            rate: number;
+            /** Address */
+            address?: string | null;
+            /** Decimation */
+            decimation?: number | null;
+        };
+        /**
+         * Linearization
+         * @description The ``stagelab linearize`` contract's answer (:func:`linearize`).
+         */
+        Linearization: {
+            /** Plant */
+            plant: string;
+            /** Controller */
+            controller: string;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /**
+             * Poles
+             * @description Closed-loop poles (real, imaginary), rad/s
+             */
+            poles: [
+                number,
+                number
+            ][];
+            /**
+             * Discrete Poles
+             * @description Sampled-loop poles (real, imaginary)
+             */
+            discrete_poles: [
+                number,
+                number
+            ][];
+            /** Stable */
+            stable: boolean;
+            /** Discrete Stable */
+            discrete_stable: boolean;
+            /** Max Discrete Pole Magnitude */
+            max_discrete_pole_magnitude: number;
+            /**
+             * Dc Gain
+             * @description null: unstable
+             */
+            dc_gain: number | null;
+            dominant_mode: components["schemas"]["DominantMode"] | null;
+            /** Modes */
+            modes: components["schemas"]["ModeShare"][];
+            zv_shaper: components["schemas"]["ShaperImpulses"] | null;
+            /**
+             * Shaped Settling Time
+             * @description s
+             */
+            shaped_settling_time: number | null;
+            units: components["schemas"]["LinearizationUnits"];
+        };
+        /**
+         * LinearizationUnits
+         * @description Units of the linearization's fields.
+         */
+        LinearizationUnits: {
+            /** Poles */
+            poles: string;
+            /** Discrete Poles */
+            discrete_poles: string;
+            /** Omega N */
+            omega_n: string;
+            /** Times */
+            times: string;
+            /** Shaped Settling Time */
+            shaped_settling_time: string;
+        };
+        /**
+         * LinkStatus
+         * @description A target rig's link: alive, the host's latched trip, the counters and round trips (s).
+         */
+        LinkStatus: {
+            /** Alive */
+            alive: boolean;
+            trip: components["schemas"]["HardwareTrip"] | null;
+            /** Rx Frames */
+            rx_frames: number | null;
+            /** Tx Frames */
+            tx_frames: number | null;
+            /** Telemetry Frames */
+            telemetry_frames: number | null;
+            /** Records */
+            records: number | null;
+            /** Events */
+            events: number | null;
+            /** Crc Errors */
+            crc_errors: number | null;
+            /** Malformed */
+            malformed: number | null;
+            /** Seq Gaps */
+            seq_gaps: number | null;
+            /** Stale */
+            stale: number | null;
+            /** Acks Missing */
+            acks_missing: number | null;
+            /**
+             * Round Trip P50
+             * @description s (null before any)
+             */
+            round_trip_p50: number | null;
+            /**
+             * Round Trip P99
+             * @description s (null before any)
+             */
+            round_trip_p99: number | null;
+        };
+        /**
          * LoginBody
          * @description The operator token.
          */
@@ -1826,6 +2632,75 @@ export interface components {
              * @description Operator token
              */
             token: string;
+        };
+        /**
+         * LoopStats
+         * @description Loop timing since the start or the last reset (:class:`backend.rigs.rig.LoopStats`).
+         */
+        LoopStats: {
+            /** Blocks */
+            blocks: number;
+            /** Overruns */
+            overruns: number;
+            /**
+             * Lateness P99
+             * @description s, of the last 2000 blocks
+             */
+            lateness_p99: number;
+            /**
+             * Lateness Max
+             * @description s
+             */
+            lateness_max: number;
+            /**
+             * Compute P99
+             * @description s, of the last 2000 blocks
+             */
+            compute_p99: number;
+            /**
+             * Cpu Share
+             * @description The loop thread's share of one core
+             */
+            cpu_share: number;
+        };
+        /**
+         * LoopStatus
+         * @description The loop's timing, whether it runs at real-time priority, and its process.
+         */
+        LoopStatus: {
+            /** Blocks */
+            blocks: number;
+            /** Overruns */
+            overruns: number;
+            /**
+             * Lateness P99
+             * @description s, of the last 2000 blocks
+             */
+            lateness_p99: number;
+            /**
+             * Lateness Max
+             * @description s
+             */
+            lateness_max: number;
+            /**
+             * Compute P99
+             * @description s, of the last 2000 blocks
+             */
+            compute_p99: number;
+            /**
+             * Cpu Share
+             * @description The loop thread's share of one core
+             */
+            cpu_share: number;
+            /** Realtime */
+            realtime: boolean;
+            /**
+             * Process
+             * @description The loop process's id
+             */
+            process: number;
+            /** @description A station rig's watchdog (null: none) */
+            watchdog?: components["schemas"]["Watchdog"] | null;
         };
         /**
          * Margins
@@ -1855,29 +2730,31 @@ export interface components {
         };
         /**
          * Metrics
-         * @description Step-response metrics (:class:`simulation.metrics.StepMetrics`); None where not defined.
+         * @description :class:`StepMetrics` as JSON (a capture's, a run's, a scenario's): null where not defined or not
+         *     finite; ``peak_time``, ``final_value`` and ``rise_time`` are left out (or null) where no step was
+         *     measured.
          */
         Metrics: {
             /**
              * Overshoot Percent
              * @description Peak beyond the final value in the step's direction, % of the step
              */
-            overshoot_percent?: number | null;
+            overshoot_percent: number | null;
             /**
              * Settling Time
              * @description Time after the step until it stays in the band, s (None: not settled within the record)
              */
-            settling_time?: number | null;
+            settling_time: number | null;
             /**
              * Steady State Error
              * @description Set point minus final value, m
              */
-            steady_state_error?: number | null;
+            steady_state_error: number | null;
             /**
              * Rmse
              * @description RMS error against the set point over the record after the step, m
              */
-            rmse?: number | null;
+            rmse: number | null;
             /**
              * Peak Time
              * @description Time of the peak after the step, s (None: no overshoot)
@@ -1937,6 +2814,21 @@ export interface components {
             zeta: number;
         };
         /**
+         * ModeShare
+         * @description An oscillatory pole pair and its share of the step.
+         */
+        ModeShare: {
+            /**
+             * Omega N
+             * @description rad/s
+             */
+            omega_n: number;
+            /** Zeta */
+            zeta: number;
+            /** Amplitude */
+            amplitude: number;
+        };
+        /**
          * Nominal
          * @description The model's exact responses of the sampled loop (the rig's model of its plant; offline, the
          *     simulated plant itself), for comparison with the measured ones.
@@ -1944,6 +2836,29 @@ export interface components {
         Nominal: {
             plant: components["schemas"]["Bode"];
             closed_loop: components["schemas"]["Bode"];
+        };
+        /**
+         * NotYet
+         * @description An empty object: not known yet (the loop has not started).
+         */
+        NotYet: Record<string, never>;
+        /**
+         * Pacing
+         * @description The pacing schedule: block k after the anchor is computed at ``anchor_time + k * block_period``.
+         */
+        Pacing: {
+            /**
+             * Anchor Time
+             * @description UNIX time, s
+             */
+            anchor_time: number;
+            /** Anchor Sample */
+            anchor_sample: number;
+            /**
+             * Block Period
+             * @description Wall s
+             */
+            block_period: number;
         };
         /**
          * ParamSetBody
@@ -1962,6 +2877,18 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+        };
+        /**
+         * ParamSetDeleted
+         * @description A forgotten set.
+         */
+        ParamSetDeleted: {
+            /** Rig */
+            rig: string;
+            /** Name */
+            name: string;
+            /** Deleted */
+            deleted: boolean;
         };
         /**
          * ParamSetOut
@@ -2115,6 +3042,30 @@ export interface components {
             candidate: components["schemas"]["PredictedLoop"];
         };
         /**
+         * ProcessStatus
+         * @description The service's view of a rig's loop process.
+         */
+        ProcessStatus: {
+            /** Pid */
+            pid: number | null;
+            /** Running */
+            running: boolean;
+            /** Answering */
+            answering: boolean;
+            /**
+             * Last Block Age
+             * @description s since its last block
+             */
+            last_block_age: number;
+            /**
+             * Watchdog Timeout
+             * @description s of silence that latch loop_stalled
+             */
+            watchdog_timeout: number | null;
+            /** Restarts */
+            restarts: number;
+        };
+        /**
          * Progress
          * @description How far an experiment got.
          */
@@ -2134,6 +3085,36 @@ export interface components {
              * @default false
              */
             cancelling: boolean;
+        };
+        /**
+         * RandomDesign
+         * @description ``n`` random draws of the ``vary`` fields from ``seed``, independent or a Latin hypercube.
+         */
+        RandomDesign: {
+            /**
+             * N
+             * @description Number of draws
+             */
+            n: number;
+            /**
+             * Seed
+             * @description Seed of numpy's default generator
+             * @default 0
+             */
+            seed: number;
+            /**
+             * Design
+             * @default independent
+             * @enum {string}
+             */
+            design: "independent" | "latin_hypercube";
+            /**
+             * Vary
+             * @description Dotted field -> distribution
+             */
+            vary: {
+                [key: string]: components["schemas"]["Distribution"];
+            };
         };
         /**
          * ReplayOut
@@ -2239,6 +3220,159 @@ export interface components {
             };
         };
         /**
+         * RigHealth
+         * @description One rig's liveness.
+         */
+        RigHealth: {
+            /**
+             * Running
+             * @description Its loop runs
+             */
+            running: boolean;
+            /**
+             * Ready
+             * @description Its loop runs paced and answers
+             */
+            ready: boolean;
+            /**
+             * Answering
+             * @description False while the watchdog finds it silent
+             */
+            answering: boolean;
+            /** Tripped */
+            tripped: boolean;
+            /**
+             * Trip Cause
+             * @description The latched trip's cause (null: none)
+             */
+            trip_cause: ("estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent") | null;
+            /**
+             * Restarts
+             * @description Restarts of its loop process
+             */
+            restarts: number;
+        };
+        /**
+         * RigStatus
+         * @description Everything a front panel shows at a glance (:meth:`backend.rigs.rig.Rig.status`).
+         */
+        RigStatus: {
+            /** Id */
+            id: string;
+            /** Title */
+            title: string;
+            /** Plant */
+            plant: string;
+            /** Simulated */
+            simulated: boolean;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /** Block Samples */
+            block_samples: number;
+            /**
+             * Time Scale
+             * @description Wall seconds per simulated second
+             */
+            time_scale: number;
+            /**
+             * Ready
+             * @description The loop runs paced and answers
+             */
+            ready: boolean;
+            /** Armed */
+            armed: boolean;
+            /** Tripped */
+            tripped: boolean;
+            trip: components["schemas"]["Trip"] | null;
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: a design without a linear model */
+            stability: components["schemas"]["Stability"] | null;
+            /**
+             * Previous Params
+             * @description What an undo returns to (null: nothing)
+             */
+            previous_params: {
+                [key: string]: unknown;
+            } | null;
+            param_history: components["schemas"]["HistoryCounts"];
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Position
+             * @description Measured, m (null: not finite)
+             */
+            position: number | null;
+            /** Samples */
+            samples: number;
+            /**
+             * Time
+             * @description Rig time, s
+             */
+            time: number;
+            /**
+             * Outputs
+             * @description The plant's inputs now, their units (null: not finite)
+             */
+            outputs: (number | null)[];
+            /** Inputs */
+            inputs: string[];
+            /** Input Units */
+            input_units: string[];
+            /** Channels */
+            channels: string[];
+            /**
+             * Travel
+             * @description m
+             */
+            travel: [
+                number,
+                number
+            ];
+            /**
+             * Display Unit
+             * @enum {string}
+             */
+            display_unit: "m" | "mm" | "um" | "nm";
+            /**
+             * Faults
+             * @description Faults injected now (a simulated rig's)
+             */
+            faults: string[];
+            /** Plant Params */
+            plant_params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Noise Std
+             * @description Sensor noise, m rms (null: not a simulated rig)
+             */
+            noise_std: number | null;
+            loop: components["schemas"]["LoopStatus"];
+            /** Pacing */
+            pacing: components["schemas"]["Pacing"] | components["schemas"]["NotYet"];
+            /**
+             * Controllers
+             * @description The catalog's controllers of the rig's plant
+             */
+            controllers: string[];
+            /** @description A simulated rig's */
+            stuck_check?: components["schemas"]["StuckCheck"] | null;
+            /** @description A station rig's */
+            interlocks?: components["schemas"]["Interlocks"] | null;
+            /** @description A hardware rig's */
+            io?: components["schemas"]["IoStatus"] | null;
+            /** @description A target rig's */
+            link?: components["schemas"]["LinkStatus"] | null;
+            /** @description Of a rig in a loop process of its own */
+            process?: components["schemas"]["ProcessStatus"] | null;
+        };
+        /**
          * RigStop
          * @description What became of one rig's e-stop.
          */
@@ -2270,6 +3404,16 @@ export interface components {
             field?: string | null;
             /** Message */
             message?: string | null;
+        };
+        /**
+         * RowError
+         * @description Why a scenario did not run: the offending field (dotted path) and what is wrong with it.
+         */
+        RowError: {
+            /** Field */
+            field: string;
+            /** Message */
+            message: string;
         };
         /**
          * RunOut
@@ -2346,6 +3490,109 @@ export interface components {
             };
         };
         /**
+         * SafeRecord
+         * @description A disarm or an e-stop: whether the rig was armed, and now not.
+         */
+        SafeRecord: {
+            /**
+             * Command
+             * @enum {string}
+             */
+            command: "disarm" | "estop";
+            /** Who */
+            who: string;
+            /** Old */
+            old: boolean;
+            /**
+             * New
+             * @constant
+             */
+            new: false;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * ScenarioMetrics
+         * @description A scenario's step metrics (all null without a step, and then without ``peak_time``,
+         *     ``final_value`` and ``rise_time``), and the largest ``|model_position - position|`` (m; null without a
+         *     reference model).
+         */
+        ScenarioMetrics: {
+            /**
+             * Overshoot Percent
+             * @description Peak beyond the final value in the step's direction, % of the step
+             */
+            overshoot_percent: number | null;
+            /**
+             * Settling Time
+             * @description Time after the step until it stays in the band, s (None: not settled within the record)
+             */
+            settling_time: number | null;
+            /**
+             * Steady State Error
+             * @description Set point minus final value, m
+             */
+            steady_state_error: number | null;
+            /**
+             * Rmse
+             * @description RMS error against the set point over the record after the step, m
+             */
+            rmse: number | null;
+            /**
+             * Peak Time
+             * @description Time of the peak after the step, s (None: no overshoot)
+             */
+            peak_time?: number | null;
+            /**
+             * Final Value
+             * @description Mean of the last 10 % of the record, m
+             */
+            final_value?: number | null;
+            /**
+             * Rise Time
+             * @description 10 % to 90 % rise time, s
+             */
+            rise_time?: number | null;
+            /**
+             * Max Model Error
+             * @description m
+             */
+            max_model_error: number | null;
+        };
+        /**
+         * ScenarioResult
+         * @description The scenario contract's result (:func:`result`), SI units.
+         */
+        ScenarioResult: {
+            /** Stable */
+            stable: boolean;
+            /** Tripped */
+            tripped: boolean;
+            /** Plant */
+            plant: string;
+            /** Controller */
+            controller: string;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /** Samples */
+            samples: number;
+            metrics: components["schemas"]["ScenarioMetrics"];
+            units: components["schemas"]["TraceUnits"];
+            shaper: components["schemas"]["ShaperImpulses"];
+            traces: components["schemas"]["Traces"];
+        };
+        /**
          * SceneRig
          * @description How one rig is drawn.
          */
@@ -2396,6 +3643,17 @@ export interface components {
             };
         };
         /**
+         * Session
+         * @description Who the caller is: ``operator`` (the token, or its cookie) or ``anonymous``.
+         */
+        Session: {
+            /**
+             * Role
+             * @enum {string}
+             */
+            role: "operator" | "anonymous";
+        };
+        /**
          * SetpointBody
          * @description A new set point.
          */
@@ -2405,6 +3663,33 @@ export interface components {
              * @description Set point within the rig's travel
              */
             position: number;
+        };
+        /**
+         * SetpointRecord
+         * @description A set point moved (m).
+         */
+        SetpointRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "setpoint";
+            /** Who */
+            who: string;
+            /** Old */
+            old: number;
+            /** New */
+            new: number;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
         };
         /**
          * ShaperDesign
@@ -2462,6 +3747,16 @@ export interface components {
              * @description Residual vibration (3.12) of a mode at each ratio, with the design mode's damping
              */
             sensitivity: number[];
+        };
+        /**
+         * ShaperImpulses
+         * @description An input shaper's impulses: times (s) and amplitudes (summing to 1).
+         */
+        ShaperImpulses: {
+            /** Times */
+            times: number[];
+            /** Amplitudes */
+            amplitudes: number[];
         };
         /**
          * ShaperRequest
@@ -2562,6 +3857,51 @@ export interface components {
             samples: number;
         };
         /**
+         * Stability
+         * @description Whether the design's loop is stable on the rig's plant, in continuous time and sampled.
+         */
+        Stability: {
+            /** Continuous Stable */
+            continuous_stable: boolean;
+            /** Sampled Stable */
+            sampled_stable: boolean;
+            /**
+             * Max Pole Magnitude
+             * @description Largest |z| of the sampled loop (stable: < 1)
+             */
+            max_pole_magnitude: number;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+        };
+        /**
+         * StatsRecord
+         * @description The loop statistics started afresh.
+         */
+        StatsRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "reset_stats";
+            /** Who */
+            who: string;
+            old: components["schemas"]["LoopStats"];
+            new: components["schemas"]["LoopStats"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
          * StepSummary
          * @description Step metrics of one trace (None where not defined).
          */
@@ -2586,6 +3926,42 @@ export interface components {
              * @description m
              */
             rmse: number | null;
+        };
+        /**
+         * StreamClients
+         * @description Who watches a rig.
+         */
+        StreamClients: {
+            /** Rig */
+            rig: string;
+            /**
+             * Queue Frames
+             * @description Frames a client's queue holds before it drops the oldest
+             */
+            queue_frames: number;
+            /** Clients */
+            clients: components["schemas"]["ClientStats"][];
+        };
+        /**
+         * StuckCheck
+         * @description A simulated rig's stuck-sensor check.
+         */
+        StuckCheck: {
+            /**
+             * Window
+             * @description s (0: off)
+             */
+            window: number;
+            /**
+             * Motion
+             * @description Output motion that counts as driven, plant input units
+             */
+            motion: number;
+            /**
+             * Quiet
+             * @description s a noisy reading may repeat (null: the noise does not tell)
+             */
+            quiet: number | null;
         };
         /**
          * SummaryOut
@@ -2646,6 +4022,123 @@ export interface components {
             rmse_std: number;
         };
         /**
+         * SweepCreated
+         * @description A started sweep.
+         */
+        SweepCreated: {
+            /** Id */
+            id: number;
+            /** Status */
+            status: string;
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * SweepOut
+         * @description A sweep: its state and its spec.
+         */
+        SweepOut: {
+            /** Id */
+            id: number;
+            /** Who */
+            who: string;
+            /**
+             * Status
+             * @description running, completed, cancelled, failed or interrupted
+             */
+            status: string;
+            /**
+             * Message
+             * @description Why it ended other than completed
+             */
+            message: string | null;
+            spec: components["schemas"]["SweepSpec"];
+            /**
+             * Columns
+             * @description The rows' columns: varied fields, stable, metrics, error
+             */
+            columns: string[];
+            /**
+             * Created
+             * Format: date-time
+             */
+            created: string;
+            /** Finished */
+            finished: string | null;
+            progress: components["schemas"]["SweepProgress"];
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * SweepProgress
+         * @description How far the sweep got.
+         */
+        SweepProgress: {
+            /**
+             * Done
+             * @description Scenarios computed
+             */
+            done: number;
+            /**
+             * Stored
+             * @description Scenarios whose rows are stored
+             */
+            stored: number;
+            /**
+             * Total
+             * @description Scenarios of the sweep
+             */
+            total: number;
+            /**
+             * Fraction
+             * @description done / total, 0..1
+             */
+            fraction: number;
+        };
+        /**
+         * SweepSpec
+         * @description A sweep: the product of the grid axes with each random draw, on one executor.
+         */
+        SweepSpec: {
+            /**
+             * Base
+             * @description The base scenario (as for stagelab simulate)
+             */
+            base: {
+                [key: string]: unknown;
+            };
+            /**
+             * Grid
+             * @description Dotted field -> axis
+             */
+            grid?: {
+                [key: string]: components["schemas"]["Axis"];
+            };
+            random?: components["schemas"]["RandomDesign"] | null;
+            /** Metrics */
+            metrics?: string[];
+            /**
+             * Executor
+             * @default local
+             * @enum {string}
+             */
+            executor: "local" | "dask";
+            /**
+             * Scheduler
+             * @description Address of a running Dask scheduler
+             */
+            scheduler?: string | null;
+            /**
+             * Workers
+             * @description Worker processes (default: all cores)
+             */
+            workers?: number | null;
+        };
+        /**
          * TimeScaleBody
          * @description Slow motion factor.
          */
@@ -2655,6 +4148,129 @@ export interface components {
              * @description Wall seconds per simulated second
              */
             time_scale: number;
+        };
+        /**
+         * TimeScaleRecord
+         * @description A time scale changed.
+         */
+        TimeScaleRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "time_scale";
+            /** Who */
+            who: string;
+            /** Old */
+            old: number;
+            /** New */
+            new: number;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * TraceUnits
+         * @description Units of the traces (``control``: one per plant input).
+         */
+        TraceUnits: {
+            /** T */
+            t: string;
+            /** Position */
+            position: string;
+            /** Command */
+            command: string;
+            /** Model Position */
+            model_position: string;
+            /** Control */
+            control: string[];
+        };
+        /**
+         * Traces
+         * @description Decimated traces (null: ``include_traces`` false, or no reference model for ``model_position``);
+         *     ``control`` is samples x plant inputs. Non-finite samples read 0.
+         */
+        Traces: {
+            /** T */
+            t: number[] | null;
+            /** Position */
+            position: number[] | null;
+            /** Command */
+            command: number[] | null;
+            /** Model Position */
+            model_position: number[] | null;
+            /** Control */
+            control: number[][] | null;
+        };
+        /**
+         * TriggerRecord
+         * @description A capture triggered.
+         */
+        TriggerRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "trigger";
+            /** Who */
+            who: string;
+            /** Old */
+            old: null;
+            /** New */
+            new: null;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
+         * Trip
+         * @description A latched trip (the first one's description is kept until an arm clears it).
+         */
+        Trip: {
+            /**
+             * Reason
+             * @description What happened, for a person
+             */
+            reason: string;
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /**
+             * Sample
+             * @description Rig sample index of the trip
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Channel
+             * @description The channel an interlock or the target tripped on
+             */
+            channel?: string | null;
+            /**
+             * Value
+             * @description The value that tripped it (null: not finite)
+             */
+            value?: number | null;
         };
         /** ValidationError */
         ValidationError: {
@@ -2669,6 +4285,621 @@ export interface components {
             /** Context */
             ctx?: Record<string, never>;
         };
+        /**
+         * Watchdog
+         * @description A station's output watchdog.
+         */
+        Watchdog: {
+            /**
+             * Timeout
+             * @description s
+             */
+            timeout: number;
+            /** Running */
+            running: boolean;
+            /** Expired */
+            expired: boolean;
+        };
+        /**
+         * CaptureEvent
+         * @description A capture is ready: its summary (``GET /api/rigs/{rig}/captures/{id}`` has its samples).
+         */
+        CaptureEvent: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /**
+             * Trigger
+             * @description Sample index of the step
+             */
+            trigger: number;
+            /**
+             * Start
+             * @description Sample index of the first sample
+             */
+            start: number;
+            /**
+             * T Trigger
+             * @description Rig time of the step, s
+             */
+            t_trigger: number;
+            /**
+             * Pre Trigger
+             * @description s before the step
+             */
+            pre_trigger: number;
+            /** Samples */
+            samples: number;
+            /**
+             * Setpoint
+             * @description m
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m
+             */
+            initial: number;
+            metrics: components["schemas"]["Metrics"];
+            controller: components["schemas"]["ControllerRef"];
+            /** @description null: no envelope (no reference model, no step) */
+            envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "capture";
+            /**
+             * Sample
+             * @description Sample at which it was announced
+             */
+            sample: number;
+        };
+        /**
+         * CommandEvent
+         * @description An accepted command, as audited: the fields of its REST answer.
+         */
+        CommandEvent: {
+            /** Command */
+            command: string;
+            /** Who */
+            who: string;
+            /**
+             * Old
+             * @description The value before the command
+             */
+            old: unknown;
+            /**
+             * New
+             * @description The value after it
+             */
+            new: unknown;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "command";
+            /**
+             * Forced
+             * @description A controller change's or an arm's
+             */
+            forced?: boolean | null;
+            /** @description A controller change's */
+            history?: components["schemas"]["HistoryCounts"] | null;
+            /**
+             * Start
+             * @description An excitation's first sample
+             */
+            start?: number | null;
+        };
+        /**
+         * CommandOutcomeEvent
+         * @description What became of a command answered ``pending`` (its id) or cancelled.
+         */
+        CommandOutcomeEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "command_outcome";
+            /** Id */
+            id: number;
+            /** Command */
+            command: string;
+            /** Status */
+            status: string;
+        };
+        /**
+         * ConfigResult
+         * @description A ``config`` message's answer: the stream's decimation from the next block.
+         */
+        ConfigResult: {
+            /** Decimation */
+            decimation: number;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+        };
+        /**
+         * ControllerEvent
+         * @description A controller switched in, or the active one retuned.
+         */
+        ControllerEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "controller_switched" | "parameters_changed";
+            /** Sample */
+            sample: number;
+            /** Name */
+            name: string;
+            /** Params */
+            params: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * DisturbanceEvent
+         * @description A simulated plant's parameters or sensor noise changed.
+         */
+        DisturbanceEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "disturbance";
+            /** Sample */
+            sample: number;
+            /** Changes */
+            changes: {
+                [key: string]: unknown;
+            };
+        };
+        /**
+         * ExcitationEvent
+         * @description An identification's excitation started or finished playing.
+         */
+        ExcitationEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "excitation_finished" | "excitation_started";
+            /** Sample */
+            sample: number;
+            /**
+             * Start
+             * @description Its first sample
+             */
+            start: number;
+            /** Played */
+            played: number;
+            /** Total */
+            total: number;
+            /**
+             * Outcome
+             * @description completed, stopped, tripped or disarmed (null: playing)
+             */
+            outcome: string | null;
+            /** Reason */
+            reason: string | null;
+            /** Injection */
+            injection: string;
+        };
+        /**
+         * ExperimentProgressEvent
+         * @description An experiment's progress.
+         */
+        ExperimentProgressEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_progress";
+            /** Experiment */
+            experiment: number;
+            /** Fraction */
+            fraction: number;
+            /** Completed Runs */
+            completed_runs: number;
+            /** Total Runs */
+            total_runs: number;
+            current: components["schemas"]["CurrentRun"] | null;
+            /** Cancelling */
+            cancelling: boolean;
+        };
+        /**
+         * FaultClearedEvent
+         * @description An injected fault's time is over.
+         */
+        FaultClearedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "fault_cleared";
+            /** Sample */
+            sample: number;
+            /** Kind */
+            kind: string;
+        };
+        /**
+         * FaultEvent
+         * @description A fault injected into a simulated rig.
+         */
+        FaultEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "fault";
+            /** Sample */
+            sample: number;
+            /** Kind */
+            kind: string;
+            /**
+             * Duration
+             * @description s
+             */
+            duration: number;
+        };
+        /**
+         * Hello
+         * @description The first message of a stream: what its frames hold.
+         */
+        Hello: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "hello";
+            /** Rig */
+            rig: string;
+            /** Title */
+            title: string;
+            /**
+             * Format
+             * @description The binary frames' format
+             * @constant
+             */
+            format: "SLF1";
+            /**
+             * Version
+             * @description The frame format's version
+             */
+            version: number;
+            /**
+             * Header Size
+             * @description Bytes of a frame's header
+             */
+            header_size: number;
+            /**
+             * Channels
+             * @description The frames' columns, in order
+             */
+            channels: string[];
+            /**
+             * Units
+             * @description Every channel's SI unit
+             */
+            units: {
+                [key: string]: string;
+            };
+            /**
+             * Sample Rate
+             * @description The rig's full sample rate, Hz
+             */
+            sample_rate: number;
+            /**
+             * Decimation
+             * @description Samples per frame row
+             */
+            decimation: number;
+            /**
+             * Block Samples
+             * @description Samples of one loop block
+             */
+            block_samples: number;
+            /**
+             * Queue Frames
+             * @description Frames this client's queue holds before it drops the oldest
+             */
+            queue_frames: number;
+            /**
+             * Operator
+             * @description Whether this stream may send commands
+             */
+            operator: boolean;
+        };
+        /**
+         * IdentificationProgressEvent
+         * @description An identification's progress.
+         */
+        IdentificationProgressEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "identification_progress";
+            /** Identification */
+            identification: number;
+            /** Fraction */
+            fraction: number;
+            /** Played */
+            played: number;
+            /** Total */
+            total: number;
+            /** Phase */
+            phase: string;
+            /** Cancelling */
+            cancelling: boolean;
+        };
+        /**
+         * JobFinishedEvent
+         * @description An experiment or an identification ended.
+         */
+        JobFinishedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_finished" | "identification_finished";
+            /** Experiment */
+            experiment?: number | null;
+            /** Identification */
+            identification?: number | null;
+            /** Status */
+            status: string;
+            /** Message */
+            message: string | null;
+        };
+        /**
+         * ReplyError
+         * @description A refused message: ``field`` names the offending input; a job's refusal names the job, a command
+         *     the loop did not carry out its id and status.
+         */
+        ReplyError: {
+            /** Field */
+            field: string;
+            /** Message */
+            message: string;
+            /** Experiment */
+            experiment?: number | null;
+            /** Identification */
+            identification?: number | null;
+            /** Command */
+            command?: number | null;
+            /** Status */
+            status?: ("cancelled" | "pending") | null;
+        };
+        /**
+         * ReplyOk
+         * @description A message carried out: a command's record (as its REST answer) or a config's result.
+         */
+        ReplyOk: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "reply";
+            /**
+             * Id
+             * @description The request's id, as sent
+             */
+            id: unknown;
+            /**
+             * Ok
+             * @constant
+             */
+            ok: true;
+            /** Result */
+            result: components["schemas"]["SetpointRecord"] | components["schemas"]["TriggerRecord"] | components["schemas"]["ControllerRecord"] | components["schemas"]["ArmRecord"] | components["schemas"]["SafeRecord"] | components["schemas"]["ConfigResult"];
+        };
+        /**
+         * ReplyRefused
+         * @description A refused message.
+         */
+        ReplyRefused: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "reply";
+            /**
+             * Id
+             * @description The request's id, as sent (null: the message had none, or no JSON)
+             */
+            id: unknown;
+            /**
+             * Ok
+             * @constant
+             */
+            ok: false;
+            error: components["schemas"]["ReplyError"];
+        };
+        /**
+         * RestoreFailedEvent
+         * @description An experiment could not give the rig its controller back.
+         */
+        RestoreFailedEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "experiment_restore_failed";
+            /** Experiment */
+            experiment: number;
+            /** Controller */
+            controller: string;
+            /** Reason */
+            reason: string;
+        };
+        /**
+         * StateEvent
+         * @description The rig armed, disarmed, or its loop answering again after a silence.
+         */
+        StateEvent: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "armed" | "disarmed" | "loop_answering";
+            /** Sample */
+            sample: number;
+        };
+        /**
+         * TripEvent
+         * @description A latched trip.
+         */
+        TripEvent: {
+            /**
+             * Reason
+             * @description What happened, for a person
+             */
+            reason: string;
+            /**
+             * Cause
+             * @enum {string}
+             */
+            cause: "estop" | "sensor_nan" | "sensor_stuck" | "diverging_state" | "converter_timeout" | "io_error" | "loop_stalled" | "process_exit" | "sensor_nonfinite" | "sensor_range" | "travel" | "output_nonfinite" | "exclusive" | "duty" | "loop_late" | "loop_stall" | "link_timeout" | "link_closed" | "host_silent";
+            /**
+             * Sample
+             * @description Rig sample index of the trip
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Channel
+             * @description The channel an interlock or the target tripped on
+             */
+            channel?: string | null;
+            /**
+             * Value
+             * @description The value that tripped it (null: not finite)
+             */
+            value?: number | null;
+            /**
+             * Type
+             * @constant
+             */
+            type: "event";
+            /** Rig */
+            rig: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            event: "trip";
+        };
+        /** @description A stream message */
+        StreamMessage: components["schemas"]["Hello"] | (components["schemas"]["CommandEvent"] | components["schemas"]["TripEvent"] | components["schemas"]["StateEvent"] | components["schemas"]["CaptureEvent"] | components["schemas"]["ControllerEvent"] | components["schemas"]["FaultEvent"] | components["schemas"]["FaultClearedEvent"] | components["schemas"]["DisturbanceEvent"] | components["schemas"]["ExcitationEvent"] | components["schemas"]["CommandOutcomeEvent"] | components["schemas"]["ExperimentProgressEvent"] | components["schemas"]["JobFinishedEvent"] | components["schemas"]["RestoreFailedEvent"] | components["schemas"]["IdentificationProgressEvent"]) | components["schemas"]["ReplyOk"] | components["schemas"]["ReplyRefused"];
     };
     responses: never;
     parameters: never;
@@ -2693,9 +4924,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Health"];
                 };
             };
         };
@@ -2719,9 +4948,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
             /** @description Validation Error */
@@ -2750,9 +4977,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
         };
@@ -2772,9 +4997,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["Session"];
                 };
             };
         };
@@ -2794,9 +5017,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": components["schemas"]["RigStatus"][];
                 };
             };
         };
@@ -2818,9 +5039,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["RigStatus"];
                 };
             };
             /** @description Validation Error */
@@ -2855,9 +5074,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2892,9 +5109,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2925,9 +5140,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2958,9 +5171,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ControllerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -2995,9 +5206,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SetpointRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3028,9 +5237,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["TriggerRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3065,9 +5272,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ArmRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3098,9 +5303,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SafeRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3131,9 +5334,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SafeRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3168,9 +5369,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["FaultRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3205,9 +5404,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["DisturbanceRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3242,9 +5439,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["TimeScaleRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3275,9 +5470,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["StatsRecord"];
                 };
             };
             /** @description Validation Error */
@@ -3308,9 +5501,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": components["schemas"]["CaptureSummary"][];
                 };
             };
             /** @description Validation Error */
@@ -3343,9 +5534,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CaptureFull"];
                 };
             };
             /** @description Validation Error */
@@ -3394,9 +5583,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Catalog"];
                 };
             };
         };
@@ -3422,9 +5609,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ScenarioResult"];
                 };
             };
             /** @description Validation Error */
@@ -3459,9 +5644,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["Linearization"];
                 };
             };
             /** @description Validation Error */
@@ -4160,6 +6343,208 @@ export interface operations {
             };
         };
     };
+    list_sweeps_api_sweeps_get: {
+        parameters: {
+            query?: {
+                limit?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SweepOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    start_sweep_api_sweeps_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": {
+                    [key: string]: unknown;
+                };
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SweepCreated"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_sweep_api_sweeps__sweep_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                sweep_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SweepOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    cancel_sweep_api_sweeps__sweep_id__cancel_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                sweep_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SweepOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    sweep_rows_api_sweeps__sweep_id__rows_get: {
+        parameters: {
+            query?: {
+                offset?: number;
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                /** @description Record id */
+                sweep_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: number | string | boolean | components["schemas"]["RowError"] | null;
+                    }[];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    sweep_table_api_sweeps__sweep_id__data__kind__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                sweep_id: number;
+                kind: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv; charset=utf-8": unknown;
+                    "application/jsonl": unknown;
+                    "application/vnd.apache.parquet": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     replay_record_api_replays_post: {
         parameters: {
             query?: never;
@@ -4430,9 +6815,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ParamSetDeleted"];
                 };
             };
             /** @description Validation Error */
@@ -4463,9 +6846,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["StreamClients"];
                 };
             };
             /** @description Validation Error */

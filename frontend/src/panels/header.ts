@@ -4,7 +4,7 @@ import { act, type Context } from "../context";
 import { h, labelled } from "../dom";
 import type { LiveScope } from "../scope/live";
 import type { StreamConnection } from "../stream/connection";
-import type { RigStatus } from "../types";
+import type { RigStatus } from "../api/types";
 import { fmt, fmtLength, fmtSI, fmtTime } from "../units";
 
 /** The latched state of a rig in the operator's words: ESTOPPED or TRIPPED with the cause, or null. */
@@ -96,7 +96,7 @@ export class Header {
   /** E-stop every rig (POST /api/estop); the button latches at once, before the next status. */
   private async stopAll(): Promise<void> {
     if (!this.ctx.isOperator) return;
-    const r = await act(this.out, "E-stop (every rig)", () => this.ctx.api.request("post", "/api/estop"));
+    const r = await act(this.out, "E-stop (every rig)", () => this.ctx.api.call("post", "/api/estop"));
     if (r) this.showLatch("ESTOPPED");
     await this.ctx.refreshStatus();
   }
