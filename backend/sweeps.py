@@ -22,6 +22,7 @@ from typing import Any
 
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
+from simulation.scenario import ScenarioError
 from simulation.sweep import Executor, LocalExecutor, Row, SweepSpec, iter_sweep, open_executor, parse_spec
 
 log = logging.getLogger(__name__)
@@ -30,6 +31,9 @@ SAVE_INTERVAL = 0.5
 """s between stores of a running sweep's new rows."""
 WORKER_NICE = 10
 """How far below the service's priority the local pool's workers run."""
+SERVICE_MAX_SCENARIOS = 1_000_000
+"""Largest sweep the service runs (its design is held in the service's memory, beside the rigs'
+loops); the CLI and the library take up to ``simulation.sweep.MAX_SCENARIOS``."""
 
 
 class SweepJob:
@@ -106,6 +110,12 @@ class SweepManager:
         """Validate and start a sweep; its id. ScenarioError names a bad spec field; CommandError
         ``sweep`` (conflict) while another sweep runs."""
         spec = parse_spec(data)
+        if spec.size > SERVICE_MAX_SCENARIOS:
+            field = "random.n" if spec.random is not None and not spec.grid else "grid"
+            raise ScenarioError(
+                field,
+                f"{spec.size} scenarios exceed the service's {SERVICE_MAX_SCENARIOS}: use stagelab sweep",
+            )
         with self._lock:
             running = [job.id for job in self._jobs.values() if job.running]
             if running:

@@ -95,6 +95,10 @@ def test_a_reader_runs_a_sweep_and_gets_the_engines_rows(server: RunningServer) 
         ({**SPEC, "base": {**BASE, "duration": -1}}, ["body", "base", "duration"]),
         ({**SPEC, "metrics": ["overshoot"]}, ["body", "metrics"]),
         ([1, 2], ["body"]),
+        (
+            {**SPEC, "grid": {"duration": {"linspace": [0.1, 0.2, 1001]}, "sensor.seed": list(range(1000))}},
+            ["body", "grid"],
+        ),
     ],
 )
 def test_a_bad_spec_is_refused_naming_its_field(server: RunningServer, spec: Any, loc: list[Any]) -> None:
