@@ -12,10 +12,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
+
+import psutil
 
 from simulation.sweep.engine import Plan, Row, run_chunk
 from simulation.sweep.spec import Scalar
@@ -25,6 +29,8 @@ __all__ = ["DaskExecutor", "Executor", "LocalExecutor", "open_executor"]
 Chunk = Sequence[Sequence[Scalar]]
 MAX_POOL_RESTARTS = 3
 """A sweep gives up (BrokenProcessPool) after its local pool broke this many times in a row."""
+PARENT_POLL = 0.5
+"""s between a local worker's checks that the process whose pool it serves is still alive."""
 
 
 class Executor(Protocol):
@@ -48,12 +54,26 @@ def _one_blas_thread() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def _start_worker(nice: int) -> None:
-    """A worker ignores Ctrl-C (SIGINT reaches the whole process group: the parent decides, cancel) and
-    runs ``nice`` steps below its parent's priority."""
+def _start_worker(nice: int, owner: int) -> None:
+    """A worker ignores Ctrl-C (SIGINT reaches the whole process group: the parent decides, cancel), runs
+    ``nice`` steps below its parent's priority and ends when process ``owner`` (the pool's) has died."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if nice:
         os.nice(nice)
+    threading.Thread(target=_end_with, args=(psutil.Process(owner),), name="owner-watch", daemon=True).start()
+
+
+def _end_with(owner: psutil.Process) -> None:
+    """Exit this process once ``owner`` has died (killed: no shutdown reached the pool). A worker's parent
+    is the forkserver, which itself lives as long as any worker does, so the owner is watched directly."""
+    while True:
+        time.sleep(PARENT_POLL)
+        try:
+            alive = owner.is_running() and owner.status() != psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            alive = False
+        if not alive:
+            os._exit(1)
 
 
 class LocalExecutor:
@@ -84,7 +104,7 @@ class LocalExecutor:
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["simulation.sweep.engine"])
         self._pool = ProcessPoolExecutor(
-            self.workers, mp_context=context, initializer=_start_worker, initargs=(self.nice,)
+            self.workers, mp_context=context, initializer=_start_worker, initargs=(self.nice, os.getpid())
         )
         return self._pool
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 import csv
 import io
 import signal
-import time
 from collections.abc import Callable
 from typing import Any
 
 import httpx
+import psutil
 import pyarrow.parquet as pq
 import pytest
 
@@ -137,9 +137,14 @@ def test_a_crash_keeps_the_stored_rows_and_marks_the_sweep_interrupted(
     with _reader(server) as client:
         sweep_id = client.post("/api/sweeps", json=LONG).json()["id"]
         wait_for(lambda: client.get(f"/api/sweeps/{sweep_id}").json()["progress"]["stored"] > 0, 300, "rows")
+    children = psutil.Process(server.process.pid).children(recursive=True)  # loops, forkserver, workers
+    assert len(children) >= 3, children
     server.process.send_signal(signal.SIGKILL)
     server.process.wait(30)
-    time.sleep(0.5)  # the orphaned pool workers see their parent gone
+    _gone, alive = psutil.wait_procs(children, timeout=20)
+    assert not alive, (
+        f"orphaned after the service died: {[p.cmdline()[-1][:80] for p in alive]}"
+    )
     store = Store(f"sqlite:///{server.data_dir / 'stagelab.db'}")
     try:
         stored = store.sweep_rows(sweep_id)
