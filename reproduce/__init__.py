@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-from reproduce import chapter3, chapter4, chapter5, chapter7
+from reproduce import chapter3, chapter4, chapter5, chapter7, inventory
 from reproduce.report import Context, Section
 
 __all__ = ["write_report"]
@@ -63,6 +63,7 @@ def write_report(out: Path, quick: bool = False) -> Path:
             level=2,
         ).markdown()
     )
+    parts.append(inventory.section().markdown())
     parts.append(
         Section(
             "Run",

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from reproduce import piezo_steps
 from reproduce.calibration import (
     FITTED,
     PREDICTED,
@@ -901,6 +902,7 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
     out += [section_solenoid(ctx, tab, results, rankings) for tab in tables]
     out.append(section_vmrzvb_readings(ctx, tables, results))
     out.append(section_table_7_7(ctx, rankings))
+    out.append(piezo_steps.section(ctx))
     fitted = calibrate(tables, ctx.quick, ctx.map)
     calibrated_results = run_solenoid(ctx, tables, fitted, rates=(CAL_RATE,))
     calibrated = [r for tab in tables for r in solenoid_rankings(tab, CAL_RATE, calibrated_results)]

@@ -3,6 +3,7 @@ follow from the thesis's formulas."""
 
 from __future__ import annotations
 
+import importlib
 import itertools
 import math
 import re
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import chapter3, chapter4, chapter5, chapter7, write_report
+from reproduce import chapter3, chapter4, chapter5, chapter7, inventory, piezo_steps, write_report
 from reproduce.report import Context, Run, delta, fmt, run, scenario, table
 from simulation.scenario import prepare
 
@@ -40,6 +41,7 @@ HEADINGS = [
     "Table 7.5:",
     "Table 7.7:",
     "Where the simulation and the thesis disagree",
+    "Every table and figure of the thesis",
 ]
 
 
@@ -299,3 +301,37 @@ def test_calibrate_command_prints_the_fit(capsys: pytest.CaptureFixture[str]) ->
     assert set(fitted) == {"on-off", "balance"}
     for family in fitted.values():
         assert 0.0 < family["coulomb"] <= family["static"] and family["evaluations"] >= 8
+
+
+THESIS_FIGURES = {1: 2, 2: 2, 3: 20, 4: 10, 5: 4, 6: 8, 7: 20}
+"""Figures per chapter of the thesis."""
+THESIS_TABLES = {4: 3, 5: 4, 6: 1, 7: 7}
+
+
+def test_the_inventory_lists_every_table_and_figure_of_the_thesis_once() -> None:
+    numbers = [item.number for item in inventory.ITEMS]
+    expected = [f"Figure {c}.{n}" for c, count in THESIS_FIGURES.items() for n in range(1, count + 1)]
+    expected += [f"Table {c}.{n}" for c, count in THESIS_TABLES.items() for n in range(1, count + 1)]
+    assert len(numbers) == len(set(numbers))
+    assert sorted(numbers) == sorted(expected)
+    assert all(item.status in inventory.STATUSES and item.where for item in inventory.ITEMS)
+
+
+def test_the_inventory_points_at_real_sections_and_modules(report: Path) -> None:
+    headings = [line.lstrip("#").strip() for line in report.read_text().splitlines() if line.startswith("#")]
+    for item in inventory.ITEMS:
+        if item.status in ("reproduced", "compared"):
+            assert any(h.startswith(item.where) for h in headings), item
+        elif item.status == "implemented":
+            importlib.import_module(item.where)
+    assert f"{len(inventory.ITEMS)} tables and figures: " in report.read_text()
+
+
+def test_the_single_mode_shaper_leaves_the_second_mode_ringing() -> None:
+    """Section 7.2 on Figures 7.12/7.13, in the model; and Figure 7.11's PI diverges on (5.4)."""
+    pi, zv1, zvp = (piezo_steps.shaped_step(*case) for case in piezo_steps.CASES)
+    assert not pi.run.stable and min(m.zeta for m in pi.modes) < 0
+    assert zv1.residual_pp is not None and zvp.residual_pp is not None and zv1.residual_hz is not None
+    assert zv1.residual_pp > 20 * zvp.residual_pp
+    second = max(m.omega_n for m in zv1.modes) / (2 * math.pi)
+    assert abs(zv1.residual_hz - second) <= 1 / piezo_steps.WINDOW
