@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-from reproduce import chapter3, chapter4, chapter5, chapter7, inventory
+from reproduce import chapter3, chapter4, chapter5, chapter7, inventory, phase_plane
 from reproduce.report import Context, Section
 
 __all__ = ["write_report"]
@@ -36,7 +36,7 @@ def write_report(out: Path, quick: bool = False) -> Path:
         timings.append((name, time.perf_counter() - t0))
         return value
 
-    body: list[Section] = timed("Chapter 3", lambda: chapter3.sections(ctx))
+    body: list[Section] = timed("Chapter 3", lambda: [*chapter3.sections(ctx), phase_plane.section(ctx)])
     s4, zvoo = timed("Chapter 4", lambda: chapter4.sections(ctx))
     body += s4
     body += timed("Chapter 5", lambda: chapter5.sections(ctx))

@@ -36,6 +36,7 @@ class Item:
 
 
 FIG_3_16 = "Figure 3.16:"
+PHASE = "Figures 3.8-3.15 and Theorem 3.2:"
 ZVOO = "Table 4.1:"
 PI_GRID = "Table 5.2"
 SHAPERS_5 = "Tables 5.3 and 5.4"
@@ -58,21 +59,14 @@ ITEMS: tuple[Item, ...] = (
     Item("Figure 3.6", "Model reference control of a plant with friction", "implemented",
          "simulation.controllers.generic"),
     Item("Figure 3.7", "Model error, simulated and by (3.51)", "reproduced", FIG_3_16),
-    *(
-        Item(f"Figure 3.{n}", caption, "not reproduced",
-             "the phase portraits of Theorem 3.2's proof; the closed form they picture, (3.48)-(3.51), is "
-             "in `simulation.analytic` and checked against the simulation in the Figure 3.16 section")
-        for n, caption in (
-            (8, "Phase diagram of the error oscillator (3.57), e_v >= -v_m"),
-            (9, "Phase diagram of the oscillator (3.60), e_v < -v_m"),
-            (10, "Velocity of the error against that of the reference model"),
-            (11, "Phase diagram of the oscillator (3.57)"),
-            (12, "Phase diagram of the oscillator (3.65), e_v > -v_m"),
-            (13, "Phase diagram of the oscillator (3.65), e_v < -v_m"),
-            (14, "Phase diagram of the oscillator (3.65)"),
-            (15, "Phase diagram of the oscillators (3.68) and (3.69)"),
-        )
-    ),
+    Item("Figure 3.8", "Phase diagram of the error oscillator (3.57), e_v >= -v_m", "reproduced", PHASE),
+    Item("Figure 3.9", "Phase diagram of the oscillator (3.60), e_v < -v_m", "reproduced", PHASE),
+    Item("Figure 3.10", "Velocity of the error against that of the reference model", "reproduced", PHASE),
+    Item("Figure 3.11", "Phase diagram of the oscillator (3.57)", "reproduced", PHASE),
+    Item("Figure 3.12", "Phase diagram of the oscillator (3.65), e_v > -v_m", "reproduced", PHASE),
+    Item("Figure 3.13", "Phase diagram of the oscillator (3.65), e_v < -v_m", "reproduced", PHASE),
+    Item("Figure 3.14", "Phase diagram of the oscillator (3.65)", "reproduced", PHASE),
+    Item("Figure 3.15", "Phase diagram of the oscillators (3.68) and (3.69)", "reproduced", PHASE),
     Item("Figure 3.16", "MRC step on a plant with friction", "reproduced", FIG_3_16),
     Item("Figure 3.17", "l2 norm of the error vs k_mp", "reproduced", "Figure 3.17:"),
     Item("Figure 3.18", "Block diagram of MRZV control", "implemented", "simulation.controllers.generic"),

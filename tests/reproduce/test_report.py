@@ -14,8 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reproduce import chapter3, chapter4, chapter5, chapter7, inventory, piezo_steps, write_report
+from reproduce import (
+    chapter3,
+    chapter4,
+    chapter5,
+    chapter7,
+    inventory,
+    phase_plane,
+    piezo_steps,
+    write_report,
+)
 from reproduce.report import Context, Run, delta, fmt, run, scenario, table
+from simulation.analytic import kmp_for_n
 from simulation.scenario import prepare
 
 HEADINGS = [
@@ -335,3 +345,14 @@ def test_the_single_mode_shaper_leaves_the_second_mode_ringing() -> None:
     assert zv1.residual_pp > 20 * zvp.residual_pp
     second = max(m.omega_n for m in zv1.modes) / (2 * math.pi)
     assert abs(zv1.residual_hz - second) <= 1 / piezo_steps.WINDOW
+
+
+def test_theorem_3_2_error_stays_on_the_circle_through_the_origin() -> None:
+    """On (3.52)'s gains max |e_y| = F_c / (2 n^2 omega_m^2), below the thesis's (3.61); off them, more."""
+    for n in (2, 3):
+        o = phase_plane.orbit(kmp_for_n(n, 0.0))
+        assert o.n == pytest.approx(n)
+        assert o.peak == pytest.approx(phase_plane.tight_bound(n), rel=0.01)
+        assert o.peak < phase_plane.thesis_bound(n)
+    off = phase_plane.orbit(phase_plane.OFF_GAIN)
+    assert off.peak > 3 * phase_plane.tight_bound(off.n)
