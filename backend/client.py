@@ -21,7 +21,7 @@ import itertools
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -377,22 +377,55 @@ class StagelabClient:
     def identification_data(self, identification_id: int, fmt: str = "csv") -> bytes:
         """What an identification recorded (excitation, set point, position, plant inputs at the loop
         rate) as ``csv`` (units in the header) or ``mat`` (MATLAB 5) bytes."""
-        response = self._http.get(f"/api/identifications/{identification_id}/data.{fmt}")
-        if response.status_code >= 400:
-            raise ApiError(response.status_code, response.text)
-        return response.content
+        return self._download(f"/api/identifications/{identification_id}/data.{fmt}")
 
     def wait_identification(
         self, identification_id: int, timeout: float = 600.0, poll: float = 0.25
     ) -> dict[str, Any]:
         """Poll an identification until it ends (TimeoutError after ``timeout`` s); its final state."""
+        return self._wait(lambda: self.identification(identification_id), "identification", timeout, poll)
+
+    # ---- experiments -----------------------------------------------------------------------------------
+
+    def start_experiment(self, rig_id: str, spec: dict[str, Any]) -> int:
+        """Start a step-response experiment (``{"controllers": [{"name", "params", "label"}, ...],
+        "setpoints": [m], "repeats": n, ...}``, or ``"controller"`` for one); its id."""
+        return int(self._call("POST", f"/api/rigs/{rig_id}/experiments", spec)["id"])
+
+    def experiment(self, experiment_id: int) -> dict[str, Any]:
+        """An experiment's state, progress, runs and summary table (a row per controller and set point)."""
+        return cast(dict[str, Any], self._call("GET", f"/api/experiments/{experiment_id}"))
+
+    def cancel_experiment(self, experiment_id: int) -> dict[str, Any]:
+        """Stop an experiment at its next motion (completed runs are kept)."""
+        return cast(dict[str, Any], self._call("POST", f"/api/experiments/{experiment_id}/cancel"))
+
+    def wait_experiment(
+        self, experiment_id: int, timeout: float = 600.0, poll: float = 0.25
+    ) -> dict[str, Any]:
+        """Poll an experiment until it ends (TimeoutError after ``timeout`` s); its final state."""
+        return self._wait(lambda: self.experiment(experiment_id), "experiment", timeout, poll)
+
+    def experiment_data(self, experiment_id: int) -> bytes:
+        """The whole experiment as zip bytes: ``experiment.json``, ``table.csv``, every run's CSV and .mat."""
+        return self._download(f"/api/experiments/{experiment_id}/data.zip")
+
+    def _download(self, path: str) -> bytes:
+        response = self._http.get(path)
+        if response.status_code >= 400:
+            raise ApiError(response.status_code, response.text)
+        return response.content
+
+    @staticmethod
+    def _wait(fetch: Callable[[], dict[str, Any]], what: str, timeout: float, poll: float) -> dict[str, Any]:
+        """Poll ``fetch`` until its ``status`` is no longer running; TimeoutError after ``timeout`` s."""
         deadline = time.monotonic() + timeout
         while True:
-            state = self.identification(identification_id)
+            state = fetch()
             if state["status"] != "running":
                 return state
             if time.monotonic() > deadline:
-                raise TimeoutError(f"identification {identification_id} still runs after {timeout} s")
+                raise TimeoutError(f"{what} {state.get('id', '')} still runs after {timeout} s")
             time.sleep(poll)
 
     # ---- offline ---------------------------------------------------------------------------------------

@@ -27,16 +27,18 @@ import time
 from typing import Any
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from backend.records.recorder import rig_units
 from backend.records.store import Store
 from backend.rigs.commands import CommandError, acting_for
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import BlockData, Capture
+from backend.rigs.rig import BlockData, Capture, design_for
+from simulation.analysis import closed_loop, stability
 from simulation.metrics import StepMetrics, step_metrics, summarize
 from simulation.params import Params, quantity
+from simulation.scenario import PlantSpec, ScenarioError
 
 log = logging.getLogger(__name__)
 
@@ -45,18 +47,32 @@ STALL_TIMEOUT = 10.0  # s of wall time without a block from the rig before an ex
 
 
 class ExperimentController(Params):
-    """The controller every run uses."""
+    """A controller the experiment's runs use."""
 
     name: str = quantity(..., "", "Controller name from the catalog of the rig's plant")
     params: dict[str, Any] = Field(
         default_factory=dict, description="Controller parameters (missing: defaults)"
     )
+    label: str | None = quantity(
+        None,
+        "",
+        "Its name in the summary table, e.g. 'ZVB (K = 6000)' (default: the controller's name)",
+        min_length=1,
+        max_length=64,
+    )
 
 
 class ExperimentSpec(Params):
-    """What to run: one controller, set points x repeats, how long to settle, how to judge settling."""
+    """What to run: one controller or several in turn, set points x repeats each, how long to settle, how
+    to judge settling."""
 
-    controller: ExperimentController
+    controller: ExperimentController | None = quantity(None, "", "The one controller (or give controllers)")
+    controllers: list[ExperimentController] | None = Field(
+        None,
+        min_length=1,
+        max_length=10,
+        description="Controllers run in turn, each for every set point and repeat (or give controller)",
+    )
     setpoints: list[float] = Field(
         ...,
         min_length=1,
@@ -73,6 +89,36 @@ class ExperimentSpec(Params):
     )
     settling_band: float = quantity(0.02, "1", "Settling band, fraction of the step", gt=0.0, lt=1.0)
 
+    @model_validator(mode="after")
+    def _one_way(self) -> ExperimentSpec:
+        if (self.controller is None) == (self.controllers is None):
+            raise ValueError("give either controller or controllers")
+        return self
+
+    @property
+    def groups(self) -> list[tuple[str, ExperimentController]]:
+        """``(field, controller)`` in the order they run; ``field`` names it in errors
+        (``controller`` or ``controllers.1``)."""
+        if self.controllers is not None:
+            return [(f"controllers.{i}", c) for i, c in enumerate(self.controllers)]
+        assert self.controller is not None
+        return [("controller", self.controller)]
+
+    @property
+    def labels(self) -> list[str]:
+        """Each controller's name in the summary table, in the order they run."""
+        return [c.label or c.name for _, c in self.groups]
+
+
+@dataclasses.dataclass(frozen=True)
+class Planned:
+    """One run of an experiment: its index, its controller (index into ``groups``), set point (m), repeat."""
+
+    index: int
+    group: int
+    setpoint: float
+    repeat: int
+
 
 class ExperimentConflictError(Exception):
     """The rig is busy with another experiment, or the experiment is not running."""
@@ -86,20 +132,27 @@ class _FailureError(Exception):
     """The experiment cannot go on: it ends 'failed' with this message."""
 
 
-def plan(spec: ExperimentSpec) -> list[tuple[int, float, int]]:
-    """``(index, set point, repeat)`` of every run, repeats of one set point together, in the spec's order."""
-    runs = [(sp, rep) for sp in spec.setpoints for rep in range(spec.repeats)]
-    return [(i, sp, rep) for i, (sp, rep) in enumerate(runs)]
+def plan(spec: ExperimentSpec) -> list[Planned]:
+    """Every run in order: each controller's runs together, each set point's repeats together."""
+    runs = [
+        (group, sp, rep)
+        for group in range(len(spec.groups))
+        for sp in spec.setpoints
+        for rep in range(spec.repeats)
+    ]
+    return [Planned(i, group, sp, rep) for i, (group, sp, rep) in enumerate(runs)]
 
 
-def summary_table(runs: list[Any], controller: str) -> list[dict[str, Any]]:
-    """Means and population standard deviations of the completed runs, one row per set point (Tables 7.2-7.7).
+def summary_table(runs: list[Any], spec: ExperimentSpec) -> list[dict[str, Any]]:
+    """Means and population standard deviations of the completed runs, one row per controller and set point
+    (Tables 7.2-7.7), in the order they ran; ``controller`` is the controller's label.
 
-    ``runs`` are :class:`backend.records.RunRow` (anything with ``status``, ``setpoint`` and ``metrics``).
-    Units: overshoot in %, settling time in s, steady-state error and RMSE in m. Settling entries are None if
-    any run at that set point never settled within its record.
+    ``runs`` are :class:`backend.records.RunRow` (anything with ``index``, ``status``, ``setpoint`` and
+    ``metrics``). Units: overshoot in %, settling time in s, steady-state error and RMSE in m. Settling
+    entries are None if any run of that controller at that set point never settled within its record.
     """
-    groups: dict[float, list[StepMetrics]] = {}
+    labels, groups_of = spec.labels, {p.index: p.group for p in plan(spec)}
+    groups: dict[tuple[int, float], list[StepMetrics]] = {}
     for run in runs:
         metrics = run.metrics or {}
         if run.status != "completed" or any(
@@ -107,10 +160,10 @@ def summary_table(runs: list[Any], controller: str) -> list[dict[str, Any]]:
         ):
             continue
         values: dict[str, Any] = {k: metrics.get(k) for k in METRIC_FIELDS}
-        groups.setdefault(run.setpoint, []).append(StepMetrics(**values))
+        groups.setdefault((groups_of[run.index], run.setpoint), []).append(StepMetrics(**values))
     rows = []
-    for setpoint, metrics_list in groups.items():
-        row = dataclasses.asdict(summarize(controller, metrics_list))
+    for (group, setpoint), metrics_list in sorted(groups.items(), key=lambda kv: kv[0][0]):
+        row = dataclasses.asdict(summarize(labels[group], metrics_list))
         rows.append({"setpoint": setpoint, "controller": row.pop("name"), **row})
     return rows
 
@@ -215,10 +268,15 @@ class ExperimentRunner:
         status, message = "completed", None
         try:
             self._command(self.rig.arm)
-            for index, setpoint, repeat in plan(self.spec):
+            group = 0
+            for run in plan(self.spec):
                 if self._abort.is_set():
                     raise _AbortError
-                if self._cancel.is_set() or not self._one_run(index, setpoint, repeat):
+                if run.group != group and not self._cancel.is_set():  # armed, bumpless, at the set point
+                    group = run.group
+                    controller = self.spec.groups[group][1]
+                    self._command(self.rig.set_controller, controller.name, dict(controller.params))
+                if self._cancel.is_set() or not self._one_run(run):
                     status, message = "cancelled", f"cancelled by {self._cancelled_by}"
                     break
         except _AbortError:
@@ -249,14 +307,16 @@ class ExperimentRunner:
             log.warning("experiment %d: the rig's controller %s was not restored: %s", self.id, name, e)
             self.rig.announce("experiment_restore_failed", experiment=self.id, controller=name, reason=str(e))
 
-    def _one_run(self, index: int, setpoint: float, repeat: int) -> bool:
+    def _one_run(self, planned: Planned) -> bool:
         """One run; False if cancelled before its step (the run is then marked 'interrupted')."""
-        run = self.store.start_run(self.id, index, setpoint, repeat, self.initial)
+        index, setpoint = planned.index, planned.setpoint
+        run = self.store.start_run(self.id, index, setpoint, planned.repeat, self.initial)
         self.current = {
             "run_id": run.id,
             "index": index,
+            "controller": self.spec.labels[planned.group],
             "setpoint": setpoint,
-            "repeat": repeat,
+            "repeat": planned.repeat,
             "phase": "moving to the initial position",
         }
         settle = round(self.spec.settle_time * self.rig.rate)
@@ -355,6 +415,34 @@ class ExperimentRunner:
             return self._captures[trigger]
 
 
+def _check_controllers(rig: LiveRig, spec: ExperimentSpec) -> None:
+    """Refuse, before anything moves, a controller the rig could not run or would refuse to switch to
+    while armed (its loop unstable at the rig's rate), and two controllers with one label."""
+    plant = PlantSpec(model=rig.plant.name, params=rig.plant.params.model_dump(mode="json"))
+    labels: dict[str, int] = {}
+    for i, ((field, controller), label) in enumerate(zip(spec.groups, spec.labels, strict=True)):
+        if label in labels:
+            raise CommandError(
+                f"{field}.label", f"controller {labels[label]} is labelled {label!r} too: give each a label"
+            )
+        labels[label] = i
+        try:
+            design = design_for(plant, controller.name, dict(controller.params))
+        except CommandError as e:
+            raise e.at(f"{field}.{e.field}") from None
+        try:
+            check = stability(closed_loop(rig.plant, design, rig.rate))
+        except ScenarioError:  # no linear model (a relay): nothing to check
+            continue
+        if not check["sampled_stable"]:
+            raise CommandError(
+                field,
+                f"{design.name} is unstable at the rig's {rig.rate:.6g} Hz (its sampled loop's largest |z| "
+                f"is {check['max_pole_magnitude']:.6g}): the rig would refuse it armed",
+                kind="conflict",
+            )
+
+
 class ExperimentManager:
     """The experiments of a service: at most one running per rig."""
 
@@ -380,6 +468,7 @@ class ExperimentManager:
                 raise CommandError(
                     f"setpoints.{i}", f"equals the initial position {initial} m: there is no step"
                 )
+        _check_controllers(rig, spec)
         if not rig.running:
             raise ExperimentConflictError(f"rig {rig.id!r} is not running")
         if (
@@ -401,13 +490,14 @@ class ExperimentManager:
             except CommandError as e:
                 self.store.delete_experiment(experiment.id)
                 raise ExperimentConflictError(e.detail) from None
+            field, first = spec.groups[0]
             try:
                 with acting_for(("experiment", experiment.id)):
-                    rig.set_controller(spec.controller.name, dict(spec.controller.params), tag)
+                    rig.set_controller(first.name, dict(first.params), tag)
             except CommandError as e:
                 rig.exclusive.release(("experiment", experiment.id))
                 self.store.delete_experiment(experiment.id)
-                raise e.at(f"controller.{e.field}") from None
+                raise e.at(f"{field}.{e.field}") from None
             runner = ExperimentRunner(self.store, rig, spec, experiment.id, tag, initial, before)
             self._runners = {k: r for k, r in self._runners.items() if r.alive}
             self._runners[experiment.id] = runner

@@ -16,8 +16,14 @@ from pydantic import BaseModel, Field
 
 from backend.api.deps import RecordId, RigDep, refused
 from backend.auth import Operator, Reader
-from backend.experiments import ExperimentConflictError, ExperimentManager, ExperimentSpec, summary_table
-from backend.records.export import table_csv, trace_csv, trace_mat
+from backend.experiments import (
+    ExperimentConflictError,
+    ExperimentManager,
+    ExperimentSpec,
+    plan,
+    summary_table,
+)
+from backend.records.export import experiment_zip, table_csv, trace_csv, trace_mat
 from backend.records.models import AuditRow, CaptureRow, ExperimentRow, RunRow
 from backend.records.store import Store, Trace
 from backend.rigs.rig import CommandError
@@ -27,6 +33,7 @@ router = APIRouter(prefix="/api", tags=["records"])
 
 CSV = "text/csv; charset=utf-8"
 MAT = "application/x-matlab-data"
+ZIP = "application/zip"
 
 
 def get_store(request: Request) -> Store:
@@ -113,10 +120,11 @@ class RunOut(BaseModel):
 
 
 class SummaryOut(BaseModel):
-    """Means and population standard deviations (7.4) of one set point's runs, as in Tables 7.2-7.7."""
+    """Means and population standard deviations (7.4) of one controller's runs at one set point, as in
+    Tables 7.2-7.7."""
 
     setpoint: float = Field(description="m")
-    controller: str
+    controller: str = Field(description="The controller's label")
     n: int = Field(description="Completed runs")
     overshoot_mean: float = Field(description="%")
     overshoot_std: float = Field(description="%")
@@ -133,6 +141,7 @@ class CurrentRun(BaseModel):
 
     run_id: int
     index: int
+    controller: str = Field(description="The label of the controller it runs")
     setpoint: float = Field(description="m")
     repeat: int
     phase: str = Field(
@@ -186,7 +195,12 @@ class ExperimentCreated(BaseModel):
 
 def _experiment_links(experiment_id: int) -> dict[str, str]:
     base = f"/api/experiments/{experiment_id}"
-    return {"self": base, "cancel": f"{base}/cancel", "table_csv": f"{base}/table.csv"}
+    return {
+        "self": base,
+        "cancel": f"{base}/cancel",
+        "table_csv": f"{base}/table.csv",
+        "data_zip": f"{base}/data.zip",
+    }
 
 
 def _experiment(row: ExperimentRow, lab: ExperimentManager) -> dict[str, Any]:
@@ -347,8 +361,11 @@ def get_experiment(
     row = store.experiment(experiment_id)
     if row is None:
         raise not_found(f"no experiment {experiment_id}")
-    runs = store.runs(experiment_id)
-    table = summary_table(runs, str(row.spec.get("controller", {}).get("name", "")))
+    return _detail(row, store.runs(experiment_id), lab)
+
+
+def _detail(row: ExperimentRow, runs: list[RunRow], lab: ExperimentManager) -> ExperimentDetail:
+    table = summary_table(runs, ExperimentSpec.model_validate(row.spec))
     return ExperimentDetail.model_validate(
         {**_experiment(row, lab), "runs": [_run(r) for r in runs], "table": table}
     )
@@ -380,12 +397,39 @@ def cancel_experiment(
     responses={200: {"content": {CSV: {}}}},
 )
 def experiment_table_csv(experiment_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """The summary table as CSV: a row per set point, means and population std deviations, with units."""
+    """The summary table as CSV: a row per controller and set point, means and population std deviations,
+    with units."""
     row = store.experiment(experiment_id)
     if row is None:
         raise not_found(f"no experiment {experiment_id}")
-    table = summary_table(store.runs(experiment_id), str(row.spec.get("controller", {}).get("name", "")))
+    table = summary_table(store.runs(experiment_id), ExperimentSpec.model_validate(row.spec))
     return download(table_csv(table), CSV, f"experiment-{experiment_id}-table.csv")
+
+
+@router.get(
+    "/experiments/{experiment_id}/data.zip",
+    tags=["experiments"],
+    response_class=Response,
+    responses={200: {"content": {ZIP: {}}}},
+)
+def experiment_data(experiment_id: RecordId, store: StoreDep, lab: ExperimentsDep, who: Reader) -> Response:
+    """The whole experiment in one zip: ``experiment.json`` (what ``GET /api/experiments/{id}`` answers:
+    spec, status, every run's metadata and metrics, the table), ``table.csv`` and each completed run's
+    samples as ``runs/<index>-<controller>.csv`` and ``.mat``."""
+    row = store.experiment(experiment_id)
+    if row is None:
+        raise not_found(f"no experiment {experiment_id}")
+    runs = store.runs(experiment_id)
+    spec = ExperimentSpec.model_validate(row.spec)
+    labels = {p.index: spec.labels[p.group] for p in plan(spec)}
+    traces = [
+        (f"{r.index:03d}-{labels[r.index]}", _run_trace(store, r.id)) for r in runs if r.status == "completed"
+    ]
+    detail = _detail(row, runs, lab)
+    content = experiment_zip(
+        detail.model_dump(mode="json"), table_csv([t.model_dump() for t in detail.table]), traces
+    )
+    return download(content, ZIP, f"experiment-{experiment_id}.zip")
 
 
 # ---- runs ------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Exports: a run's or capture's samples as CSV or MATLAB .mat, an experiment's summary table as CSV.
+"""Exports: a run's or capture's samples as CSV or MATLAB .mat, an experiment's summary table as CSV,
+and a whole experiment as one zip.
 
 CSV files have one header row naming each column with its unit in brackets (``t [s],position [m],...``),
 then one row per sample; ``t`` is 0 at the step (the capture's trigger). The .mat file (MATLAB 5 format,
@@ -10,7 +11,9 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import re
+import zipfile
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -112,3 +115,20 @@ def table_csv(rows: Sequence[Mapping[str, Any]]) -> str:
 
 def _cell(value: Any) -> str:
     return f"{value:.9g}" if isinstance(value, float) else str(value)
+
+
+_FILE_NAME = re.compile(r"[^A-Za-z0-9._=-]+")
+
+
+def experiment_zip(described: Mapping[str, Any], table: str, runs: Sequence[tuple[str, Trace]]) -> bytes:
+    """One zip of a whole experiment: ``experiment.json`` (``described``, JSON-ready), ``table.csv`` and
+    each run's samples as ``runs/<name>.csv`` and ``runs/<name>.mat`` (``name`` made file-safe)."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("experiment.json", json.dumps(described, indent=1))
+        archive.writestr("table.csv", table)
+        for name, trace in runs:
+            safe = _FILE_NAME.sub("_", name).strip("_")
+            archive.writestr(f"runs/{safe}.csv", trace_csv(trace))
+            archive.writestr(f"runs/{safe}.mat", trace_mat(trace))
+    return out.getvalue()

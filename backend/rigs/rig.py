@@ -716,17 +716,8 @@ class Rig:
         return self._submit(apply)
 
     def _design(self, name: str, params: dict[str, Any]) -> ControllerDesign:
-        """``name`` with ``params`` designed for the rig's plant; CommandError names a bad parameter
-        (a design's refusal that names its parameter, ``"k: ..."``, names ``params.k``)."""
-        try:
-            _, design = resolve(self._plant_spec, ControllerChoice(name=name, params=params))
-        except ScenarioError as e:
-            field, detail = e.field.removeprefix("controller."), e.detail
-            inner, sep, rest = detail.partition(": ")
-            if field == "params" and sep and inner in CONTROLLERS[self.plant.name][name].params.model_fields:
-                field, detail = f"params.{inner}", rest
-            raise CommandError(field, detail) from None
-        return design
+        """``name`` with ``params`` designed for the rig's plant (:func:`design_for`)."""
+        return design_for(self._plant_spec, name, params)
 
     def _sampled_check(
         self, design: ControllerDesign, plant: PlantModel | None = None
@@ -1049,6 +1040,20 @@ class Subscribers:
                 callback(block)
             except Exception:  # a subscriber's bug must not end the thread that publishes
                 log.exception("rig %s: a subscriber failed on the block at sample %d", self.rig, block.first)
+
+
+def design_for(plant: PlantSpec, name: str, params: dict[str, Any]) -> ControllerDesign:
+    """``name`` with ``params`` designed for ``plant``; CommandError names a bad parameter (a design's
+    refusal that names its parameter, ``"k: ..."``, names ``params.k``)."""
+    try:
+        _, design = resolve(plant, ControllerChoice(name=name, params=params))
+    except ScenarioError as e:
+        field, detail = e.field.removeprefix("controller."), e.detail
+        inner, sep, rest = detail.partition(": ")
+        if field == "params" and sep and inner in CONTROLLERS[plant.model][name].params.model_fields:
+            field, detail = f"params.{inner}", rest
+        raise CommandError(field, detail) from None
+    return design
 
 
 def finite(value: float) -> float | None:

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import signal
 import sqlite3
+import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,6 +192,93 @@ def test_experiment_completes_with_runs_table_exports_and_audit(server: Server) 
     steps = [(a["old"], a["new"]) for a in reversed(mine) if a["command"] == "setpoint"]
     assert (-0.65e-3, 0.3e-3) in steps and (-0.65e-3, 0.0) in steps
     assert all(a["sample"] >= 0 and a["wall_time"].endswith("Z") for a in mine)
+
+
+def test_several_controllers_in_one_experiment_give_one_table_and_one_zip(server: Server) -> None:
+    """Tables 7.3-7.5 in one experiment: each controller's runs in turn, switched armed and bumpless, a
+    table row per controller and set point, the whole experiment in one zip; through the Python client."""
+    before = _controller(server)
+    lab = StagelabClient(server.running.base_url, TOKEN)
+    controllers = [
+        {"name": "zvb", "params": {"k": 6000.0}, "label": "ZVB (K = 6000)"},
+        {"name": "mrzvb", "params": {}},
+    ]
+    spec = {"controllers": controllers, "setpoints": [0.3e-3], "repeats": 2, "settle_time": 0.1}
+    experiment_id = lab.start_experiment(RIG, {**spec, "initial_position": INITIAL})
+    e = lab.wait_experiment(experiment_id, timeout=60)
+    lab.close()
+    assert e["status"] == "completed", e["message"]
+    assert [(r["index"], r["controller"]["name"], r["status"]) for r in e["runs"]] == [
+        (0, "zvb", "completed"),
+        (1, "zvb", "completed"),
+        (2, "mrzvb", "completed"),
+        (3, "mrzvb", "completed"),
+    ]
+    assert e["runs"][0]["controller"]["params"]["k"] == 6000.0
+    assert [(row["controller"], row["setpoint"], row["n"]) for row in e["table"]] == [
+        ("ZVB (K = 6000)", 0.3e-3, 2),
+        ("mrzvb", 0.3e-3, 2),
+    ]
+    for row, runs in zip(e["table"], (e["runs"][:2], e["runs"][2:]), strict=True):
+        values = [r["metrics"]["rmse"] for r in runs]
+        assert (row["rmse_mean"], row["rmse_std"]) == pytest.approx(mean_std(values))
+    # the second controller was switched in while armed, between the two groups' runs
+    audit = server.client.get("/api/audit", params={"rig": RIG, "limit": 50}).json()
+    mine = [a["command"] for a in reversed(audit) if a["who"].endswith(f"(experiment {experiment_id})")]
+    assert mine[:2] == ["controller", "arm"] and mine[-1] == "controller"  # the last: the restore
+    switch = mine.index("controller", 1)
+    assert mine[2:switch] == ["setpoint"] * 4 and mine[switch + 1 : -1] == ["setpoint"] * 4
+    assert _controller(server) == before
+    # one zip: the experiment as GET answers it, the table, every run's samples as CSV and .mat
+    with zipfile.ZipFile(
+        io.BytesIO(server.client.get(f"/api/experiments/{experiment_id}/data.zip").content)
+    ) as z:
+        names = sorted(z.namelist())
+        described = json.loads(z.read("experiment.json"))
+        table = list(csv.reader(io.StringIO(z.read("table.csv").decode())))
+        first = np.array(list(csv.reader(io.StringIO(z.read(names[1]).decode())))[1:], dtype=float)
+        mat = scipy.io.loadmat(io.BytesIO(z.read(names[2])), squeeze_me=True)
+    assert names == sorted(
+        ["experiment.json", "table.csv"]
+        + [
+            f"runs/{i:03d}-{label}.{ext}"
+            for i, label in enumerate(["ZVB_K_=_6000"] * 2 + ["mrzvb"] * 2)
+            for ext in ("csv", "mat")
+        ]
+    )
+    assert (
+        described["id"] == experiment_id and described["table"] == e["table"] and len(described["runs"]) == 4
+    )
+    assert [row[1] for row in table[1:]] == ["ZVB (K = 6000)", "mrzvb"]
+    assert first.shape == (SAMPLES, 7) and mat["position"].shape == (SAMPLES,)
+    run = server.client.get(f"/api/runs/{e['runs'][0]['id']}/data.csv").text
+    assert np.allclose(first, np.array(list(csv.reader(io.StringIO(run)))[1:], dtype=float))
+
+
+def test_every_controller_of_an_experiment_is_checked_before_anything_moves(server: Server) -> None:
+    c = server.client
+    good = {"name": "mrzvb"}
+    body = {"setpoints": [0.1e-3], "settle_time": 0.1, "initial_position": INITIAL}
+    audit = len(c.get("/api/audit", params={"rig": RIG, "limit": 1000}).json())
+
+    def refused(**spec: Any) -> tuple[int, Any]:
+        r = c.post(f"/api/rigs/{RIG}/experiments", json={**body, **spec}, headers=AUTH)
+        return r.status_code, r.json()["detail"]
+
+    code, detail = refused(controllers=[good, {"name": "zvb", "params": {"k_mp": "fast"}}])
+    assert code == 422 and detail[0]["loc"][:5] == ["body", "controllers", 1, "params", "k_mp"]
+    code, detail = refused(controllers=[good, {"name": "nope"}])
+    assert code == 422 and detail[0]["loc"] == ["body", "controllers", 1, "name"]
+    code, detail = refused(controllers=[good, good])
+    assert code == 422 and detail[0]["loc"] == ["body", "controllers", 1, "label"]
+    assert "label" in detail[0]["msg"]
+    code, detail = refused(controllers=[good, {"name": "zvb", "params": {"k": 11250.0}}])
+    assert code == 409 and detail[0]["loc"] == ["body", "controllers", 1] and "unstable" in detail[0]["msg"]
+    code, detail = refused(controller=good, controllers=[good])
+    assert code == 422 and "either controller or controllers" in detail[0]["msg"]
+    code, detail = refused()
+    assert code == 422 and "either controller or controllers" in detail[0]["msg"]
+    assert len(c.get("/api/audit", params={"rig": RIG, "limit": 1000}).json()) == audit  # nothing moved
 
 
 def test_cancel_keeps_the_completed_runs(server: Server) -> None:

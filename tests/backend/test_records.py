@@ -25,7 +25,7 @@ from sqlalchemy import text
 from sqlalchemy.dialects import postgresql
 from sqlalchemy.schema import CreateIndex, CreateTable
 
-from backend.experiments import summary_table
+from backend.experiments import ExperimentSpec, summary_table
 from backend.records import Recorder, Store, Trace
 from backend.records.export import table_csv, trace_csv, trace_mat
 from backend.records.models import AuditRow, Base
@@ -324,7 +324,8 @@ def test_trace_exports_csv_with_units_and_mat(store: Store) -> None:
 
 def test_summary_table_is_the_mean_and_population_std(store: Store) -> None:
     exp_id, _ = _experiment_with_runs(store, completed=3, total=3)
-    table = summary_table(store.runs(exp_id), "mrzvb")
+    spec = ExperimentSpec.model_validate({"controller": {"name": "mrzvb"}, "setpoints": [0.3e-3]})
+    table = summary_table(store.runs(exp_id), spec)
     assert len(table) == 1
     row = table[0]
     expected = mean_std([METRICS["rmse"] + i * 1e-6 for i in range(3)])

@@ -636,9 +636,32 @@ export interface paths {
         };
         /**
          * Experiment Table Csv
-         * @description The summary table as CSV: a row per set point, means and population std deviations, with units.
+         * @description The summary table as CSV: a row per controller and set point, means and population std deviations,
+         *     with units.
          */
         get: operations["experiment_table_csv_api_experiments__experiment_id__table_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/experiments/{experiment_id}/data.zip": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Experiment Data
+         * @description The whole experiment in one zip: ``experiment.json`` (what ``GET /api/experiments/{id}`` answers:
+         *     spec, status, every run's metadata and metrics, the table), ``table.csv`` and each completed run's
+         *     samples as ``runs/<index>-<controller>.csv`` and ``.mat``.
+         */
+        get: operations["experiment_data_api_experiments__experiment_id__data_zip_get"];
         put?: never;
         post?: never;
         delete?: never;
@@ -1784,6 +1807,11 @@ export interface components {
             /** Index */
             index: number;
             /**
+             * Controller
+             * @description The label of the controller it runs
+             */
+            controller: string;
+            /**
              * Setpoint
              * @description m
              */
@@ -1987,7 +2015,7 @@ export interface components {
         };
         /**
          * ExperimentController
-         * @description The controller every run uses.
+         * @description A controller the experiment's runs use.
          */
         ExperimentController: {
             /**
@@ -2002,6 +2030,11 @@ export interface components {
             params?: {
                 [key: string]: unknown;
             };
+            /**
+             * Label
+             * @description Its name in the summary table, e.g. 'ZVB (K = 6000)' (default: the controller's name)
+             */
+            label?: string | null;
         };
         /**
          * ExperimentCreated
@@ -2105,10 +2138,17 @@ export interface components {
         };
         /**
          * ExperimentSpec
-         * @description What to run: one controller, set points x repeats, how long to settle, how to judge settling.
+         * @description What to run: one controller or several in turn, set points x repeats each, how long to settle, how
+         *     to judge settling.
          */
         ExperimentSpec: {
-            controller: components["schemas"]["ExperimentController"];
+            /** @description The one controller (or give controllers) */
+            controller?: components["schemas"]["ExperimentController"] | null;
+            /**
+             * Controllers
+             * @description Controllers run in turn, each for every set point and repeat (or give controller)
+             */
+            controllers?: components["schemas"]["ExperimentController"][] | null;
             /**
              * Setpoints
              * @description Set points to step to, m, within the rig's travel
@@ -3965,7 +4005,8 @@ export interface components {
         };
         /**
          * SummaryOut
-         * @description Means and population standard deviations (7.4) of one set point's runs, as in Tables 7.2-7.7.
+         * @description Means and population standard deviations (7.4) of one controller's runs at one set point, as in
+         *     Tables 7.2-7.7.
          */
         SummaryOut: {
             /**
@@ -3973,7 +4014,10 @@ export interface components {
              * @description m
              */
             setpoint: number;
-            /** Controller */
+            /**
+             * Controller
+             * @description The controller's label
+             */
             controller: string;
             /**
              * N
@@ -5841,6 +5885,38 @@ export interface operations {
                 };
                 content: {
                     "text/csv; charset=utf-8": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    experiment_data_api_experiments__experiment_id__data_zip_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                experiment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/zip": unknown;
                 };
             };
             /** @description Validation Error */
