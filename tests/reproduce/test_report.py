@@ -21,6 +21,7 @@ from reproduce import (
     chapter7,
     inventory,
     phase_plane,
+    piezo_calibration,
     piezo_steps,
     write_report,
 )
@@ -356,3 +357,13 @@ def test_theorem_3_2_error_stays_on_the_circle_through_the_origin() -> None:
         assert o.peak < phase_plane.thesis_bound(n)
     off = phase_plane.orbit(phase_plane.OFF_GAIN)
     assert off.peak > 3 * phase_plane.tight_bound(off.n)
+
+
+def test_the_piezo_pi_gains_scale_fitted_on_table_7_6_predicts_table_7_7(tmp_path: Path) -> None:
+    """One factor on the PI gains, fitted on 9 cells of Table 7.6, makes K_i = 1000 stable as measured and
+    predicts Table 7.7's 1 µm PI RMSE (0.1645 µm, not fitted) within 15 %."""
+    pi = piezo_calibration.fit(Context(tmp_path, quick=True))
+    assert 0.04 < pi.g < 0.07 and pi.cost < 0.1
+    assert pi.nominal[0.3, 1000.0] is None and pi.cells[0.3, 1000.0] is not None
+    predicted, _ = piezo_calibration.rmse(*piezo_calibration.PI_77, pi.g)
+    assert predicted == pytest.approx(chapter7.THESIS_77[1.0, "PI"][0], rel=0.15)
