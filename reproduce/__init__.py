@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-from reproduce import chapter3, chapter4, chapter5, chapter7, inventory, phase_plane, piezo_calibration
+from reproduce import chapter3, chapter4, chapter5, chapter7, inventory, phase_plane
 from reproduce.report import Context, Section
 
 __all__ = ["write_report"]
@@ -40,7 +40,7 @@ def write_report(out: Path, quick: bool = False) -> Path:
     s4, zvoo = timed("Chapter 4", lambda: chapter4.sections(ctx))
     body += s4
     body += timed("Chapter 5", lambda: chapter5.sections(ctx))
-    body += timed("Chapter 7", lambda: [*chapter7.sections(ctx, zvoo), piezo_calibration.section(ctx)])
+    body += timed("Chapter 7", lambda: chapter7.sections(ctx, zvoo))
     findings = "\n".join(f"{i}. {text}" for i, text in enumerate(ctx.findings, 1))
     total = time.perf_counter() - start
     run_info = "\n".join(f"- {name}: {seconds:.1f} s" for name, seconds in timings)

@@ -5,7 +5,8 @@ Solenoid: x' = 0.85 -> 1.8 mm (x = -0.65 -> 0.3 mm) at the thesis's 500 Hz and a
 Coulomb friction the thesis identified for each experiment (1.3 m/s^2 on-off, 0.72 balance); the three
 repeats vary it by -10 %, 0 and +10 %. Piezo:
 0.5, 1 and 1.2 µm steps at 1 MHz with a 0.5 nm rms sensor; the repeats vary the noise seed and turn
-the Bouc-Wen hysteresis on in the third. Statistics are the mean and population std (7.4).
+the Bouc-Wen hysteresis on in the third; the PI runs at the gains' scale fitted on Table 7.6
+(:mod:`reproduce.piezo_calibration`). Statistics are the mean and population std (7.4).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from reproduce import piezo_steps
+from reproduce import piezo_calibration, piezo_steps
 from reproduce.calibration import (
     FITTED,
     PREDICTED,
@@ -38,6 +39,7 @@ from reproduce.chapter4 import (
     zvoo_params,
 )
 from reproduce.chapter5 import THESIS_76, identified_dc_gain
+from reproduce.piezo_calibration import PI_77
 from reproduce.rankings import MetricRanking, Score, markdown, summary
 from reproduce.report import (
     DASH,
@@ -598,18 +600,27 @@ THESIS_77: dict[tuple[float, str], tuple[float, float, float, float, float]] = {
     (1.2, "MRZV"): (0.0751, 0.0318, 0.0044, 0.0024, 0.0062),
 }
 PZ_CONTROLLERS: tuple[tuple[str, str, dict[str, float]], ...] = (
-    ("PI", "pi", {"kp": 0.3, "ki": 333.0}),
+    ("PI", "pi", {"kp": PI_77[0], "ki": PI_77[1]}),  # the printed gains: run at the fitted scale g
     ("2-mode ZV", "zvp", {"kp": 0.3}),
     ("MRZV", "mrzv", {"kp": 0.3, "k_mp": 0.3, "k_mi": 333.0}),
 )
 
 
-def run_piezo(ctx: Context) -> dict[tuple[float, str], list[Run]]:
+def pz_controllers(pi_scale: float) -> list[tuple[str, str, dict[str, float]]]:
+    """Table 7.7's controllers as run: the PI's printed gains times ``pi_scale``
+    (:mod:`reproduce.piezo_calibration`), the others as printed."""
+    return [
+        (label, name, {k: v * pi_scale for k, v in params.items()} if name == "pi" else params)
+        for label, name, params in PZ_CONTROLLERS
+    ]
+
+
+def run_piezo(ctx: Context, pi_scale: float) -> dict[tuple[float, str], list[Run]]:
     """Three repeats of each piezo controller and set point, keyed by (set point µm, label)."""
     duration = ctx.pick(0.6, 0.25)
     jobs = []
     for sp in PZ_SETPOINTS:
-        for label, name, params in PZ_CONTROLLERS:
+        for label, name, params in pz_controllers(pi_scale):
             for seed, hysteresis in PZ_REPEATS:
                 spec = scenario(
                     "piezo_cruciform",
@@ -652,10 +663,13 @@ def piezo_loop(label: str, controller: str, params: dict[str, float]) -> PiezoLo
     return PiezoLoop(label, float(np.max(np.linalg.eigvals(model.a).real)), least.omega_n, least.zeta)
 
 
-def _piezo_loops() -> str:
-    loops = [piezo_loop(label, name, params) for label, name, params in PZ_CONTROLLERS]
+def _piezo_loops(pi_scale: float) -> str:
+    loops = [
+        piezo_loop(f"{label} (gains at {pi_scale:.4f})" if name == "pi" else label, name, params)
+        for label, name, params in pz_controllers(pi_scale)
+    ]
     loops += [
-        piezo_loop("PI, Ki = 1000 (experiment)", "pi", {"kp": 0.3, "ki": 1000.0}),
+        piezo_loop("PI, Ki = 1000 at the printed scale", "pi", {"kp": PI_77[0], "ki": PI_77[1]}),
         piezo_loop("MRZV, K_mi = 1000 ((5.12))", "mrzv", {"kp": 0.3, "k_mp": 0.3, "k_mi": 1000.0}),
     ]
     rows = [
@@ -727,13 +741,13 @@ def piezo_rankings(results: dict[tuple[float, str], list[Run]]) -> list[MetricRa
     return out
 
 
-def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
-    """Table 7.7: PI, 2-mode ZV and MRZV on the piezo, simulated vs experiment; its rankings are also
-    appended to ``rankings``."""
-    results = run_piezo(ctx)
+def section_table_7_7(ctx: Context, rankings: list[MetricRanking], pi_scale: float) -> Section:
+    """Table 7.7: PI (its gains at ``pi_scale``), 2-mode ZV and MRZV on the piezo, simulated vs experiment;
+    its rankings are also appended to ``rankings``."""
+    results = run_piezo(ctx, pi_scale)
     ranked = piezo_rankings(results)
     rankings.extend(ranked)
-    loops = _piezo_loops()
+    loops = _piezo_loops(pi_scale)
     dc54 = identified_dc_gain()
     rows_a, rows_b = [], []
     rmse_rank: dict[float, tuple[str, str, str]] = {}
@@ -801,12 +815,10 @@ def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
             a.legend(fontsize=6)
             a.grid(True, alpha=0.3)
     fig.suptitle("Table 7.7 runs (simulated, true position; sensor noise 0.5 nm rms)")
-    pi_loop = piezo_loop(*PZ_CONTROLLERS[0])
     ctx.finding(
-        f"Table 7.7: simulated PI (Ki = 333) settles (5 %) in {pi1_settle(results):.3f} s vs the "
-        f"experiment's 0.036-0.050 s (with Ki = 1000): on (5.4) its least-damped mode ({pi_loop.omega:.0f} "
-        f"rad/s) has zeta = {pi_loop.zeta:.5f} and rings for about 1/(zeta omega) = "
-        f"{1 / (pi_loop.zeta * pi_loop.omega):.2f} s. The thesis's own PI row at 1 µm (mean RMSE "
+        f"Table 7.7: the simulated PI (Kp = 0.3, Ki = 1000 at the fitted scale {pi_scale:.4f}) settles (5 %) "
+        f"in {pi1_settle(results):.3f} s vs the experiment's 0.036-0.050 s. The thesis's own PI row at 1 µm "
+        "(mean RMSE "
         f"{THESIS_77[1.0, 'PI'][0]}) differs from the same gains' Table 7.6 cell ({THESIS_76[1000.0][2]}), "
         "and Table 7.6's 0.1645 is the Kp = 0.1 cell."
     )
@@ -815,8 +827,9 @@ def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
     same_about = sum(thesis_order == about for _, thesis_order, about in rmse_rank.values())
     pi1 = summarize("PI", _metrics(results[1.0, "PI"]))
     body = (
-        "PI with Kp = 0.3, Ki = 333 (the simulated optimum; the experiment's Ki = 1000 is unstable on "
-        "(5.4)), the 2-mode ZV (Table 5.4) on the P loop, and MRZV (5.12) with K_mp = 0.3, K_mi = 333 (the "
+        f"PI with the experiment's Kp = 0.3, Ki = 1000 acting at the scale g = {pi_scale:.4f} fitted on "
+        "Table 7.6 (previous section; at the printed scale it is unstable on (5.4)), the 2-mode ZV (Table "
+        "5.4) on the P loop, and MRZV (5.12) with K_mp = 0.3, K_mi = 333 (the "
         "thesis's K_mi = 1000 is unstable on (5.4) too), at 1 MHz. Repeats: sensor noise 0.5 nm rms with "
         "seeds 1, 2, 3; the third repeat also turns on the Bouc-Wen hysteresis (alpha = 0.15, beta = gamma = "
         "7.5e5 1/m). Metrics on the sensed position: RMSE (5.7) over the first 0.2 s, settling in a ±5 % "
@@ -870,8 +883,8 @@ def section_table_7_7(ctx: Context, rankings: list[MetricRanking]) -> Section:
         f"{zv1.steady_state_error_mean * 1e6:.4f} µm at 1 µm vs the experiment's -0.0165 µm), and MRZV, "
         f"whose reference model is (5.4) itself, follows it to the same {dc54:.3f} r: without hysteresis the "
         "plant equals the model, the model-reference terms stay zero and MRZV is identical to the 2-mode ZV. "
-        "The experiment's MRZV advantage (RMSE 0.0485 vs 0.0577 µm at 1 µm) is therefore not reproduced; the "
-        f"simulated RMSE ranking is dominated by that offset (PI {pi1.rmse_mean * 1e6:.4f} µm beats both). "
+        "The experiment's MRZV advantage (RMSE 0.0485 vs 0.0577 µm at 1 µm) is therefore not reproduced "
+        f"(the calibrated PI's {pi1.rmse_mean * 1e6:.4f} µm is the worst, as measured). "
         "Taken about each run's final value instead, the RMSE ranks the controllers as the experiment does "
         f"at {same_about} of {len(rmse_rank)} set points (MRZV is then marginally ahead only through the "
         "hysteresis repeat). The thesis's 'four fold reduction of RMSE vs PI' is "
@@ -901,7 +914,9 @@ def sections(ctx: Context, zvoo: dict[float, ZvooRow]) -> list[Section]:
     rankings: list[MetricRanking] = []
     out += [section_solenoid(ctx, tab, results, rankings) for tab in tables]
     out.append(section_vmrzvb_readings(ctx, tables, results))
-    out.append(section_table_7_7(ctx, rankings))
+    pi_fit = piezo_calibration.fit(ctx)
+    out.append(piezo_calibration.section(ctx, pi_fit))
+    out.append(section_table_7_7(ctx, rankings, pi_fit.g))
     out.append(piezo_steps.section(ctx))
     fitted = calibrate(tables, ctx.quick, ctx.map)
     calibrated_results = run_solenoid(ctx, tables, fitted, rates=(CAL_RATE,))

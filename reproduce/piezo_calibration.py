@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reproduce.chapter5 import KIS, KPS, STEP, THESIS_76
-from reproduce.chapter7 import PZ_SETPOINTS, THESIS_77
-from reproduce.report import Context, Section, delta, fmt, run, scenario, table
+from reproduce.report import Context, Section, fmt, run, scenario, table
 
 RATE = 1e5  # Hz: the modes (<= 1.7 kHz) are resolved, the grid stays cheap
 PI_77 = (0.3, 1000.0)  # (K_p, K_i) of Table 7.7's PI
@@ -99,9 +98,8 @@ def fit(ctx: Context) -> PiFit:
     return PiFit(tried[best], costs[best], grids[best], grids[-1])
 
 
-def section(ctx: Context) -> Section:
-    """The fit on Table 7.6, and Table 7.7's PI runs predicted."""
-    pi = fit(ctx)
+def section(ctx: Context, pi: PiFit) -> Section:
+    """The fit on Table 7.6 and its cells at the fitted factor."""
     rows = []
     for ki in KIS:
         rows.append(
@@ -112,21 +110,6 @@ def section(ctx: Context) -> Section:
                     f"({fmt(measured, '.4f') if measured is not None else 'Unstable'})"
                     for kp, measured in zip(KPS, THESIS_76[ki], strict=True)
                 ),
-            ]
-        )
-    predicted = []
-    for sp in PZ_SETPOINTS:
-        value, settle = rmse(*PI_77, pi.g, sp)
-        rmse_77, settle_77 = THESIS_77[round(sp * 1e6, 2), "PI"][:2]
-        predicted.append(
-            [
-                f"{sp * 1e6:g}",
-                fmt(value, ".4f"),
-                f"{rmse_77:.4f}",
-                delta(value, rmse_77),
-                fmt(settle, ".4f"),
-                f"{settle_77:.4f}",
-                delta(settle, settle_77),
             ]
         )
     nominal_agree = sum(
@@ -155,18 +138,7 @@ def section(ctx: Context) -> Section:
         "oscillating loop), and K_p = -0.5 and K_p = 5 are much worse than the other columns; in the model "
         "at g the loop is integrator-dominated there too. A delay or a bandwidth of the amplifier (Table "
         "6.1) would be the next parameter; the thesis does not give one.\n\n"
-        f"**Predicted: Table 7.7's PI runs** (K_p = {PI_77[0]:g}, K_i = {PI_77[1]:g} at g, not fitted):\n\n"
-        + table(
-            [
-                "set point (µm)",
-                "RMSE (µm)",
-                "thesis",
-                "diff",
-                "settling ±5 % (s)",
-                "thesis",
-                "diff",
-            ],
-            predicted,
-        )
+        "Table 7.7's PI runs (next section) use the experiment's K_p = 0.3, K_i = 1000 at this g: they "
+        "are its prediction, not fitted.\n"
     )
-    return Section("Calibrated piezo PI: the gains' scale fitted on Table 7.6, Table 7.7 predicted", body)
+    return Section("Calibrated piezo PI: the gains' scale fitted on Table 7.6", body)
