@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--strict", action="store_true", help="exit with status 1 if a target is missed")
     args = parser.parse_args(argv)
 
-    from benchmarks import rig, sweep, versus_control
+    from benchmarks import arrays, rig, sweep, versus_control
 
     report: dict[str, Any] = {"quick": args.quick, "environment": environment()}
     report["environment"]["openblas_pinned_by_benchmarks"] = _PINNED
@@ -93,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         ("a", "stagelab vs python-control", versus_control),
         ("b", "sweep: kernel vs local and dask executors", sweep),
         ("c", "piezo rig in real time", rig),
+        ("g", "simulate: arrays in process vs the bare loop and python-control", arrays),
     ):
         _log(f"{key}. {title} ...")
         new_rows, details = module.run(args.quick)

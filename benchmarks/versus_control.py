@@ -43,26 +43,26 @@ SETPOINT = 1e-3
 LOOP = OscillatorLoop(omega=100.0, zeta=0.03, coulomb=1.5, viscous=0.0, k_mp=1.0)
 
 
-def scenario(duration: float) -> dict[str, Any]:
-    """The stagelab scenario of this benchmark."""
+def scenario(duration: float, loop: OscillatorLoop = LOOP) -> dict[str, Any]:
+    """The stagelab scenario of this benchmark (of ``loop``)."""
     return {
         "plant": {
             "model": "friction_oscillator",
-            "params": {"zeta": LOOP.zeta, "omega_n": LOOP.omega, "coulomb": LOOP.coulomb, "viscous": 0.0},
+            "params": {"zeta": loop.zeta, "omega_n": loop.omega, "coulomb": loop.coulomb, "viscous": 0.0},
         },
-        "controller": {"name": "mrzv", "params": {"k_mp": LOOP.k_mp, "shaper": "zv"}},
+        "controller": {"name": "mrzv", "params": {"k_mp": loop.k_mp, "shaper": "zv"}},
         "setpoint": SETPOINT,
         "duration": duration,
         "sample_rate": SAMPLE_RATE,
     }
 
 
-def control_system() -> Any:
+def control_system(loop: OscillatorLoop = LOOP) -> Any:
     """The same closed loop as a python-control ``nlsys``: states ``[y, v, y_m, v_m]``, input ``r~``."""
     import control
 
-    w, z, fc, fv, k = LOOP.omega, LOOP.zeta, LOOP.coulomb, LOOP.viscous, LOOP.k_mp
-    wm, zm = LOOP.omega_m, LOOP.zeta_m
+    w, z, fc, fv, k = loop.omega, loop.zeta, loop.coulomb, loop.viscous, loop.k_mp
+    wm, zm = loop.omega_m, loop.zeta_m
 
     def update(t: float, x: FloatArray, u: FloatArray, params: dict[str, Any]) -> list[float]:
         y, v, ym, vm = x

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from simulation.metrics import StepMetrics, l2_norm, rmse, step_metrics
 from simulation.plants.base import FloatArray
-from simulation.scenario import is_stable, prepare, simulate
+from simulation.scenario import is_stable, prepare, run_block
 
 T = TypeVar("T")
 U = TypeVar("U")
@@ -175,7 +175,7 @@ def run(
     The kept trace covers ``t <= plot_until`` (s; the whole run by default) in at most ``points`` samples.
     """
     prepared = prepare(spec)
-    block = simulate(prepared)
+    block = run_block(prepared)
     setpoint, initial = float(spec["setpoint"]), float(spec["initial_position"])
     trace = block.measured if measured else block.position
     metrics = rmse_final = None

@@ -155,7 +155,7 @@ def assemble(scenario: Scenario, plant: PlantModel, design: ControllerDesign) ->
     return Prepared(scenario, plant, design, rate)
 
 
-def simulate(prepared: Prepared) -> Block:
+def run_block(prepared: Prepared) -> Block:
     """Run a prepared scenario; the full-rate block (possibly cut short by a trip)."""
     s = prepared.scenario
     scale = max(abs(s.setpoint), abs(s.initial_position), 1e-9)
@@ -307,4 +307,4 @@ def result(prepared: Prepared, block: Block) -> dict[str, Any]:
 def run_scenario(data: dict[str, Any]) -> dict[str, Any]:
     """Validate, simulate and summarise one scenario (the public JSON contract)."""
     prepared = prepare(data)
-    return result(prepared, simulate(prepared))
+    return result(prepared, run_block(prepared))

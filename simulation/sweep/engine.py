@@ -29,7 +29,7 @@ from simulation.scenario import (
     metric_values,
     resolve_controller,
     resolve_plant,
-    simulate,
+    run_block,
     validate_request,
 )
 from simulation.sweep.spec import Scalar, SweepSpec
@@ -88,7 +88,7 @@ class Runner:
         self._plants: dict[str, PlantModel | ScenarioError] = {}
         self._designs: dict[str, ControllerDesign | ScenarioError] = {}
         warm = self.prepare(self.base)
-        simulate(
+        run_block(
             dataclasses.replace(
                 warm, scenario=self.base.model_copy(update={"duration": 2 / warm.sample_rate})
             )
@@ -147,7 +147,7 @@ class Runner:
         ``"scenario"``)."""
         try:
             prepared = self.prepare(self.scenario(values))
-            block = simulate(prepared)
+            block = run_block(prepared)
             metrics = metric_values(prepared, block)
         except ScenarioError as e:
             return error_row(self.plan, values, e.field, e.detail)
