@@ -30,6 +30,7 @@ from backend.api import (
     spectra,
     sweeps,
 )
+from backend.api import recordings as recordings_api
 from backend.auth import Throttle, load_token
 from backend.experiments import ExperimentManager
 from backend.guard import Gate
@@ -37,6 +38,7 @@ from backend.identifications import IdentificationManager
 from backend.outbox import ExposeTransport
 from backend.ratelimit import RateLimiter
 from backend.records import Recorder, Store
+from backend.records.recording import RecordingManager
 from backend.rigs.config import load_rigs
 from backend.rigs.manager import RigManager
 from backend.rigs.schema import TripCause
@@ -112,6 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     recorder = Recorder(store, manager.rigs.values())
     lab = ExperimentManager(store, manager)
     jobs = IdentificationManager(store)
+    recordings = RecordingManager(store, manager.rigs, settings.data_dir / "recordings")
     sweep_jobs = SweepManager(store, settings.dask_scheduler)
     stage_scene = StageScene(manager.rigs.values(), settings.scene_port) if settings.scene else None
 
@@ -125,6 +128,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            recordings.stop_all()
             lab.stop()
             jobs.stop()
             sweep_jobs.stop()
@@ -148,6 +152,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.recorder = recorder
     app.state.experiments = lab
     app.state.identifications = jobs
+    app.state.recordings = recordings
     app.state.sweeps = sweep_jobs
     app.state.scene = stage_scene
     app.state.stream = stream.StreamHub(manager, settings)
@@ -183,6 +188,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(shapers.router)
     app.include_router(experiments.router)
     app.include_router(identifications.router)
+    app.include_router(recordings_api.router)
     app.include_router(sweeps.router)
     app.include_router(replays.router)
     app.include_router(spectra.router)

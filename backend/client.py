@@ -354,6 +354,65 @@ class StagelabClient:
         """One capture with its full-rate samples: ``data`` maps each channel to a list (SI units)."""
         return cast(dict[str, Any], self._call("GET", f"/api/rigs/{rig_id}/captures/{capture_id}"))
 
+    def stored_captures(self, rig_id: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
+        """The records store's captures (steps and channel triggers: ``source``), newest first."""
+        query = f"?limit={limit}" + (f"&rig={rig_id}" if rig_id else "")
+        return cast(list[dict[str, Any]], self._call("GET", f"/api/captures{query}"))
+
+    def capture_data(self, capture_id: int, fmt: str = "csv") -> bytes:
+        """A stored capture's samples as ``csv`` (units in the header), ``mat`` (MATLAB 5) or ``parquet``
+        (units in the fields' metadata) bytes."""
+        return self._download(f"/api/captures/{capture_id}/data.{fmt}")
+
+    # ---- the recorder: channel trigger, long recordings (docs/recorder.md) -------------------------------
+
+    def set_trigger(self, rig_id: str, channel: str, level: float, **options: Any) -> dict[str, Any]:
+        """Set the channel trigger: ``level`` in ``channel``'s unit; ``options``: ``edge`` (rising,
+        falling, either), ``pre`` and ``post`` (s), ``mode`` (single, normal, auto), ``holdoff`` and
+        ``auto_timeout`` (s). Each firing is a capture with ``source: trigger``."""
+        body = {"channel": channel, "level": level, **options}
+        return cast(dict[str, Any], self._call("PUT", f"/api/rigs/{rig_id}/trigger/config", body))
+
+    def clear_trigger(self, rig_id: str) -> dict[str, Any]:
+        """Turn the channel trigger off."""
+        return cast(dict[str, Any], self._call("DELETE", f"/api/rigs/{rig_id}/trigger/config"))
+
+    def trigger_state(self, rig_id: str) -> dict[str, Any] | None:
+        """The channel trigger's configuration, state and firings (None when off)."""
+        return cast(dict[str, Any] | None, self._call("GET", f"/api/rigs/{rig_id}/trigger/config"))
+
+    def start_recording(
+        self, rig_id: str, channels: list[str] | None = None, **limits: Any
+    ) -> dict[str, Any]:
+        """Record ``channels`` (default all) of every sample to Parquet; ``limits``: ``max_duration`` (s),
+        ``max_bytes``, ``part_duration`` (s). The recording's state (its ``id``)."""
+        body = {"channels": channels, **limits}
+        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/recordings", body))
+
+    def stop_recording(self, recording_id: int) -> dict[str, Any]:
+        """End a recording under way; its final state."""
+        return cast(dict[str, Any], self._call("POST", f"/api/recordings/{recording_id}/stop"))
+
+    def recording(self, recording_id: int) -> dict[str, Any]:
+        """A recording's state: samples, parts, bytes, gaps, events, the rig's configuration."""
+        return cast(dict[str, Any], self._call("GET", f"/api/recordings/{recording_id}"))
+
+    def recordings(self, rig_id: str | None = None) -> list[dict[str, Any]]:
+        """The latest recordings, newest first."""
+        return cast(
+            list[dict[str, Any]], self._call("GET", "/api/recordings" + (f"?rig={rig_id}" if rig_id else ""))
+        )
+
+    def recording_data(self, recording_id: int, fmt: str = "parquet") -> bytes:
+        """A recording as ``parquet`` (as written, one file), ``csv`` or ``mat`` bytes."""
+        return self._download(f"/api/recordings/{recording_id}/data.{fmt}")
+
+    def _download(self, path: str) -> bytes:
+        response = self._http.get(path)
+        if response.status_code >= 400:
+            raise ApiError(response.status_code, response.text)
+        return response.content
+
     def stream_clients(self, rig_id: str) -> dict[str, Any]:
         """Who is watching ``rig_id``: each stream client's decimation, queue, frames sent and dropped."""
         return cast(dict[str, Any], self._call("GET", f"/api/rigs/{rig_id}/stream"))

@@ -17,7 +17,7 @@ from pydantic import BaseModel, Field
 from backend.api.deps import RecordId, RigDep, refused
 from backend.auth import Operator, Reader
 from backend.experiments import ExperimentConflictError, ExperimentManager, ExperimentSpec, summary_table
-from backend.records.export import table_csv, trace_csv, trace_mat
+from backend.records.export import table_csv, trace_csv, trace_mat, trace_parquet
 from backend.records.models import AuditRow, CaptureRow, ExperimentRow, RunRow
 from backend.records.store import Store, Trace
 from backend.rigs.rig import CommandError
@@ -27,6 +27,7 @@ router = APIRouter(prefix="/api", tags=["records"])
 
 CSV = "text/csv; charset=utf-8"
 MAT = "application/x-matlab-data"
+PARQUET = "application/vnd.apache.parquet"
 
 
 def get_store(request: Request) -> Store:
@@ -84,6 +85,10 @@ class CaptureOut(BaseModel):
     metrics: Metrics
     controller: dict[str, Any]
     wall_time: datetime
+    source: str = Field(description="step (a set point or manual trigger) or trigger (a channel trigger)")
+    trigger_config: dict[str, Any] | None = Field(
+        description="The channel trigger that fired it (null: a step)"
+    )
     links: dict[str, str]
 
 
@@ -257,10 +262,13 @@ def _capture(row: CaptureRow) -> dict[str, Any]:
         "metrics": row.metrics,
         "controller": row.controller,
         "wall_time": row.wall_time,
+        "source": row.source,
+        "trigger_config": row.trigger_config,
         "links": {
             "self": f"/api/captures/{row.id}",
             "csv": f"/api/captures/{row.id}/data.csv",
             "mat": f"/api/captures/{row.id}/data.mat",
+            "parquet": f"/api/captures/{row.id}/data.parquet",
         },
     }
 
@@ -464,6 +472,19 @@ def capture_mat(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """A stored capture's samples as a MATLAB .mat file."""
     trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
     return download(trace_mat(trace), MAT, f"capture-{capture_id}.mat")
+
+
+@router.get(
+    "/captures/{capture_id}/data.parquet",
+    tags=["records"],
+    response_class=Response,
+    responses={200: {"content": {PARQUET: {}}}},
+)
+def capture_parquet(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
+    """A stored capture's samples as Parquet (units in the fields' metadata, the capture's metadata in
+    ``stagelab.trace``)."""
+    trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
+    return download(trace_parquet(trace), PARQUET, f"capture-{capture_id}.parquet")
 
 
 # ---- audit -----------------------------------------------------------------------------------------

@@ -26,8 +26,11 @@ from backend.rigs.schema import (
     SetpointRecord,
     StatsRecord,
     TimeScaleRecord,
+    TriggerConfigRecord,
     TriggerRecord,
+    TriggerState,
 )
+from backend.rigs.triggers import TriggerConfig
 from simulation.params import Params, quantity
 
 router = APIRouter(prefix="/api/rigs", tags=["rigs"])
@@ -153,6 +156,30 @@ async def set_setpoint(rig: RigDep, body: SetpointBody, who: Operator) -> dict[s
 async def trigger(rig: RigDep, who: Operator) -> dict[str, Any]:
     """Trigger a capture now, like an oscilloscope's single shot; 409 names ``trip`` while tripped."""
     return await _command(rig.trigger, who)
+
+
+@router.put("/{rig_id}/trigger/config", **answers(TriggerConfigRecord))
+async def set_trigger(rig: RigDep, body: TriggerConfig, who: Operator) -> dict[str, Any]:
+    """Set the channel trigger from the next sample on (docs/recorder.md): a crossing of ``level`` (in
+    the channel's unit) on ``channel`` in the direction ``edge`` fires a capture of every channel, ``pre``
+    s before and ``post`` s from the trigger sample (``source: trigger`` in the captures); ``single``
+    fires once, ``normal`` on every crossing a window (plus ``holdoff``) after the last, ``auto`` also
+    after ``auto_timeout`` s without one. 422 names ``channel`` for a channel the rig does not have and
+    ``post`` for a window longer than the trigger ring (10 s). Step captures go on as before."""
+    return await _command(rig.set_trigger, body, who)
+
+
+@router.delete("/{rig_id}/trigger/config", **answers(TriggerConfigRecord))
+async def clear_trigger(rig: RigDep, who: Operator) -> dict[str, Any]:
+    """Turn the channel trigger off."""
+    return await _command(rig.set_trigger, None, who)
+
+
+@router.get("/{rig_id}/trigger/config", **answers(TriggerState | None))
+def get_trigger(rig: RigDep, who: Reader) -> dict[str, Any] | None:
+    """The channel trigger and where it is (firings, last trigger sample); null when off."""
+    state: dict[str, Any] | None = rig.status().get("trigger")
+    return state
 
 
 @router.post("/{rig_id}/arm", **answers(ArmRecord))

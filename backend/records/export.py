@@ -1,23 +1,30 @@
-"""Exports: a run's or capture's samples as CSV or MATLAB .mat, an experiment's summary table as CSV.
+"""Exports: a run's, capture's or recording's samples as CSV, MATLAB .mat or Parquet, an experiment's
+summary table as CSV.
 
 CSV files have one header row naming each column with its unit in brackets (``t [s],position [m],...``),
 then one row per sample; ``t`` is 0 at the step (the capture's trigger). The .mat file (MATLAB 5 format,
 ``scipy.io.savemat``) holds ``t`` and one column vector per channel, ``sample_rate`` (Hz), ``units`` (a
 struct: channel -> unit) and ``metadata`` (a struct: ids, set point, metrics, controller; None becomes NaN).
+The Parquet file holds ``t`` (s) and one float64 column per channel, each field's metadata holding its
+``unit``, and the key-value metadata ``stagelab.trace``: JSON of the kind, ids, trigger and start sample,
+sample rate (Hz), channels, units and the same metadata as the .mat file's.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import scipy.io
 
-from backend.records.store import Trace
+from backend.records.store import Trace, jsonable
 
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("setpoint", "m"),
@@ -97,6 +104,34 @@ def trace_mat(trace: Trace) -> bytes:
     )
     out = io.BytesIO()
     scipy.io.savemat(out, variables, oned_as="column", do_compression=True)
+    return out.getvalue()
+
+
+def trace_parquet(trace: Trace) -> bytes:
+    """The samples as Parquet: ``t [s]`` and one column per channel (units in the fields' metadata),
+    ``stagelab.trace`` in the file's key-value metadata."""
+    fields = [
+        pa.field("t", pa.float64(), metadata={"unit": "s"}),
+        *(
+            pa.field(c, pa.float64(), metadata={"unit": u})
+            for c, u in zip(trace.channels, trace.units, strict=True)
+        ),
+    ]
+    about = {
+        "kind": trace.kind,
+        "id": trace.id,
+        "rig": trace.rig,
+        "trigger": trace.trigger,
+        "start": trace.start,
+        "sample_rate": trace.sample_rate,
+        "channels": list(trace.channels),
+        "units": list(trace.units),
+        **trace.metadata,
+    }
+    schema = pa.schema(fields, metadata={"stagelab.trace": json.dumps(jsonable(about))})
+    columns = [pa.array(trace.t), *(pa.array(trace.data[:, i]) for i in range(trace.data.shape[1]))]
+    out = io.BytesIO()
+    pq.write_table(pa.Table.from_arrays(columns, schema=schema), out)
     return out.getvalue()
 
 

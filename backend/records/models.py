@@ -30,6 +30,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 EXPERIMENT_STATUSES = ("running", "completed", "cancelled", "failed", "interrupted")
 IDENTIFICATION_STATUSES = ("running", "completed", "tripped", "cancelled", "failed", "interrupted")
 RUN_STATUSES = ("running", "completed", "interrupted")
+RECORDING_STATUSES = ("running", "completed", "failed", "interrupted")
 SWEEP_STATUSES = ("running", "completed", "cancelled", "failed", "interrupted")
 
 
@@ -121,6 +122,14 @@ class CaptureRow(Base):
     controller: Mapped[dict[str, Any]] = mapped_column(JSON)
     trace: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     wall_time: Mapped[datetime] = mapped_column(UTCDateTime)
+    source: Mapped[str] = mapped_column(
+        String(16), default="step", doc="step (a set point or manual trigger) or trigger (a channel trigger)"
+    )
+    trigger_config: Mapped[dict[str, Any] | None] = mapped_column(
+        JSON,
+        nullable=True,
+        doc="The channel trigger that fired it (backend.rigs.triggers), with cause and number",
+    )
 
 
 class ExperimentRow(Base):
@@ -210,6 +219,39 @@ class IdentificationRow(Base):
     channels: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     units: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
     trace: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+
+
+class RecordingRow(Base):
+    """A long recording of a live rig at the full loop rate, streamed to Parquet part files in ``path``
+    (:mod:`backend.records.recording`); the counts are updated with every part written."""
+
+    __tablename__ = "recordings"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    rig: Mapped[str] = mapped_column(String(64), index=True)
+    who: Mapped[str] = mapped_column(ClippedString(200))
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON, doc="The recording as asked (channels, limits)")
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    message: Mapped[str | None] = mapped_column(Text, nullable=True, doc="Why it ended")
+    created: Mapped[datetime] = mapped_column(UTCDateTime)
+    finished: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    path: Mapped[str] = mapped_column(Text, doc="Folder of its Parquet part files")
+    sample_rate: Mapped[float] = mapped_column(Float, doc="Hz")
+    channels: Mapped[list[str]] = mapped_column(JSON)
+    units: Mapped[list[str]] = mapped_column(JSON)
+    metadata_: Mapped[dict[str, Any]] = mapped_column(
+        "rig_metadata", JSON, doc="The rig's configuration, controller, plant (the files' stagelab.recording)"
+    )
+    start_sample: Mapped[int | None] = mapped_column(BigInteger, nullable=True, doc="First sample recorded")
+    samples: Mapped[int] = mapped_column(BigInteger, default=0, doc="Samples in the parts written")
+    parts: Mapped[int] = mapped_column(Integer, default=0)
+    size_bytes: Mapped[int] = mapped_column(BigInteger, default=0, doc="Bytes of the parts written")
+    gaps: Mapped[list[list[int]]] = mapped_column(
+        JSON, default=list, doc="Sample ranges [first, stop) the recording lacks (samples the service lost)"
+    )
+    events: Mapped[list[dict[str, Any]]] = mapped_column(
+        JSON, default=list, doc="Trips, arms, controller changes"
+    )
 
 
 class SweepRow(Base):

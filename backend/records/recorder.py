@@ -162,4 +162,6 @@ class Recorder:
             controller=jsonable(capture.controller),
             trace=encode_trace(capture.data),
             wall_time=wall_time,
+            source=capture.source,
+            trigger_config=jsonable(capture.trigger_config),
         )

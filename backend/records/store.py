@@ -42,6 +42,7 @@ from backend.records.models import (
     ExperimentRow,
     IdentificationRow,
     ParamSetRow,
+    RecordingRow,
     RunRow,
     SweepRow,
     SweepRowsRow,
@@ -202,6 +203,8 @@ class Store:
                     "controller": row.controller,
                     "rig_capture": row.rig_capture,
                     "wall_time": row.wall_time.isoformat(),
+                    "source": row.source,
+                    "trigger_config": row.trigger_config,
                 },
             )
 
@@ -530,6 +533,32 @@ class Store:
             rows = [r for part in s.scalars(query) for r in part.rows]
         return rows[offset : None if limit is None else offset + limit]
 
+    # ---- recordings ---------------------------------------------------------------------------------
+
+    def add_recording(self, row: RecordingRow) -> RecordingRow:
+        """Insert a new recording's row (its id is set on return)."""
+        with self._sessions.begin() as s:
+            s.add(row)
+        return row
+
+    def update_recording(self, recording_id: int, **values: Any) -> None:
+        """Set columns of a recording (its counts after a part, its end)."""
+        with self._sessions.begin() as s:
+            s.execute(update(RecordingRow).where(RecordingRow.id == recording_id).values(**values))
+
+    def recording(self, recording_id: int) -> RecordingRow | None:
+        """One recording's row."""
+        with self.session() as s:
+            return s.get(RecordingRow, recording_id)
+
+    def recordings(self, rig: str | None = None, limit: int = 100) -> list[RecordingRow]:
+        """The latest recordings, newest first."""
+        query = select(RecordingRow).order_by(RecordingRow.id.desc()).limit(limit)
+        if rig is not None:
+            query = query.where(RecordingRow.rig == rig)
+        with self.session() as s:
+            return list(s.scalars(query))
+
     def recover(self) -> tuple[int, int]:
         """At startup: experiments, runs, identifications and sweeps still 'running' belong to a dead
         process; mark them 'interrupted' (a sweep keeps the rows it stored).
@@ -538,6 +567,11 @@ class Store:
         """
         now = utcnow()
         with self._sessions.begin() as s:
+            s.execute(
+                update(RecordingRow)
+                .where(RecordingRow.status == "running")
+                .values(status="interrupted", finished=now, message=INTERRUPTED_AT_STARTUP)
+            )
             s.execute(
                 update(SweepRow)
                 .where(SweepRow.status == "running")

@@ -69,6 +69,7 @@ from backend.rigs.commands import (
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import SWITCH_INTERVAL
 from backend.rigs.rig import CAPTURES_KEPT, BlockData, Capture, Rig, Subscribers
+from backend.rigs.triggers import TriggerConfig
 from simulation.identify.excitation import Signal
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
@@ -89,6 +90,7 @@ REQUESTS = frozenset(
     {
         "set_setpoint",
         "trigger",
+        "set_trigger",
         "set_controller",
         "patch_params",
         "undo_params",
@@ -109,7 +111,7 @@ REQUESTS = frozenset(
 )
 """The rig methods the service may call in the loop process."""
 WHILE_TRIPPED = frozenset(
-    {"arm", "disarm", "estop", "latch", "reset_stats", "stop_excitation", "excitation_record"}
+    {"arm", "disarm", "estop", "latch", "reset_stats", "stop_excitation", "excitation_record", "set_trigger"}
 )
 """Commands that pass the service's own latch (``loop_stalled``, ``process_exit``)."""
 WHILE_STALLED = frozenset({"estop", "latch", "reset_stats"})
@@ -618,6 +620,10 @@ class RigProcess:
     def trigger(self, who: str) -> dict[str, Any]:
         """See :meth:`Rig.trigger`."""
         return dict(self._request("trigger", who))
+
+    def set_trigger(self, config: TriggerConfig | None, who: str) -> dict[str, Any]:
+        """See :meth:`Rig.set_trigger`."""
+        return dict(self._request("set_trigger", config, who))
 
     def set_controller(
         self, name: str, params: dict[str, Any], who: str, force: bool = False, *, restore: bool = False

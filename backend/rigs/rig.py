@@ -40,6 +40,7 @@ from backend.rigs.history import Direction, ParamHistory
 from backend.rigs.pacing import Pacer, realtime_priority, tighten_timer_slack
 from backend.rigs.playback import Playback
 from backend.rigs.ring import SampleRing
+from backend.rigs.triggers import WINDOW_MAX, Fired, Trigger, TriggerConfig
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import CONTROLLERS, ControllerDesign
 from simulation.envelope import check_envelope, error_envelope, measurement_noise, unit_envelope
@@ -74,7 +75,8 @@ class BlockData:
 
 @dataclass
 class Capture:
-    """A triggered full-rate window around a step, with its metrics."""
+    """A full-rate window around a trigger: a step (with its metrics), a manual trigger, or a channel
+    trigger (:mod:`backend.rigs.triggers`; ``source`` says which)."""
 
     id: int
     rig: str
@@ -93,6 +95,10 @@ class Capture:
     error_bound: FloatArray | None = None
     """The predicted envelope per sample, m (:func:`simulation.envelope.error_envelope` on the rig's
     configured plant model); None without one."""
+    source: str = "step"
+    """``step`` (a set point or a manual trigger) or ``trigger`` (a channel trigger)."""
+    trigger_config: dict[str, Any] | None = None
+    """A channel trigger's configuration, with ``cause`` (level or timeout) and ``number`` (its firing)."""
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description without the samples."""
@@ -109,6 +115,8 @@ class Capture:
             "metrics": self.metrics,
             "controller": self.controller,
             "envelope": self.envelope,
+            "source": self.source,
+            "trigger_config": self.trigger_config,
         }
 
 
@@ -218,6 +226,8 @@ class Rig:
         self._playback: Playback | None = None
         """The excitation the loop plays (loop thread); the last one played stays in ``_played``."""
         self._played: Playback | None = None
+        self._trigger: Trigger | None = None
+        """The channel trigger (loop thread), None when off."""
 
     # ---- what a subclass provides ------------------------------------------------------------------
 
@@ -435,6 +445,9 @@ class Rig:
             first, data = self.samples, np.zeros((0, len(self.channels)))
         if data.shape[0]:
             self._ring.push(first, data)
+            if self._trigger is not None:
+                for fired in self._trigger.push(first, data):
+                    self._event("capture", **self._add_triggered(fired).summary())
         self._finish_playback()
         self._finish_captures()
         with self._lock:
@@ -609,6 +622,58 @@ class Rig:
         model = data[:, self.channels.index("model_position")]
         noise = measurement_noise(data[t < 0, 0])  # the pre-trigger readings, the stage at rest
         return check_envelope(t, model - data[:, 0], bound, step, noise).as_dict(), bound
+
+    def _add_triggered(self, fired: Fired) -> Capture:
+        """Loop thread: keep a channel trigger's window as a capture (no step: no metrics)."""
+        trigger = self._trigger
+        assert trigger is not None
+        capture = Capture(
+            next(self._capture_ids),
+            self.id,
+            fired.trigger,
+            fired.start,
+            self.rate,
+            self.channels,
+            fired.data,
+            self.setpoint,
+            self.setpoint,
+            dict.fromkeys(("overshoot_percent", "settling_time", "steady_state_error", "rmse")),
+            self._controller(),
+            source="trigger",
+            trigger_config={
+                **trigger.config.model_dump(mode="json"),
+                "cause": fired.cause,
+                "number": fired.number,
+            },
+        )
+        self.captures.append(capture)
+        return capture
+
+    def set_trigger(self, config: TriggerConfig | None, who: str) -> dict[str, Any]:
+        """Set the channel trigger (from the next sample on; a single one is armed again) or turn it off
+        (None). Refused naming ``channel`` for a channel the rig does not have, ``post`` when the window
+        ``pre + post`` exceeds :data:`backend.rigs.triggers.WINDOW_MAX`."""
+        if config is not None:
+            if config.channel not in self.channels:
+                raise CommandError(
+                    "channel", f"the rig has no channel {config.channel!r}: {', '.join(self.channels)}"
+                )
+            if config.pre + config.post > WINDOW_MAX:
+                raise CommandError(
+                    "post", f"the window pre + post must be at most {WINDOW_MAX:g} s (the trigger ring)"
+                )
+
+        def apply() -> dict[str, Any]:
+            old = None if self._trigger is None else self._trigger.config.model_dump(mode="json")
+            self._trigger = (
+                None
+                if config is None
+                else Trigger(config, self.channels, self.rate, self.block_samples, self.samples)
+            )
+            new = None if config is None else config.model_dump(mode="json")
+            return self._accepted("trigger_config", who, old, new)
+
+        return self._submit(apply)
 
     def capture(self, capture_id: int) -> Capture:
         """A stored capture by id."""
@@ -1017,6 +1082,7 @@ class Rig:
             "loop": {**self.stats.as_dict(), "realtime": self.realtime, "process": os.getpid()},
             "pacing": self.pacing,
             "controllers": sorted(CONTROLLERS[self.plant.name]),
+            "trigger": None if self._trigger is None else self._trigger.status(),
         }
 
 

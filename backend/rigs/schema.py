@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from backend.rigs.triggers import TriggerConfig
 from simulation.metrics import Metrics
 
 TripCause = Literal[
@@ -47,6 +48,22 @@ class Strict(BaseModel):
     """A rig's answer: no key beyond the fields."""
 
     model_config = ConfigDict(extra="forbid")
+
+
+class TriggerState(TriggerConfig):
+    """A rig's channel trigger (:meth:`backend.rigs.triggers.Trigger.status`)."""
+
+    state: Literal["waiting", "done"] = Field(description="done: a single trigger that fired")
+    fired: int = Field(description="Windows captured since it was set")
+    last_trigger: int | None = Field(description="Sample index of the last trigger (null: none yet)")
+    since: int = Field(description="Sample index from which it runs")
+
+
+class TriggeredBy(TriggerConfig):
+    """The channel trigger that fired a capture."""
+
+    cause: Literal["level", "timeout"] = Field(description="A crossing of the level, or auto's timeout")
+    number: int = Field(description="Its firing: 1 for the first since it was set")
 
 
 class Trip(Strict):
@@ -237,6 +254,7 @@ class RigStatus(Strict):
     io: IoStatus | None = Field(None, description="A hardware rig's")
     link: LinkStatus | None = Field(None, description="A target rig's")
     process: ProcessStatus | None = Field(None, description="Of a rig in a loop process of its own")
+    trigger: TriggerState | None = Field(description="The channel trigger (null: off)")
 
 
 # ---- the records of accepted commands -------------------------------------------------------------
@@ -268,6 +286,14 @@ class TriggerRecord(CommandRecord):
     command: Literal["trigger"]
     old: None
     new: None
+
+
+class TriggerConfigRecord(CommandRecord):
+    """The channel trigger set (or turned off: null)."""
+
+    command: Literal["trigger_config"]
+    old: TriggerConfig | None
+    new: TriggerConfig | None
 
 
 class ControllerRecord(CommandRecord):
@@ -382,6 +408,10 @@ class CaptureSummary(Strict):
     metrics: Metrics
     controller: ControllerRef
     envelope: EnvelopeCheck | None = Field(description="null: no envelope (no reference model, no step)")
+    source: Literal["step", "trigger"] = Field(
+        description="A set point or manual trigger, or a channel trigger"
+    )
+    trigger_config: TriggeredBy | None = Field(description="The channel trigger's (null: a step's)")
 
 
 class CaptureFull(CaptureSummary):

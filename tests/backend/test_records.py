@@ -116,7 +116,8 @@ def test_schema_is_portable_to_postgresql() -> None:
     dialect = postgresql.dialect()  # type: ignore[no-untyped-call]
     for table in Base.metadata.sorted_tables:
         ddl = str(CreateTable(table).compile(dialect=dialect))
-        assert "BYTEA" in ddl or table.name in ("audit", "experiments", "paramsets", "sweeps", "sweep_rows")
+        unbinary = ("audit", "experiments", "paramsets", "sweeps", "sweep_rows", "recordings")
+        assert "BYTEA" in ddl or table.name in unbinary
         for index in table.indexes:
             str(CreateIndex(index).compile(dialect=dialect))
     assert set(Base.metadata.tables) == {
@@ -128,6 +129,7 @@ def test_schema_is_portable_to_postgresql() -> None:
         "identifications",
         "sweeps",
         "sweep_rows",
+        "recordings",
     }
 
 

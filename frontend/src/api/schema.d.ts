@@ -250,6 +250,39 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/trigger/config": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Trigger
+         * @description The channel trigger and where it is (firings, last trigger sample); null when off.
+         */
+        get: operations["get_trigger_api_rigs__rig_id__trigger_config_get"];
+        /**
+         * Set Trigger
+         * @description Set the channel trigger from the next sample on (docs/recorder.md): a crossing of ``level`` (in
+         *     the channel's unit) on ``channel`` in the direction ``edge`` fires a capture of every channel, ``pre``
+         *     s before and ``post`` s from the trigger sample (``source: trigger`` in the captures); ``single``
+         *     fires once, ``normal`` on every crossing a window (plus ``holdoff``) after the last, ``auto`` also
+         *     after ``auto_timeout`` s without one. 422 names ``channel`` for a channel the rig does not have and
+         *     ``post`` for a window longer than the trigger ring (10 s). Step captures go on as before.
+         */
+        put: operations["set_trigger_api_rigs__rig_id__trigger_config_put"];
+        post?: never;
+        /**
+         * Clear Trigger
+         * @description Turn the channel trigger off.
+         */
+        delete: operations["clear_trigger_api_rigs__rig_id__trigger_config_delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/rigs/{rig_id}/arm": {
         parameters: {
             query?: never;
@@ -787,6 +820,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/captures/{capture_id}/data.parquet": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Capture Parquet
+         * @description A stored capture's samples as Parquet (units in the fields' metadata, the capture's metadata in
+         *     ``stagelab.trace``).
+         */
+        get: operations["capture_parquet_api_captures__capture_id__data_parquet_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/audit": {
         parameters: {
             query?: never;
@@ -949,6 +1003,154 @@ export interface paths {
          * @description The recorded excitation as a MATLAB .mat file.
          */
         get: operations["identification_mat_api_identifications__identification_id__data_mat_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/recordings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Start Recording
+         * @description Record the chosen channels (default: all) of every sample from the next block on, to Parquet
+         *     parts of ``part_duration`` s, until stopped, ``max_duration`` s or ``max_bytes``. 422 names
+         *     ``channels.<i>`` for a channel the rig lacks; 409 names ``recording`` while one runs on the rig.
+         *     Audited (``record``); a trip does not end it.
+         */
+        post: operations["start_recording_api_rigs__rig_id__recordings_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings/{recording_id}/stop": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Stop Recording
+         * @description End a recording under way: its last part is written before the answer. 409 names ``recording``
+         *     when it is not under way. Audited (``record_stop``).
+         */
+        post: operations["stop_recording_api_recordings__recording_id__stop_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * List Recordings
+         * @description The latest recordings, newest first.
+         */
+        get: operations["list_recordings_api_recordings_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings/{recording_id}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Recording
+         * @description One recording (the live counts of one under way).
+         */
+        get: operations["get_recording_api_recordings__recording_id__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings/{recording_id}/data.parquet": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Recording Parquet
+         * @description The recording as one Parquet file (a row group per part; of one under way, its complete parts):
+         *     ``sample``, ``t`` [s] and its channels, units in the fields' metadata, ``stagelab.recording`` and
+         *     ``stagelab.status`` (status, samples, gaps, events) in the key-value metadata.
+         */
+        get: operations["recording_parquet_api_recordings__recording_id__data_parquet_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings/{recording_id}/data.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Recording Csv
+         * @description The recording as CSV: ``t [s]`` from its first sample, ``sample`` (the rig's index), each channel
+         *     with its unit.
+         */
+        get: operations["recording_csv_api_recordings__recording_id__data_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/recordings/{recording_id}/data.mat": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Recording Mat
+         * @description The recording as a MATLAB .mat file (``t``, ``sample``, one variable per channel, ``units``,
+         *     ``metadata`` with the rig's configuration, gaps and events).
+         */
+        get: operations["recording_mat_api_recordings__recording_id__data_mat_get"];
         put?: never;
         post?: never;
         delete?: never;
@@ -1465,6 +1667,14 @@ export interface components {
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /**
+             * Source
+             * @description A set point or manual trigger, or a channel trigger
+             * @enum {string}
+             */
+            source: "step" | "trigger";
+            /** @description The channel trigger's (null: a step's) */
+            trigger_config: components["schemas"]["TriggeredBy"] | null;
             /** Channels */
             channels: string[];
             /** Data */
@@ -1540,6 +1750,18 @@ export interface components {
              * Format: date-time
              */
             wall_time: string;
+            /**
+             * Source
+             * @description step (a set point or manual trigger) or trigger (a channel trigger)
+             */
+            source: string;
+            /**
+             * Trigger Config
+             * @description The channel trigger that fired it (null: a step)
+             */
+            trigger_config: {
+                [key: string]: unknown;
+            } | null;
             /** Links */
             links: {
                 [key: string]: string;
@@ -1590,6 +1812,14 @@ export interface components {
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /**
+             * Source
+             * @description A set point or manual trigger, or a channel trigger
+             * @enum {string}
+             */
+            source: "step" | "trigger";
+            /** @description The channel trigger's (null: a step's) */
+            trigger_config: components["schemas"]["TriggeredBy"] | null;
         };
         /**
          * Catalog
@@ -3117,6 +3347,139 @@ export interface components {
             };
         };
         /**
+         * RecordingOut
+         * @description A recording: its state, what it holds, and the rig's configuration it was made with.
+         */
+        RecordingOut: {
+            /** Id */
+            id: number;
+            /** Rig */
+            rig: string;
+            /** Who */
+            who: string;
+            /**
+             * Status
+             * @description running, completed, failed or interrupted
+             */
+            status: string;
+            /**
+             * Message
+             * @description Why it ended: stopped by, max_duration, max_bytes, ...
+             */
+            message: string | null;
+            /**
+             * Created
+             * Format: date-time
+             */
+            created: string;
+            /** Finished */
+            finished: string | null;
+            /**
+             * Sample Rate
+             * @description Hz
+             */
+            sample_rate: number;
+            /** Channels */
+            channels: string[];
+            /**
+             * Units
+             * @description Unit of each channel
+             */
+            units: string[];
+            /**
+             * Start Sample
+             * @description Rig sample index of the first sample recorded
+             */
+            start_sample: number | null;
+            /**
+             * Samples
+             * @description Samples in the complete parts
+             */
+            samples: number;
+            /**
+             * Duration
+             * @description samples / sample_rate, s
+             */
+            duration: number;
+            /**
+             * Parts
+             * @description Complete Parquet parts
+             */
+            parts: number;
+            /**
+             * Size Bytes
+             * @description Bytes of the parts
+             */
+            size_bytes: number;
+            /**
+             * Gaps
+             * @description Sample ranges [first, stop) the service lost
+             */
+            gaps: [
+                number,
+                number
+            ][];
+            /**
+             * Lost Samples
+             * @description Samples in the gaps
+             */
+            lost_samples: number;
+            /**
+             * Events
+             * @description Trips, arms, controller changes, with their sample
+             */
+            events: {
+                [key: string]: unknown;
+            }[];
+            /**
+             * Metadata
+             * @description stagelab.recording of the files (docs/recorder.md)
+             */
+            metadata: {
+                [key: string]: unknown;
+            };
+            /**
+             * Spec
+             * @description The recording as asked
+             */
+            spec: {
+                [key: string]: unknown;
+            };
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
+        };
+        /**
+         * RecordingSpec
+         * @description A recording to start: which channels, how long at most, how large at most, how often a part.
+         */
+        RecordingSpec: {
+            /**
+             * Channels
+             * @description Channels to record (default: every channel of the rig)
+             */
+            channels?: string[] | null;
+            /**
+             * Max Duration
+             * @description Stop after this much rig time
+             * @default 600
+             */
+            max_duration: number;
+            /**
+             * Max Bytes
+             * @description Stop once the parts hold this many bytes
+             * @default 2000000000
+             */
+            max_bytes: number;
+            /**
+             * Part Duration
+             * @description Rig time per Parquet part (what a crash may lose)
+             * @default 1
+             */
+            part_duration: number;
+        };
+        /**
          * ReplayOut
          * @description A record and its replay in simulation, from the step (t = 0) on.
          */
@@ -3371,6 +3734,8 @@ export interface components {
             link?: components["schemas"]["LinkStatus"] | null;
             /** @description Of a rig in a loop process of its own */
             process?: components["schemas"]["ProcessStatus"] | null;
+            /** @description The channel trigger (null: off) */
+            trigger: components["schemas"]["TriggerState"] | null;
         };
         /**
          * RigStop
@@ -4210,6 +4575,85 @@ export interface components {
             control: number[][] | null;
         };
         /**
+         * TriggerConfig
+         * @description A channel trigger: which channel crosses which level in which direction, the window, the mode.
+         */
+        TriggerConfig: {
+            /**
+             * Channel
+             * @description The channel watched: any of the rig's channels (its status lists them)
+             */
+            channel: string;
+            /**
+             * Level
+             * @description Level, in the channel's unit (m for positions and errors)
+             */
+            level: number;
+            /**
+             * Edge
+             * @description rising, falling or either
+             * @default rising
+             * @enum {string}
+             */
+            edge: "rising" | "falling" | "either";
+            /**
+             * Pre
+             * @description Window before the trigger sample
+             * @default 0.01
+             */
+            pre: number;
+            /**
+             * Post
+             * @description Window from the trigger sample on
+             * @default 0.05
+             */
+            post: number;
+            /**
+             * Mode
+             * @description single (fires once), normal (every crossing), auto (also on timeout)
+             * @default normal
+             * @enum {string}
+             */
+            mode: "single" | "normal" | "auto";
+            /**
+             * Holdoff
+             * @description Wait after a window's end before the next crossing
+             * @default 0
+             */
+            holdoff: number;
+            /**
+             * Auto Timeout
+             * @description auto mode: fire this long after the last firing without a crossing
+             * @default 0.5
+             */
+            auto_timeout: number;
+        };
+        /**
+         * TriggerConfigRecord
+         * @description The channel trigger set (or turned off: null).
+         */
+        TriggerConfigRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "trigger_config";
+            /** Who */
+            who: string;
+            old: components["schemas"]["TriggerConfig"] | null;
+            new: components["schemas"]["TriggerConfig"] | null;
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+        };
+        /**
          * TriggerRecord
          * @description A capture triggered.
          */
@@ -4235,6 +4679,146 @@ export interface components {
              * @description Rig time of that sample, s
              */
             time: number;
+        };
+        /**
+         * TriggerState
+         * @description A rig's channel trigger (:meth:`backend.rigs.triggers.Trigger.status`).
+         */
+        TriggerState: {
+            /**
+             * Channel
+             * @description The channel watched: any of the rig's channels (its status lists them)
+             */
+            channel: string;
+            /**
+             * Level
+             * @description Level, in the channel's unit (m for positions and errors)
+             */
+            level: number;
+            /**
+             * Edge
+             * @description rising, falling or either
+             * @default rising
+             * @enum {string}
+             */
+            edge: "rising" | "falling" | "either";
+            /**
+             * Pre
+             * @description Window before the trigger sample
+             * @default 0.01
+             */
+            pre: number;
+            /**
+             * Post
+             * @description Window from the trigger sample on
+             * @default 0.05
+             */
+            post: number;
+            /**
+             * Mode
+             * @description single (fires once), normal (every crossing), auto (also on timeout)
+             * @default normal
+             * @enum {string}
+             */
+            mode: "single" | "normal" | "auto";
+            /**
+             * Holdoff
+             * @description Wait after a window's end before the next crossing
+             * @default 0
+             */
+            holdoff: number;
+            /**
+             * Auto Timeout
+             * @description auto mode: fire this long after the last firing without a crossing
+             * @default 0.5
+             */
+            auto_timeout: number;
+            /**
+             * State
+             * @description done: a single trigger that fired
+             * @enum {string}
+             */
+            state: "waiting" | "done";
+            /**
+             * Fired
+             * @description Windows captured since it was set
+             */
+            fired: number;
+            /**
+             * Last Trigger
+             * @description Sample index of the last trigger (null: none yet)
+             */
+            last_trigger: number | null;
+            /**
+             * Since
+             * @description Sample index from which it runs
+             */
+            since: number;
+        };
+        /**
+         * TriggeredBy
+         * @description The channel trigger that fired a capture.
+         */
+        TriggeredBy: {
+            /**
+             * Channel
+             * @description The channel watched: any of the rig's channels (its status lists them)
+             */
+            channel: string;
+            /**
+             * Level
+             * @description Level, in the channel's unit (m for positions and errors)
+             */
+            level: number;
+            /**
+             * Edge
+             * @description rising, falling or either
+             * @default rising
+             * @enum {string}
+             */
+            edge: "rising" | "falling" | "either";
+            /**
+             * Pre
+             * @description Window before the trigger sample
+             * @default 0.01
+             */
+            pre: number;
+            /**
+             * Post
+             * @description Window from the trigger sample on
+             * @default 0.05
+             */
+            post: number;
+            /**
+             * Mode
+             * @description single (fires once), normal (every crossing), auto (also on timeout)
+             * @default normal
+             * @enum {string}
+             */
+            mode: "single" | "normal" | "auto";
+            /**
+             * Holdoff
+             * @description Wait after a window's end before the next crossing
+             * @default 0
+             */
+            holdoff: number;
+            /**
+             * Auto Timeout
+             * @description auto mode: fire this long after the last firing without a crossing
+             * @default 0.5
+             */
+            auto_timeout: number;
+            /**
+             * Cause
+             * @description A crossing of the level, or auto's timeout
+             * @enum {string}
+             */
+            cause: "level" | "timeout";
+            /**
+             * Number
+             * @description Its firing: 1 for the first since it was set
+             */
+            number: number;
         };
         /**
          * Trip
@@ -4345,6 +4929,14 @@ export interface components {
             controller: components["schemas"]["ControllerRef"];
             /** @description null: no envelope (no reference model, no step) */
             envelope: components["schemas"]["EnvelopeCheck"] | null;
+            /**
+             * Source
+             * @description A set point or manual trigger, or a channel trigger
+             * @enum {string}
+             */
+            source: "step" | "trigger";
+            /** @description The channel trigger's (null: a step's) */
+            trigger_config: components["schemas"]["TriggeredBy"] | null;
             /**
              * Type
              * @constant
@@ -5251,6 +5843,103 @@ export interface operations {
             };
         };
     };
+    get_trigger_api_rigs__rig_id__trigger_config_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TriggerState"] | null;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    set_trigger_api_rigs__rig_id__trigger_config_put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["TriggerConfig"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TriggerConfigRecord"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    clear_trigger_api_rigs__rig_id__trigger_config_delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TriggerConfigRecord"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     arm_api_rigs__rig_id__arm_post: {
         parameters: {
             query?: never;
@@ -6078,6 +6767,38 @@ export interface operations {
             };
         };
     };
+    capture_parquet_api_captures__capture_id__data_parquet_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                capture_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/vnd.apache.parquet": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     audit_log_api_audit_get: {
         parameters: {
             query?: {
@@ -6318,6 +7039,233 @@ export interface operations {
             path: {
                 /** @description Record id */
                 identification_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/x-matlab-data": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    start_recording_api_rigs__rig_id__recordings_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["RecordingSpec"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecordingOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    stop_recording_api_recordings__recording_id__stop_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                recording_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecordingOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    list_recordings_api_recordings_get: {
+        parameters: {
+            query?: {
+                rig?: string | null;
+                limit?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecordingOut"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_recording_api_recordings__recording_id__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                recording_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecordingOut"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    recording_parquet_api_recordings__recording_id__data_parquet_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                recording_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/vnd.apache.parquet": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    recording_csv_api_recordings__recording_id__data_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                recording_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv; charset=utf-8": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    recording_mat_api_recordings__recording_id__data_mat_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description Record id */
+                recording_id: number;
             };
             cookie?: never;
         };
