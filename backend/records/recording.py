@@ -26,7 +26,6 @@ import os
 import queue
 import threading
 from collections.abc import Callable
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +77,9 @@ class RecordingSpec(Params):
         None, description="Channels to record (default: every channel of the rig)"
     )
     max_duration: float = quantity(600.0, "s", "Stop after this much rig time", gt=0.0, le=86400.0)
-    max_bytes: int = quantity(2_000_000_000, "B", "Stop once the parts hold this many bytes", gt=0)
+    max_bytes: int = quantity(
+        2_000_000_000, "B", "Stop once the parts hold this many bytes (checked after each part)", gt=0
+    )
     part_duration: float = quantity(
         1.0, "s", "Rig time per Parquet part (what a crash may lose)", gt=0.0, le=60.0
     )
@@ -158,7 +159,7 @@ class Recording:
                     self._unsubscribe()
                     self._end("completed", self._stop_reason)
                     self.rig.announce(
-                        "command", **self._command("record_stop", f"service ({self._stop_reason})")
+                        "command", **self.command_record("record_stop", f"service ({self._stop_reason})")
                     )
                     return
         except Exception as e:
@@ -174,8 +175,8 @@ class Recording:
         n = data.shape[0]
         if self._expected is not None and first != self._expected and (n or first > self._expected):
             self.gaps.append([self._expected, first])  # first < expected: a restarted loop's count
-        if n == 0:
-            if first > (self._expected or first):
+        if n == 0:  # a block without samples: the loop's heartbeat, or samples the service lost
+            if self._expected is not None and first > self._expected:
                 self._expected = first
             return
         if self.start_sample is None:
@@ -217,18 +218,19 @@ class Recording:
         self.size_bytes += path.stat().st_size
         if self.size_bytes >= self.spec.max_bytes and self._stop_reason is None:
             self._stop_reason = "max_bytes"
-        self.store.update_recording(self.row.id, **self._counts())
+        self.store.update_recording(self.row.id, **self.counts())
 
     def _end(self, status: str, message: str) -> None:
         if status == "completed":
             self._flush()
         self.status, self.message = status, message
         self.store.update_recording(
-            self.row.id, status=status, message=message, finished=utcnow(), **self._counts()
+            self.row.id, status=status, message=message, finished=utcnow(), **self.counts()
         )
         self.done.set()
 
-    def _counts(self) -> dict[str, Any]:
+    def counts(self) -> dict[str, Any]:
+        """Where it is: its first sample, samples and parts written, their bytes, its gaps and events."""
         return {
             "start_sample": self.start_sample,
             "samples": self.samples,
@@ -238,7 +240,8 @@ class Recording:
             "events": self.events,
         }
 
-    def _command(self, command: str, who: str) -> dict[str, Any]:
+    def command_record(self, command: str, who: str) -> dict[str, Any]:
+        """The audit record of starting (``record``) or ending (``record_stop``) it, as a rig command's."""
         samples = self.rig.samples
         new = {"recording": self.row.id, "samples": self.samples, "gaps": len(self.gaps)}
         return {
@@ -314,7 +317,7 @@ class RecordingManager:
             self.active = {k: r for k, r in self.active.items() if not r.done.is_set()}
             self.active[row.id] = recording
         recording.start()
-        rig.announce("command", **recording._command("record", who))
+        rig.announce("command", **recording.command_record("record", who))
         return row
 
     def stop(self, recording_id: int, who: str, timeout: float = 30.0) -> None:
@@ -325,7 +328,7 @@ class RecordingManager:
             raise CommandError("recording", f"recording {recording_id} is not under way", kind="conflict")
         recording.stop(f"stopped by {who}")
         recording.done.wait(timeout)
-        recording.rig.announce("command", **recording._command("record_stop", who))
+        recording.rig.announce("command", **recording.command_record("record_stop", who))
 
     def stop_all(self) -> None:
         """The service stops: end every recording (its parts are complete)."""
@@ -386,12 +389,10 @@ def recording_trace(row: RecordingRow) -> Trace:
     return Trace("recording", row.id, row.rig, row.sample_rate, first, first, channels, units, data, metadata)
 
 
-def recording_summary(
-    row: RecordingRow, active: Recording | None, now: datetime | None = None
-) -> dict[str, Any]:
+def recording_summary(row: RecordingRow, active: Recording | None) -> dict[str, Any]:
     """A recording's row as the API answers it (the live counts of one under way)."""
     live = active is not None and not active.done.is_set()
-    counts = active._counts() if live and active is not None else {}
+    counts = active.counts() if live and active is not None else {}
     samples = counts.get("samples", row.samples)
     return {
         "id": row.id,
