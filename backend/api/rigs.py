@@ -165,7 +165,7 @@ async def set_trigger(rig: RigDep, body: TriggerConfig, who: Operator) -> dict[s
     s before and ``post`` s from the trigger sample (``source: trigger`` in the captures); ``single``
     fires once, ``normal`` on every crossing a window (plus ``holdoff``) after the last, ``auto`` also
     after ``auto_timeout`` s without one. 422 names ``channel`` for a channel the rig does not have and
-    ``post`` for a window longer than the trigger ring (10 s). Step captures go on as before."""
+    ``post`` for a window longer than the trigger ring (2 s). Step captures go on as before."""
     return await _command(rig.set_trigger, body, who)
 
 

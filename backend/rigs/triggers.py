@@ -23,8 +23,10 @@ from numpy.typing import NDArray
 from backend.rigs.ring import SampleRing
 from simulation.params import Params, quantity
 
-WINDOW_MAX = 10.0
-"""s: the longest trigger window (``pre + post``) a rig's trigger ring holds."""
+WINDOW_MAX = 2.0
+"""s: the longest trigger window (``pre + post``) a rig's trigger ring holds: a firing copies the window
+and sends it to the service from the loop thread (docs/recorder.md: about 1 ms per s of a 10 kHz rig's
+window); longer stretches are what recordings are for."""
 
 Edge = Literal["rising", "falling", "either"]
 Mode = Literal["single", "normal", "auto"]

@@ -125,8 +125,8 @@ def test_auto_trigger_fires_without_an_event(lab: StagelabClient) -> None:
     ("body", "field"),
     [
         ({"channel": "nope", "level": 0.0}, "channel"),
-        ({"channel": "error", "level": 0.0, "pre": 6.0, "post": 5.0}, "post"),
-        ({"channel": "error", "level": 0.0, "post": 11.0}, "post"),
+        ({"channel": "error", "level": 0.0, "pre": 1.5, "post": 1.0}, "post"),
+        ({"channel": "error", "level": 0.0, "post": 3.0}, "post"),
         ({"channel": "error", "level": 0.0, "edge": "up"}, "edge"),
         ({"channel": "error", "level": 0.0, "mode": "repeat"}, "mode"),
         ({"channel": "error", "level": 0.0, "auto_timeout": 0.0}, "auto_timeout"),

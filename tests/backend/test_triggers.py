@@ -101,7 +101,7 @@ def test_a_rig_captures_its_channel_trigger_beside_its_steps() -> None:
         rig.set_trigger(TriggerConfig(channel="nope", level=0.0), "test")
     assert bad.value.field == "channel"
     with pytest.raises(CommandError) as long:
-        rig.set_trigger(TriggerConfig(channel="error", level=0.0, pre=6.0, post=5.0), "test")
+        rig.set_trigger(TriggerConfig(channel="error", level=0.0, pre=1.5, post=1.0), "test")
     assert long.value.field == "post"
     record = rig.set_trigger(TriggerConfig(channel="error", level=1e-7, mode="single", post=0.02), "test")
     assert record["command"] == "trigger_config" and record["old"] is None
