@@ -269,7 +269,7 @@ export interface paths {
          *     s before and ``post`` s from the trigger sample (``source: trigger`` in the captures); ``single``
          *     fires once, ``normal`` on every crossing a window (plus ``holdoff``) after the last, ``auto`` also
          *     after ``auto_timeout`` s without one. 422 names ``channel`` for a channel the rig does not have and
-         *     ``post`` for a window longer than the trigger ring (10 s). Step captures go on as before.
+         *     ``post`` for a window longer than the trigger ring (2 s). Step captures go on as before.
          */
         put: operations["set_trigger_api_rigs__rig_id__trigger_config_put"];
         post?: never;
@@ -3468,7 +3468,7 @@ export interface components {
             max_duration: number;
             /**
              * Max Bytes
-             * @description Stop once the parts hold this many bytes
+             * @description Stop once the parts hold this many bytes (checked after each part)
              * @default 2000000000
              */
             max_bytes: number;
