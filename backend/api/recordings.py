@@ -8,28 +8,31 @@ from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from starlette.background import BackgroundTask
 
 from backend.api.deps import RecordId, RigDep, refused
 from backend.api.experiments import CSV, MAT, PARQUET, StoreDep, download, not_found
 from backend.auth import Operator, Reader
-from backend.records.export import trace_csv, trace_mat
+from backend.records.export import trace_mat
 from backend.records.models import RecordingRow
 from backend.records.recording import (
     RecordingManager,
     RecordingSpec,
     merge_parquet,
     part_files,
+    recording_csv_lines,
     recording_summary,
     recording_trace,
 )
 from backend.rigs.commands import CommandError
 
 router = APIRouter(prefix="/api", tags=["recordings"])
+MAT_SAMPLES = 3_000_000
+"""Samples a recording's .mat export holds at most (5 min at 10 kHz; built in memory)."""
 
 
 def get_recordings(request: Request) -> RecordingManager:
@@ -160,11 +163,12 @@ def recording_parquet(recording_id: RecordId, store: StoreDep, who: Reader) -> F
 @router.get(
     "/recordings/{recording_id}/data.csv", response_class=Response, responses={200: {"content": {CSV: {}}}}
 )
-def recording_csv(recording_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """The recording as CSV: ``t [s]`` from its first sample, ``sample`` (the rig's index), each channel
-    with its unit."""
-    trace = recording_trace(_with_parts(store, recording_id))
-    return download(trace_csv(trace), CSV, f"recording-{recording_id}.csv")
+def recording_csv(recording_id: RecordId, store: StoreDep, who: Reader) -> StreamingResponse:
+    """The recording as CSV, streamed part after part: ``t [s]`` from its first sample, ``sample`` (the
+    rig's index), each channel with its unit."""
+    row = _with_parts(store, recording_id)
+    disposition = {"Content-Disposition": f'attachment; filename="recording-{recording_id}.csv"'}
+    return StreamingResponse(recording_csv_lines(row), media_type=CSV, headers=disposition)
 
 
 @router.get(
@@ -172,6 +176,14 @@ def recording_csv(recording_id: RecordId, store: StoreDep, who: Reader) -> Respo
 )
 def recording_mat(recording_id: RecordId, store: StoreDep, who: Reader) -> Response:
     """The recording as a MATLAB .mat file (``t``, ``sample``, one variable per channel, ``units``,
-    ``metadata`` with the rig's configuration, gaps and events)."""
-    trace = recording_trace(_with_parts(store, recording_id))
+    ``metadata`` with the rig's configuration, gaps and events); 413 beyond :data:`MAT_SAMPLES` samples
+    (built in memory: take the Parquet, ``parquetread`` in MATLAB, or the CSV)."""
+    row = _with_parts(store, recording_id)
+    if row.samples > MAT_SAMPLES:
+        raise HTTPException(
+            status.HTTP_413_CONTENT_TOO_LARGE,
+            f"recording {recording_id} holds {row.samples} samples; a .mat export holds at most "
+            f"{MAT_SAMPLES}: download data.parquet (MATLAB: parquetread) or data.csv",
+        )
+    trace = recording_trace(row)
     return download(trace_mat(trace), MAT, f"recording-{recording_id}.mat")

@@ -45,13 +45,15 @@ def _label(name: str, unit: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
+def csv_header(channels: Sequence[str], units: Sequence[str]) -> str:
+    """The CSV header line: ``t [s]`` then each channel with its unit (none for a unitless one)."""
+    return ",".join([_label("t", "s"), *(_label(c, u) for c, u in zip(channels, units, strict=True))]) + "\n"
+
+
 def trace_csv(trace: Trace) -> str:
     """The samples as CSV: ``t [s]`` then each channel with its unit; 9 significant digits (float32-exact)."""
-    header = ",".join(
-        [_label("t", "s"), *(_label(c, u) for c, u in zip(trace.channels, trace.units, strict=True))]
-    )
     out = io.StringIO()
-    out.write(header + "\n")
+    out.write(csv_header(trace.channels, trace.units))
     np.savetxt(out, np.column_stack([trace.t, trace.data]), fmt="%.9g", delimiter=",")
     return out.getvalue()
 

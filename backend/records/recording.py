@@ -20,12 +20,13 @@ does not end a recording: it is one of its events.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import logging
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 from pydantic import Field
 
+from backend.records.export import csv_header
 from backend.records.models import RecordingRow, utcnow
 from backend.records.recorder import rig_units
 from backend.records.store import Store, Trace, jsonable
@@ -129,8 +131,9 @@ class Recording:
         self._thread = threading.Thread(target=self._write, name=f"recording-{row.id}", daemon=True)
 
     def start(self) -> None:
-        """Create the folder, start the writer and subscribe (from the next block on)."""
-        self.folder.mkdir(parents=True, exist_ok=True)
+        """Create the folder (its owner's only, as the records database), start the writer and
+        subscribe (from the next block on)."""
+        self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         self._thread.start()
         self._unsubscribe = self.rig.subscribe(self._on_block)
 
@@ -368,6 +371,24 @@ def merge_parquet(row: RecordingRow, out: Path) -> None:
     with pq.ParquetWriter(out, schema) as writer:
         for part in parts:
             writer.write_table(pq.read_table(part).cast(schema))
+
+
+def recording_csv_lines(row: RecordingRow) -> Iterator[str]:
+    """A recording as CSV, part after part (the whole never in memory): the header of
+    :func:`backend.records.export.trace_csv` with ``sample`` (the rig's index) first, ``t`` counting
+    from the first sample recorded, 9 significant digits."""
+    yield csv_header(["sample", *row.channels], ["", *row.units])
+    done = 0
+    formats = ["%.9g", "%d", *("%.9g" for _ in row.channels)]
+    for part in part_files(Path(row.path)):
+        table = pq.read_table(part)
+        n = table.num_rows
+        t = (np.arange(n) + done) / row.sample_rate
+        columns = [t, table.column("sample").to_numpy(), *(table.column(c).to_numpy() for c in row.channels)]
+        out = io.StringIO()
+        np.savetxt(out, np.column_stack(columns), fmt=formats, delimiter=",")
+        yield out.getvalue()
+        done += n
 
 
 def recording_trace(row: RecordingRow) -> Trace:

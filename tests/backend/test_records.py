@@ -28,7 +28,7 @@ from sqlalchemy.schema import CreateIndex, CreateTable
 from backend.experiments import summary_table
 from backend.records import Recorder, Store, Trace
 from backend.records.export import table_csv, trace_csv, trace_mat
-from backend.records.models import AuditRow, Base
+from backend.records.models import AuditRow, Base, RecordingRow, utcnow
 from backend.records.traces import decode_trace, encode_trace
 from backend.rigs.config import load_rigs
 from backend.rigs.simulated import SimulatedRig
@@ -258,6 +258,39 @@ def test_an_identification_keeps_its_recording_and_a_dead_one_is_interrupted(sto
         assert dead is not None and dead.status == "interrupted" and dead.finished is not None
         assert reopened.identification_trace(running.id) is None
         assert [r.id for r in reopened.identifications("piezo-x")] == [running.id, done.id]
+    finally:
+        reopened.close()
+
+
+def test_a_recording_row_keeps_its_counts_and_a_dead_one_is_interrupted(store: Store, url: str) -> None:
+    def row(status: str) -> RecordingRow:
+        return RecordingRow(
+            rig="piezo-x",
+            who="tester",
+            spec={"max_duration": 60.0},
+            status=status,
+            created=utcnow(),
+            path="/nowhere",
+            sample_rate=10_000.0,
+            channels=["position", "control_u"],
+            units=["m", "V"],
+            metadata_={"rig_config": {"id": "piezo-x"}},
+        )
+
+    done = store.add_recording(row("running"))
+    gaps, events = [[1000, 1100], [5000, 0]], [{"type": "trip", "sample": 4000, "cause": "estop"}]
+    store.update_recording(done.id, status="completed", samples=10_000, parts=2, gaps=gaps, events=events)
+    running = store.add_recording(row("running"))
+    store.close()
+    reopened = Store(url)  # as after a restart
+    try:
+        reopened.recover()
+        kept = reopened.recording(done.id)
+        assert kept is not None and kept.status == "completed" and kept.gaps == gaps and kept.events == events
+        assert kept.metadata_ == {"rig_config": {"id": "piezo-x"}} and kept.samples == 10_000
+        dead = reopened.recording(running.id)
+        assert dead is not None and dead.status == "interrupted" and dead.finished is not None
+        assert [r.id for r in reopened.recordings("piezo-x")] == [running.id, done.id]
     finally:
         reopened.close()
 

@@ -1126,8 +1126,8 @@ export interface paths {
         };
         /**
          * Recording Csv
-         * @description The recording as CSV: ``t [s]`` from its first sample, ``sample`` (the rig's index), each channel
-         *     with its unit.
+         * @description The recording as CSV, streamed part after part: ``t [s]`` from its first sample, ``sample`` (the
+         *     rig's index), each channel with its unit.
          */
         get: operations["recording_csv_api_recordings__recording_id__data_csv_get"];
         put?: never;
@@ -1148,7 +1148,8 @@ export interface paths {
         /**
          * Recording Mat
          * @description The recording as a MATLAB .mat file (``t``, ``sample``, one variable per channel, ``units``,
-         *     ``metadata`` with the rig's configuration, gaps and events).
+         *     ``metadata`` with the rig's configuration, gaps and events); 413 beyond :data:`MAT_SAMPLES` samples
+         *     (built in memory: take the Parquet, ``parquetread`` in MATLAB, or the CSV).
          */
         get: operations["recording_mat_api_recordings__recording_id__data_mat_get"];
         put?: never;
