@@ -96,7 +96,10 @@ class Recording:
         self.row = row
         self.spec = spec
         self.folder = Path(row.path)
-        self.columns = [rig.channels.index(c) for c in row.channels]
+        self._layout: tuple[tuple[str, ...], list[int] | None] = ((), None)
+        """The channels of the blocks last seen, and where the recorded ones are in them (None: one is
+        missing). The channels are found by name in every block: a rig whose channels change while it
+        records (a controller with other internals) keeps each in its column."""
         self.rate = row.sample_rate
         self._max_samples = max(1, round(spec.max_duration * self.rate))
         self._part_samples = max(1, round(spec.part_duration * self.rate))
@@ -146,7 +149,24 @@ class Recording:
 
     def _on_block(self, block: BlockData) -> None:
         events = [e for e in block.events if e.get("type") in RECORDED_EVENTS]
-        self._queue.put((block.first, block.data[:, self.columns], events))
+        if block.channels != self._layout[0]:
+            names = block.channels
+            found = [names.index(c) if c in names else -1 for c in self.row.channels]
+            self._layout = (names, None if -1 in found else found)
+            if -1 in found:
+                events.append({"type": "channels_missing", "sample": block.first, "channels": list(names)})
+        self._queue.put((block.first, self._columns(block), events))
+
+    def _columns(self, block: BlockData) -> NDArray[np.float64]:
+        """The recorded channels of ``block``, found by name (NaN for one the block lacks)."""
+        columns = self._layout[1]
+        if columns is not None:
+            return block.data[:, columns]
+        out = np.full((block.data.shape[0], len(self.row.channels)), np.nan)
+        for i, c in enumerate(self.row.channels):
+            if c in block.channels:
+                out[:, i] = block.data[:, block.channels.index(c)]
+        return out
 
     # ---- the writer thread ---------------------------------------------------------------------------
 

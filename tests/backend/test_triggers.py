@@ -13,7 +13,7 @@ import pytest
 from backend.records.recording import RecordingManager, RecordingSpec, merge_parquet, read_recording
 from backend.records.store import Store
 from backend.rigs.config import load_rigs
-from backend.rigs.rig import CommandError
+from backend.rigs.rig import BlockData, CommandError
 from backend.rigs.simulated import SimulatedRig
 from backend.rigs.triggers import Fired, Trigger, TriggerConfig
 
@@ -149,4 +149,31 @@ def test_a_recording_records_a_block_it_missed_as_a_gap(tmp_path: Path) -> None:
         merged.num_rows == done.samples
         and merged.schema.field("control_u").metadata[b"unit"] == rig.plant.input_units[0].encode()
     )
+    store.close()
+
+
+def test_a_recording_finds_its_channels_by_name_in_every_block(tmp_path: Path) -> None:
+    rig = piezo()
+    store = Store(f"sqlite:///{tmp_path / 'records.db'}")
+    manager = RecordingManager(store, {rig.id: rig}, tmp_path / "recordings")
+    row = manager.start(rig, RecordingSpec(channels=["error", "position"], part_duration=0.02), "test")
+    recording = manager.active[row.id]
+    recording._unsubscribe()  # the blocks come from here: a rig whose channels change while it records
+    n = rig.block_samples
+    values = np.arange(3 * n, dtype=float)
+    for k, channels in enumerate(
+        (("position", "error"), ("integrator", "error", "position"), ("error", "x"))
+    ):
+        data = np.column_stack([values[k * n : (k + 1) * n] + 1000 * i for i in range(len(channels))])
+        recording._on_block(BlockData(rig.id, k * n, rig.rate, data, channels, [], True, False))
+    manager.stop(row.id, "test")
+    table = read_recording(Path(tmp_path / "recordings" / f"recording-{row.id:06d}"))
+    error, position = table.column("error").to_numpy(), table.column("position").to_numpy()
+    assert np.array_equal(error[:n], values[:n] + 1000) and np.array_equal(position[:n], values[:n])
+    assert np.array_equal(error[n : 2 * n], values[n : 2 * n] + 1000)
+    assert np.array_equal(position[n : 2 * n], values[n : 2 * n] + 2000)
+    assert np.array_equal(error[2 * n :], values[2 * n :]) and np.all(np.isnan(position[2 * n :]))
+    done = store.recording(row.id)
+    assert done is not None and [e["type"] for e in done.events] == ["channels_missing"]
+    assert done.events[0]["sample"] == 2 * n and done.gaps == []
     store.close()
