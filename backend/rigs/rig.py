@@ -446,8 +446,7 @@ class Rig:
         if data.shape[0]:
             self._ring.push(first, data)
             if self._trigger is not None:
-                for fired in self._trigger.push(first, data):
-                    self._event("capture", **self._add_triggered(fired).summary())
+                self._run_trigger(first, data)
         self._finish_playback()
         self._finish_captures()
         with self._lock:
@@ -622,6 +621,17 @@ class Rig:
         model = data[:, self.channels.index("model_position")]
         noise = measurement_noise(data[t < 0, 0])  # the pre-trigger readings, the stage at rest
         return check_envelope(t, model - data[:, 0], bound, step, noise).as_dict(), bound
+
+    def _run_trigger(self, first: int, data: FloatArray) -> None:
+        """Loop thread: the channel trigger on a block, and a capture for each window it completes; a
+        failure turns it off (logged) and never keeps the block from being published."""
+        assert self._trigger is not None
+        try:
+            for fired in self._trigger.push(first, data):
+                self._event("capture", **self._add_triggered(fired).summary())
+        except Exception:
+            log.exception("rig %s: the channel trigger failed at sample %d; it is off", self.id, first)
+            self._trigger = None
 
     def _add_triggered(self, fired: Fired) -> Capture:
         """Loop thread: keep a channel trigger's window as a capture (no step: no metrics)."""
