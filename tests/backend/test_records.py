@@ -28,7 +28,7 @@ from sqlalchemy.schema import CreateIndex, CreateTable
 from backend.experiments import ExperimentSpec, summary_table
 from backend.records import Recorder, Store, Trace
 from backend.records.export import table_csv, trace_csv, trace_mat
-from backend.records.models import AuditRow, Base
+from backend.records.models import AuditRow, Base, RecordingRow, utcnow
 from backend.records.traces import decode_trace, encode_trace
 from backend.rigs.config import load_rigs
 from backend.rigs.simulated import SimulatedRig
@@ -116,7 +116,8 @@ def test_schema_is_portable_to_postgresql() -> None:
     dialect = postgresql.dialect()  # type: ignore[no-untyped-call]
     for table in Base.metadata.sorted_tables:
         ddl = str(CreateTable(table).compile(dialect=dialect))
-        assert "BYTEA" in ddl or table.name in ("audit", "experiments", "paramsets", "sweeps", "sweep_rows")
+        unbinary = ("audit", "experiments", "paramsets", "sweeps", "sweep_rows", "recordings")
+        assert "BYTEA" in ddl or table.name in unbinary
         for index in table.indexes:
             str(CreateIndex(index).compile(dialect=dialect))
     assert set(Base.metadata.tables) == {
@@ -128,6 +129,7 @@ def test_schema_is_portable_to_postgresql() -> None:
         "identifications",
         "sweeps",
         "sweep_rows",
+        "recordings",
     }
 
 
@@ -256,6 +258,39 @@ def test_an_identification_keeps_its_recording_and_a_dead_one_is_interrupted(sto
         assert dead is not None and dead.status == "interrupted" and dead.finished is not None
         assert reopened.identification_trace(running.id) is None
         assert [r.id for r in reopened.identifications("piezo-x")] == [running.id, done.id]
+    finally:
+        reopened.close()
+
+
+def test_a_recording_row_keeps_its_counts_and_a_dead_one_is_interrupted(store: Store, url: str) -> None:
+    def row(status: str) -> RecordingRow:
+        return RecordingRow(
+            rig="piezo-x",
+            who="tester",
+            spec={"max_duration": 60.0},
+            status=status,
+            created=utcnow(),
+            path="/nowhere",
+            sample_rate=10_000.0,
+            channels=["position", "control_u"],
+            units=["m", "V"],
+            metadata_={"rig_config": {"id": "piezo-x"}},
+        )
+
+    done = store.add_recording(row("running"))
+    gaps, events = [[1000, 1100], [5000, 0]], [{"type": "trip", "sample": 4000, "cause": "estop"}]
+    store.update_recording(done.id, status="completed", samples=10_000, parts=2, gaps=gaps, events=events)
+    running = store.add_recording(row("running"))
+    store.close()
+    reopened = Store(url)  # as after a restart
+    try:
+        reopened.recover()
+        kept = reopened.recording(done.id)
+        assert kept is not None and kept.status == "completed" and kept.gaps == gaps and kept.events == events
+        assert kept.metadata_ == {"rig_config": {"id": "piezo-x"}} and kept.samples == 10_000
+        dead = reopened.recording(running.id)
+        assert dead is not None and dead.status == "interrupted" and dead.finished is not None
+        assert [r.id for r in reopened.recordings("piezo-x")] == [running.id, done.id]
     finally:
         reopened.close()
 
