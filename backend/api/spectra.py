@@ -29,6 +29,7 @@ class Spectrum(BaseModel):
     source: str = Field(description="capture, run or identification")
     id: int
     channel: str
+    channels: list[str] = Field(description="Every channel of the record, for the next choice")
     part: Part = Field(description="The samples used: all, before the trigger or from it on")
     unit: str = Field(description="Unit of the density: the channel's unit squared per Hz")
     frequencies: list[float] = Field(description="Hz, from 0 to the Nyquist frequency")
@@ -56,6 +57,7 @@ def _spectrum(trace: Trace, channel: str, part: Part, resolution: float | None) 
         source=trace.kind,
         id=trace.id,
         channel=channel,
+        channels=list(trace.channels),
         part=part,
         unit=f"{trace.units[k]}^2/Hz",
         frequencies=f.tolist(),

@@ -43,10 +43,15 @@ const disturb = new DisturbancePanel(ctx);
 const experiments = new ExperimentPanel(ctx);
 const scene = new ScenePanel(ctx);
 // a shaper designed from an identification goes to the Shaper tab, to be previewed and applied there
-const identify = new IdentifyPanel(ctx, (design, id) => {
-  shaper.adopt(design, id);
-  document.getElementById("tab-shaper")?.click();
-});
+// reference-model parameters from one go into the controller's form, pending until applied there
+const identify = new IdentifyPanel(
+  ctx,
+  (design, id) => {
+    shaper.adopt(design, id);
+    document.getElementById("tab-shaper")?.click();
+  },
+  (params, id, mode) => controller.propose(params, id, mode),
+);
 
 stream.listen({
   hello: (hello) => {
@@ -101,5 +106,5 @@ async function boot(): Promise<void> {
 }
 
 // for the end-to-end tests and the benchmark: read-only handles on the live objects
-(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures, identify };
+(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures, identify, experiments };
 void boot();

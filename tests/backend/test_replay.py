@@ -144,6 +144,7 @@ def test_the_spectrum_of_the_error_at_rest_holds_its_variance(api: httpx.Client)
     assert response.status_code == 200, response.text
     spectrum = response.json()
     assert spectrum["unit"] == "m^2/Hz" and spectrum["part"] == "before" and spectrum["samples"] > 100
+    assert {"position", "command", "error"} <= set(spectrum["channels"])
     f, density = np.array(spectrum["frequencies"]), np.array(spectrum["psd"])
     assert f[0] == 0.0 and f[-1] == pytest.approx(5000.0) and spectrum["resolution"] == pytest.approx(f[1])
     assert 0.5 * noise < spectrum["rms"] < 5 * noise

@@ -3826,6 +3826,11 @@ export interface components {
             /** Channel */
             channel: string;
             /**
+             * Channels
+             * @description Every channel of the record, for the next choice
+             */
+            channels: string[];
+            /**
              * Part
              * @description The samples used: all, before the trigger or from it on
              * @enum {string}

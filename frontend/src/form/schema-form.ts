@@ -515,6 +515,14 @@ export class SchemaForm {
     }
   }
 
+  /** Mark ``names`` as holding values not yet applied (every other field unmarked). */
+  markPending(names: string[]): void {
+    for (const f of this.fields) {
+      f.root.classList.toggle("pending", names.includes(f.name));
+      f.root.dataset.pending = String(names.includes(f.name));
+    }
+  }
+
   setDisabled(disabled: boolean): void {
     for (const f of this.fields) f.setDisabled(disabled);
   }

@@ -1,12 +1,16 @@
 // Triggered capture: each step response frozen at full resolution with its metrics, the last ones
 // overlaid, and the model error y_m - y (right axis) inside the predicted envelope ± error_bound where the
-// service gives one (GET /api/rigs/{id}/captures/{capture_id}).
+// service gives one (GET /api/rigs/{id}/captures/{capture_id}); the shown capture replayed on a model
+// and its power spectral density.
 import type uPlot from "uplot";
 import type { Context } from "../context";
 import { h } from "../dom";
 import { Chart, PALETTE } from "../scope/chart";
 import type { CaptureFull, CaptureSummary } from "../api/types";
 import { finerUnit, fmt, fmtTime, lengthFactor, lengthLabel } from "../units";
+import type { RecordRef } from "./record";
+import { ReplayView } from "./replay";
+import { SpectrumView } from "./spectrum";
 
 const KEEP = 6;
 const OVERLAY_COLOURS = ["#8c959f", "#a8b1ba", "#bfc7cf", "#cfd6dd", "#dde3e8"];
@@ -51,8 +55,12 @@ export class CapturePanel {
   private shown: CaptureFull | null = null;
   private note: HTMLElement;
   private loadedFor = "";
+  readonly replay: ReplayView;
+  readonly spectrum: SpectrumView;
 
   constructor(private ctx: Context) {
+    this.replay = new ReplayView(ctx, "capture");
+    this.spectrum = new SpectrumView(ctx, "capture", { channel: "error", part: "before" });
     this.hold = h("input", { type: "checkbox", id: "capture-hold" });
     this.overlay = h("input", { type: "checkbox", id: "capture-overlay", checked: true });
     this.hold.addEventListener("change", () => !this.hold.checked && this.captures.length && this.showCapture(this.captures[this.captures.length - 1]));
@@ -73,6 +81,10 @@ export class CapturePanel {
       this.chartBox,
       this.note,
       this.table,
+      h("h3", {}, "Replay on a model"),
+      this.replay.element,
+      h("h3", {}, "Spectrum"),
+      this.spectrum.element,
     );
     ctx.on("event", (e) => {
       if (e.event === "capture" && e.rig === ctx.rigId) void this.load(e);
@@ -82,6 +94,8 @@ export class CapturePanel {
       this.loadedFor = s.id;
       this.captures = [];
       this.shown = null;
+      this.replay.setRecord(null);
+      this.spectrum.setRecord(null);
       void this.loadExisting(s.id);
     });
   }
@@ -126,8 +140,23 @@ export class CapturePanel {
     return this.ctx.status?.sample_rate ?? 10_000;
   }
 
+  /** The shown capture as the replay's and the spectrum's record: found in the store by its rig, number
+   * and trigger sample. */
+  private record(c: CaptureFull): RecordRef {
+    return {
+      kind: "capture",
+      label: `capture #${c.id}`,
+      resolve: async () => {
+        const stored = await this.ctx.api.call("get", "/api/captures", { query: { rig: c.rig, limit: 100 } });
+        return stored.find((o) => o.rig_capture === c.id && o.trigger_sample === c.trigger)?.id ?? null;
+      },
+    };
+  }
+
   showCapture(c: CaptureFull): void {
     this.shown = c;
+    this.replay.setRecord(this.record(c));
+    this.spectrum.setRecord(this.record(c));
     const unit = this.ctx.unit;
     const fine = finerUnit(unit);
     const f = lengthFactor(unit);

@@ -1,14 +1,41 @@
 // Switching and retuning the controller: the list from the catalog, a form generated from the chosen
 // controller's JSON Schema, each field committed on its own and applied at the next sample (a refused value
 // snaps back to the rig's, with the reason under the field), undo and redo through the rig's parameter
-// history, defaults (confirmed on an armed rig) and named parameter sets.
+// history, defaults (confirmed on an armed rig) and named parameter sets; values proposed from an
+// identification (the reference model's omega_m and zeta_m) shown in the form as pending, with the loop
+// they would make on the measured plant beside the measured one, until the operator applies or discards them.
 import { ApiError } from "../api/client";
+import type { components } from "../api/schema";
 import { act, holdText, type Context } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { SchemaForm, type FormResult } from "../form/schema-form";
 import type { RigStatus } from "../api/types";
-import { fmt, humanise } from "../units";
+import type { DominantMode } from "../identify/reference-model";
+import { Chart, PALETTE } from "../scope/chart";
+import { fmt, fmtDb, fmtDeg, fmtSI, humanise } from "../units";
 import { ParamSets } from "./paramsets";
+
+type Prediction = components["schemas"]["Prediction"];
+type Margins = components["schemas"]["Margins"];
+
+/** Values proposed to the active controller, not applied yet. */
+interface Proposal {
+  rig: string;
+  controller: string;
+  params: Record<string, number>;
+  identification: number;
+}
+
+/** The margins of today's measured loop and of the proposed one, one row each, with their units. */
+export function marginRows(current: Margins, candidate: Margins): { key: string; label: string; current: string; candidate: string }[] {
+  const rows: { key: keyof Margins; label: string; text: (v: number | null) => string }[] = [
+    { key: "gain_margin_db", label: "gain margin", text: fmtDb },
+    { key: "phase_margin_deg", label: "phase margin", text: fmtDeg },
+    { key: "crossover_hz", label: "crossover frequency", text: (v) => fmtSI(v, "Hz") },
+    { key: "modulus_margin", label: "modulus margin min |1 + L|", text: (v) => fmt(v, 4) },
+  ];
+  return rows.map((r) => ({ key: r.key, label: r.label, current: r.text(current[r.key]), candidate: r.text(candidate[r.key]) }));
+}
 
 /** The parameters the rig runs after an accepted command (its answer's ``new`` controller). */
 function runs(answer: unknown): Record<string, unknown> | undefined {
@@ -31,6 +58,9 @@ export class ControllerPanel {
   /** A retune refused as unstable at the rig's rate, with its confirmed "apply anyway". */
   private refusal: HTMLElement;
   private checkedFor = "";
+  private proposalBox: HTMLElement;
+  private proposal: Proposal | null = null;
+  private predictionChart: Chart | null = null;
 
   constructor(private ctx: Context) {
     this.select = h("select", { id: "controller-select" });
@@ -48,6 +78,7 @@ export class ControllerPanel {
     this.stability = h("p", { class: "stability", id: "controller-stability", "aria-live": "polite" });
     this.formBox = h("div", { class: "form-box" });
     this.refusal = h("div", { class: "refusal", id: "retune-refusal", role: "alert", hidden: true });
+    this.proposalBox = h("div", { class: "proposal", id: "params-proposal", hidden: true });
     this.fieldset = h(
       "fieldset",
       { class: "operator-only", "aria-describedby": "role-banner" },
@@ -58,6 +89,7 @@ export class ControllerPanel {
       h("h3", {}, "Parameters"),
       h("p", { class: "hint" }, "Each field is applied on its own at the next sample when you release its slider, stop pressing its arrow keys, or press Enter."),
       this.formBox,
+      this.proposalBox,
       this.refusal,
       h("div", { class: "button-row" }, this.undo, this.redo, defaults),
       sets.element,
@@ -93,6 +125,7 @@ export class ControllerPanel {
       // someone else retuned it (another operator, an experiment): show the live values
       this.applied = s.controller.params;
       this.form.setValues(s.controller.params);
+      this.clearProposal();
     }
     const history = s.param_history ?? { undo: s.previous_params ? 1 : 0, redo: 0 };
     this.undo.disabled = history.undo === 0;
@@ -130,6 +163,7 @@ export class ControllerPanel {
   }
 
   private build(s: RigStatus): void {
+    this.clearProposal();
     this.formFor = `${s.id}:${s.controller.name}`;
     const info = this.ctx.controllerInfo(s.controller.name);
     this.formBox.replaceChildren();
@@ -194,8 +228,115 @@ export class ControllerPanel {
       }
     });
     if (result) this.applied = runs(result) ?? { ...this.applied, ...changed };
+    this.settleProposal(names);
     await this.ctx.refreshStatus();
     return result !== null;
+  }
+
+  /**
+   * Put ``params`` (from identification ``identification``'s ``mode``) into the form as pending values of
+   * the active controller, and predict the loop they make on the plant the identification measured.
+   * Nothing is sent until the operator applies them.
+   */
+  propose(params: Record<string, number>, identification: number, mode: DominantMode): void {
+    const s = this.ctx.status;
+    if (!s || !this.form || `${s.id}:${s.controller.name}` !== this.formFor) return;
+    this.clearProposal();
+    this.proposal = { rig: s.id, controller: s.controller.name, params, identification };
+    for (const [k, v] of Object.entries(params)) this.form.setValue(k, v);
+    this.form.markPending(Object.keys(params));
+    const apply = h("button", { type: "button", id: "params-apply-proposed", class: "primary" }, "Apply the proposed values");
+    apply.addEventListener("click", () => this.proposal && void this.send({ ...this.proposal.params }));
+    const discard = h("button", { type: "button", id: "params-discard-proposed" }, "Discard");
+    discard.addEventListener("click", () => this.discardProposal());
+    const values = Object.entries(params).map(([k, v]) => `${k} = ${fmt(v)}${k.startsWith("omega") ? " rad/s" : ""}`).join(", ");
+    this.proposalBox.replaceChildren(
+      h(
+        "p",
+        { id: "params-proposal-text" },
+        `Proposed from identification #${identification} (its plant's dominant mode: ω_n = ${fmt(mode.omega_n)} rad/s = ${fmtSI(mode.omega_n / 2 / Math.PI, "Hz")}, ζ = ${fmt(mode.zeta, 4)}): ${values}. Not applied yet: the marked fields hold them; the rig runs the others' values.`,
+      ),
+      h("div", { class: "prediction", id: "params-prediction" }, h("p", { class: "muted" }, "Predicting the loop on the measured plant…")),
+      h("div", { class: "button-row" }, apply, discard),
+    );
+    this.proposalBox.hidden = false;
+    void this.predict(this.proposal);
+  }
+
+  /** The loop the proposal makes on the measured plant beside the one the identification measured. */
+  private async predict(p: Proposal): Promise<void> {
+    const box = this.proposalBox.querySelector<HTMLElement>("#params-prediction")!;
+    let r: Prediction;
+    try {
+      r = await this.ctx.api.call("post", "/api/identifications/{identification_id}/predict", {
+        path: { identification_id: p.identification },
+        body: { controller: { name: p.controller, params: { ...this.applied, ...p.params } } },
+      });
+    } catch (e) {
+      if (this.proposal !== p) return;
+      box.replaceChildren(h("p", { class: "field-error" }, `No prediction: ${humanise(e instanceof ApiError ? (Object.values(e.fields)[0] ?? e.message) : (e as Error).message)}`));
+      return;
+    }
+    if (this.proposal !== p) return;
+    const rows = marginRows(r.current.margins, r.candidate.margins).map((m) =>
+      h("tr", { "data-key": m.key }, h("th", { scope: "row" }, m.label), h("td", { "data-col": "current" }, m.current), h("td", { "data-col": "candidate" }, m.candidate)),
+    );
+    const chartBox = h("div", { class: "prediction-chart" });
+    box.replaceChildren(
+      h(
+        "table",
+        { class: "data", id: "params-prediction-margins" },
+        h("caption", {}, `Loop on the plant measured by identification #${p.identification}`),
+        h("thead", {}, h("tr", {}, h("th", { scope: "col" }, ""), h("th", { scope: "col" }, "measured (as identified)"), h("th", { scope: "col" }, "predicted with the proposed values"))),
+        h("tbody", {}, ...rows),
+      ),
+      chartBox,
+    );
+    const keep = r.frequencies.map((f, i) => (f !== null && f > 0 ? i : -1)).filter((i) => i >= 0);
+    this.predictionChart?.destroy();
+    this.predictionChart = new Chart(chartBox, {
+      title: "closed loop |T| from the set point",
+      xLabel: "frequency [Hz]",
+      yLabel: "|T| [dB re 1 m/m]",
+      xLog: true,
+      zoom: false,
+      series: [
+        { label: "measured", color: PALETTE[0], width: 2 },
+        { label: "predicted", color: PALETTE[1], dash: [8, 4] },
+      ],
+      height: 200,
+      ariaLabel: "Closed-loop magnitude in dB against frequency: measured and predicted with the proposed values",
+    });
+    const pick = (v: (number | null)[]) => keep.map((i) => v[i] ?? null);
+    this.predictionChart.setData([pick(r.frequencies), pick(r.current.closed_loop.magnitude_db), pick(r.candidate.closed_loop.magnitude_db)] as ArrayLike<number>[]);
+  }
+
+  /** Put the proposed fields back to the rig's values. */
+  private discardProposal(): void {
+    const p = this.proposal;
+    if (!p || !this.form) return;
+    for (const k of Object.keys(p.params)) this.form.setValue(k, this.applied[k]);
+    this.clearProposal();
+    this.out.dataset.kind = "info";
+    this.out.textContent = "Proposed values discarded.";
+  }
+
+  /** ``names`` were sent (applied or refused): they are no longer pending; the proposal ends with the last. */
+  private settleProposal(names: string[]): void {
+    const p = this.proposal;
+    if (!p) return;
+    for (const k of names) delete p.params[k];
+    if (!Object.keys(p.params).length) this.clearProposal();
+    else this.form?.markPending(Object.keys(p.params));
+  }
+
+  private clearProposal(): void {
+    this.proposal = null;
+    this.form?.markPending([]);
+    this.predictionChart?.destroy();
+    this.predictionChart = null;
+    this.proposalBox.replaceChildren();
+    this.proposalBox.hidden = true;
   }
 
   /** A retune refused because the armed loop would be unstable at the rig's rate: say why, and offer to

@@ -1,5 +1,6 @@
 // Experiments: controller, set points and repeats; a progress bar while it runs; the results table of
-// means and standard deviations (Tables 7.2-7.7); run overlays across experiments; CSV and .mat exports.
+// means and standard deviations (Tables 7.2-7.7); run overlays across experiments; CSV and .mat exports;
+// a chosen run replayed on a model and its power spectral density.
 import type { components } from "../api/schema";
 import { ApiError } from "../api/client";
 import { act, setHold, type Context } from "../context";
@@ -7,6 +8,8 @@ import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
 import { finerUnit, fmt, humanise, lengthFactor, lengthLabel } from "../units";
+import { ReplayView } from "./replay";
+import { SpectrumView } from "./spectrum";
 
 type Experiment = components["schemas"]["ExperimentOut"];
 type Detail = components["schemas"]["ExperimentDetail"];
@@ -50,8 +53,14 @@ export class ExperimentPanel {
   private polling = 0;
   private overlaid = new Map<number, { label: string; t: number[]; y: number[]; controller: string }>();
   private builtFor = "";
+  readonly replay: ReplayView;
+  readonly spectrum: SpectrumView;
+  private analysed: HTMLElement;
 
   constructor(private ctx: Context) {
+    this.replay = new ReplayView(ctx, "run");
+    this.spectrum = new SpectrumView(ctx, "run", { channel: "error", part: "before" });
+    this.analysed = h("p", { class: "muted", id: "run-analysed" }, "Press “analyse” on a completed run to replay it on a model or see its spectrum.");
     this.controller = h("select", { id: "experiment-controller" });
     this.controller.addEventListener("change", () => this.buildForm());
     this.formBox = h("div", { class: "form-box" });
@@ -101,6 +110,10 @@ export class ExperimentPanel {
       this.results,
       h("h3", {}, "Overlay of selected runs"),
       this.overlayBox,
+      h("h3", {}, "Replay and spectrum of a run"),
+      this.analysed,
+      this.replay.element,
+      this.spectrum.element,
     );
     ctx.on("role", () => (this.fieldset.disabled = !ctx.isOperator));
     this.fieldset.disabled = !ctx.isOperator;
@@ -119,6 +132,7 @@ export class ExperimentPanel {
       this.setpoints.value = [s.setpoint + (hi - s.setpoint) * 0.3, s.setpoint + (hi - s.setpoint) * 0.6].map((v) => fmt(v * f, 2)).join(", ");
       this.overlaid.clear();
       this.drawOverlay();
+      this.analyse(null);
       void lo;
       void this.loadHistory();
     });
@@ -294,7 +308,7 @@ export class ExperimentPanel {
       "table",
       { class: "data runs", id: "experiment-runs" },
       h("caption", {}, "Runs (tick to overlay; overlays are kept across experiments)"),
-      h("thead", {}, h("tr", {}, ...["overlay", "#", "set point", "repeat", "status", "overshoot [%]", "settling time [ms]", "export"].map((t) => h("th", { scope: "col" }, t)))),
+      h("thead", {}, h("tr", {}, ...["overlay", "#", "set point", "repeat", "status", "overshoot [%]", "settling time [ms]", "export", ""].map((t) => h("th", { scope: "col" }, t)))),
       h("tbody", {}, ...d.runs.map((r) => this.runRow(d, r, f))),
     );
     this.results.replaceChildren(table, exports, runs);
@@ -306,6 +320,8 @@ export class ExperimentPanel {
     const links = r.status === "completed"
       ? h("span", {}, h("a", { href: `/api/runs/${r.id}/data.csv`, download: `run-${r.id}.csv`, class: "export-csv" }, "CSV"), " ", h("a", { href: `/api/runs/${r.id}/data.mat`, download: `run-${r.id}.mat`, class: "export-mat" }, ".mat"))
       : "";
+    const analyse = h("button", { type: "button", class: "small", "aria-label": `analyse run ${r.id}`, "data-analyse": String(r.id), disabled: r.status !== "completed" }, "analyse");
+    analyse.addEventListener("click", () => this.analyse(r));
     return h(
       "tr",
       { "data-run": String(r.id) },
@@ -317,7 +333,16 @@ export class ExperimentPanel {
       h("td", {}, fmt(r.metrics?.overshoot_percent, 3)),
       h("td", {}, r.metrics?.settling_time == null ? "–" : fmt(r.metrics.settling_time * 1e3, 3)),
       h("td", {}, links),
+      h("td", {}, analyse),
     );
+  }
+
+  /** Replay and spectrum act on run ``r`` (null: none). */
+  private analyse(r: Run | null): void {
+    const record = r && { kind: "run" as const, label: `run ${r.id}`, resolve: async () => r.id };
+    this.analysed.textContent = r ? `Run ${r.id}: set point ${fmt(r.setpoint * lengthFactor(this.ctx.unit))} ${lengthLabel(this.ctx.unit)}, repeat ${r.repeat + 1}.` : "Press “analyse” on a completed run to replay it on a model or see its spectrum.";
+    this.replay.setRecord(record);
+    this.spectrum.setRecord(record);
   }
 
   private async toggleOverlay(d: Detail, r: Run, on: boolean): Promise<void> {

@@ -2,8 +2,10 @@
 // /api/rigs/{id}/identifications), follow the job on the rig's stream (identification_progress and
 // identification_finished; GET when the stream is quiet), and show its answer: the Bode view of the chosen
 // response, the fitted model and the margins, the recording's downloads, the rig's past identifications,
-// and "Use for the shaper" (the service designs a shaper from the fitted closed-loop modes; the design is
-// handed to the Shaper tab). The Bode charts exist only while the tab is shown.
+// "Use for the shaper" (the service designs a shaper from the fitted closed-loop modes; the design is
+// handed to the Shaper tab), "Use for the reference model" (the fitted plant's dominant mode proposed as
+// the controller's omega_m and zeta_m, in the controller's form, not applied), and the power spectral
+// density of the recording. The Bode charts exist only while the tab is shown.
 import { ApiError } from "../api/client";
 import type { components } from "../api/schema";
 import { act, setHold, type Context } from "../context";
@@ -11,11 +13,13 @@ import { h, labelled, say } from "../dom";
 import { marginsTable, modelTable, parametersTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
 import { historyLabel, kindText, outcomeText, progressText, startBlocked } from "../identify/job";
+import { referenceProposal, type DominantMode } from "../identify/reference-model";
 import { amplitudeUnit, buildRequest, defaultAmplitude, defaultForm, fieldsFor, KINDS, type FieldKey, type IdentifyForm } from "../identify/request";
 import { BodeChart } from "../scope/bode";
 import type { EventMessage } from "../stream/decoder";
 import { fmt, fmtSI, humanise, inUnit, lengthLabel } from "../units";
 import { SHAPER_KINDS } from "./shaper";
+import { SpectrumView } from "./spectrum";
 
 type Identification = components["schemas"]["IdentificationOut"];
 type Created = components["schemas"]["IdentificationCreated"];
@@ -50,6 +54,9 @@ export class IdentifyPanel {
   private shaperKind: HTMLSelectElement;
   private shaperButton: HTMLButtonElement;
   private shaperOut: HTMLElement;
+  private referenceButton: HTMLButtonElement;
+  private referenceOut: HTMLElement;
+  readonly spectrum: SpectrumView;
   /** The running job followed here, or null. */
   private current: number | null = null;
   /** The identification shown. */
@@ -65,6 +72,8 @@ export class IdentifyPanel {
     private ctx: Context,
     /** Hand a shaper designed from identification ``id`` to the Shaper tab. */
     private toShaper: (design: ShaperDesign, id: number) => void,
+    /** Propose reference-model parameters from identification ``id``'s ``mode`` to the controller's form. */
+    private toReference: (params: Record<string, number>, id: number, mode: DominantMode) => void = () => {},
   ) {
     const select = (key: keyof IdentifyForm, id: string, options: { value: string; label: string }[]) => {
       const e = h("select", { id }, ...options.map((o) => h("option", { value: o.value }, o.label)));
@@ -163,6 +172,10 @@ export class IdentifyPanel {
     this.shaperButton = h("button", { type: "button", id: "ident-shaper", disabled: true, "aria-describedby": "ident-shaper-status" }, "Use for the shaper");
     this.shaperButton.addEventListener("click", () => void this.useForShaper());
     this.shaperOut = h("div", { class: "status-line", role: "status", id: "ident-shaper-status" });
+    this.referenceButton = h("button", { type: "button", id: "ident-reference", disabled: true, "aria-describedby": "ident-reference-status" }, "Use for the reference model");
+    this.referenceButton.addEventListener("click", () => this.useForReference());
+    this.referenceOut = h("div", { class: "status-line", role: "status", id: "ident-reference-status" });
+    this.spectrum = new SpectrumView(ctx, "ident", { channel: "position", part: "all" });
     this.element = h(
       "section",
       { class: "panel", "aria-labelledby": "ident-title" },
@@ -179,13 +192,21 @@ export class IdentifyPanel {
       this.tables,
       h("div", { class: "field-row" }, labelled("Shaper", this.shaperKind), this.shaperButton),
       this.shaperOut,
+      h("div", { class: "field-row" }, this.referenceButton),
+      this.referenceOut,
+      h("h3", {}, "Spectrum of the recording"),
+      this.spectrum.element,
     );
     const enable = () => {
       this.fieldset.disabled = !ctx.isOperator;
       this.updateStart();
+      this.updateReference();
     };
     ctx.on("role", enable);
-    ctx.on("status", () => this.updateStart());
+    ctx.on("status", () => {
+      this.updateStart();
+      this.updateReference();
+    });
     ctx.on("hold", () => this.updateStart());
     ctx.on("rig", (s) => {
       if (this.builtFor === s.id) return;
@@ -398,7 +419,9 @@ export class IdentifyPanel {
     this.progress.value = 0;
     this.progressLine.textContent = "";
     this.shaperButton.disabled = true;
-    for (const e of [this.out, this.shaperOut]) say(e, "", "info");
+    this.spectrum.setRecord(null);
+    for (const e of [this.out, this.shaperOut, this.referenceOut]) say(e, "", "info");
+    this.updateReference();
     this.bodeNote.textContent = "No identification yet: start one above, or reopen one from the list.";
     this.updateStart();
   }
@@ -451,7 +474,9 @@ export class IdentifyPanel {
     this.downloads.replaceChildren(...(csv || mat ? [csv ?? "", csv && mat ? " " : "", mat ?? ""] : [d.status === "running" ? "The recording can be downloaded once the excitation has ended." : "Nothing was recorded."]));
     const r = d.result;
     this.shaperButton.disabled = !r;
-    if (fresh) say(this.shaperOut, "", "info");
+    if (fresh) for (const e of [this.shaperOut, this.referenceOut]) say(e, "", "info");
+    this.updateReference();
+    this.spectrum.setRecord(d.samples ? { kind: "identification", label: `identification #${d.id}`, resolve: async () => d.id } : null);
     if (!r) {
       this.bode.clear();
       this.bode.element.hidden = true;
@@ -474,6 +499,36 @@ export class IdentifyPanel {
     if (!this.tabShown || !r) return;
     this.bode.element.hidden = false;
     this.bode.show(bodeView(r, this.responsePick.value as ResponseKey));
+  }
+
+  /** "Use for the reference model" is enabled when the shown fit gives the active controller's omega_m and
+   * zeta_m; else the reason is shown beside it. */
+  private updateReference(): void {
+    const r = this.shown?.result;
+    const s = this.ctx.status;
+    if (!r || !s) {
+      this.referenceButton.disabled = true;
+      return;
+    }
+    const p = referenceProposal(r, s.controller.name, this.ctx.controllerInfo(s.controller.name)?.schema);
+    this.referenceButton.disabled = !p.params || !this.ctx.isOperator;
+    if (p.why) say(this.referenceOut, `No reference model from identification #${this.shown!.id}: ${p.why}.`, "info");
+    else if (this.referenceOut.dataset.kind !== "ok") say(this.referenceOut, "", "info");
+  }
+
+  /** Propose the shown fit's dominant plant mode as the active controller's reference model. */
+  private useForReference(): void {
+    const d = this.shown;
+    const s = this.ctx.status;
+    if (!d?.result || !s) return;
+    const p = referenceProposal(d.result, s.controller.name, this.ctx.controllerInfo(s.controller.name)?.schema);
+    if (!p.params) return;
+    say(
+      this.referenceOut,
+      `Proposed to ${s.controller.name} from identification #${d.id}'s plant mode: ω_m = ${fmt(p.params.omega_m)} rad/s (${fmtSI(p.params.omega_m / 2 / Math.PI, "Hz")}), ζ_m = ${fmt(p.params.zeta_m, 4)}. Not applied: check the predicted loop in the Controller panel, then apply there.`,
+      "ok",
+    );
+    this.toReference(p.params, d.id, p.mode);
   }
 
   /** Have the service design a shaper from the shown identification's fitted closed-loop modes. */

@@ -42,6 +42,8 @@ export interface ChartSpec {
   reserveRight?: boolean;
   /** A log x axis (decades, ticks labelled at 1, 2 and 5 of each); x values must be > 0. */
   xLog?: boolean;
+  /** A log y axis (decades, ticks labelled at 1, 2 and 5 of each); y values must be > 0 (else null). */
+  yLog?: boolean;
   /** uPlot's legend under the chart (default true); false when the page draws its own. */
   legend?: boolean;
   /** Called with the data index under the pointer (null: the pointer left the chart). */
@@ -82,7 +84,16 @@ export class Chart {
     const grid = { stroke: "#d8dee4", width: 1 };
     const axes: uPlot.Axis[] = [
       { label: spec.xLabel, stroke: axisColor, grid, ticks: grid, ...(spec.xLog ? { values: (_u: uPlot, splits: number[]) => logAxisTicks(splits) } : {}) },
-      { label: spec.yLabel, stroke: axisColor, grid, ticks: grid, scale: "y", size: 70, ...(spec.yUnit === undefined ? {} : fittedAxis(spec.yLabel, spec.yUnit)) },
+      {
+        label: spec.yLabel,
+        stroke: axisColor,
+        grid,
+        ticks: grid,
+        scale: "y",
+        size: 70,
+        ...(spec.yUnit === undefined ? {} : fittedAxis(spec.yLabel, spec.yUnit)),
+        ...(spec.yLog ? { values: (_u: uPlot, splits: number[]) => logAxisTicks(splits) } : {}),
+      },
     ];
     if (spec.y2Label) axes.push({ label: spec.y2Label, stroke: axisColor, scale: "y2", side: 1, grid: { show: false }, size: 70 });
     else if (spec.reserveRight) axes.push({ scale: "y", side: 1, grid: { show: false }, ticks: { show: false }, values: () => [], size: 70, label: "" });
@@ -97,7 +108,7 @@ export class Chart {
           ...(spec.xLog ? { distr: 3, log: 10 } : {}),
           range: (_u, min, max) => spec.xRange?.() ?? (min !== max ? [min, max] : spec.xLog ? [min / 2, max * 2] : [min - 1, max + 1]),
         },
-        y: { auto: true, range: (_u, min, max) => spec.yRange?.("y") ?? paddedRange(min, max) },
+        y: spec.yLog ? { distr: 3, log: 10 } : { auto: true, range: (_u, min, max) => spec.yRange?.("y") ?? paddedRange(min, max) },
         y2: { auto: true, range: (_u, min, max) => spec.yRange?.("y2") ?? paddedRange(min, max) },
       },
       cursor: {
