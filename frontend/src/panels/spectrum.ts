@@ -108,6 +108,8 @@ export class SpectrumView {
 
   private draw(s: Spectrum): void {
     const view = psdView(s, this.ctx.unit);
+    // whole decades of frequency, so that the log axis is labelled at 1, 2 and 5 of each
+    const decades: [number, number] | null = view.frequency.length ? [10 ** Math.floor(Math.log10(view.frequency[0])), 10 ** Math.ceil(Math.log10(view.frequency[view.frequency.length - 1]))] : null;
     this.chart?.destroy();
     this.chart = new Chart(this.chartBox, {
       title: `Power spectral density of ${this.record?.label ?? ""}: ${s.channel}`,
@@ -115,6 +117,7 @@ export class SpectrumView {
       yLabel: `PSD [${view.unit}]`,
       xLog: true,
       yLog: true,
+      xRange: () => decades,
       zoom: false,
       series: [{ label: `${s.channel} [${view.unit}]`, color: PALETTE[5] }],
       height: 260,
