@@ -249,12 +249,12 @@ export class ControllerPanel {
     apply.addEventListener("click", () => this.proposal && void this.send({ ...this.proposal.params }));
     const discard = h("button", { type: "button", id: "params-discard-proposed" }, "Discard");
     discard.addEventListener("click", () => this.discardProposal());
-    const values = Object.entries(params).map(([k, v]) => `${k} = ${fmt(v)}${k.startsWith("omega") ? " rad/s" : ""}`).join(", ");
+    const values = Object.entries(params).map(([k, v]) => `${k} = ${fmt(v, 5)}${k.startsWith("omega") ? " rad/s" : ""}`).join(", ");
     this.proposalBox.replaceChildren(
       h(
         "p",
         { id: "params-proposal-text" },
-        `Proposed from identification #${identification} (its plant's dominant mode: ω_n = ${fmt(mode.omega_n)} rad/s = ${fmtSI(mode.omega_n / 2 / Math.PI, "Hz")}, ζ = ${fmt(mode.zeta, 4)}): ${values}. Not applied yet: the marked fields hold them; the rig runs the others' values.`,
+        `Proposed from identification #${identification} (its plant's dominant mode: ω_n = ${fmt(mode.omega_n, 5)} rad/s = ${fmtSI(mode.omega_n / 2 / Math.PI, "Hz")}, ζ = ${fmt(mode.zeta, 4)}): ${values}. Not applied yet: the marked fields hold them; the rig runs its current values until you apply.`,
       ),
       h("div", { class: "prediction", id: "params-prediction" }, h("p", { class: "muted" }, "Predicting the loop on the measured plant…")),
       h("div", { class: "button-row" }, apply, discard),

@@ -525,7 +525,7 @@ export class IdentifyPanel {
     if (!p.params) return;
     say(
       this.referenceOut,
-      `Proposed to ${s.controller.name} from identification #${d.id}'s plant mode: ω_m = ${fmt(p.params.omega_m)} rad/s (${fmtSI(p.params.omega_m / 2 / Math.PI, "Hz")}), ζ_m = ${fmt(p.params.zeta_m, 4)}. Not applied: check the predicted loop in the Controller panel, then apply there.`,
+      `Proposed to ${s.controller.name} from identification #${d.id}'s plant mode: ω_m = ${fmt(p.params.omega_m, 5)} rad/s (${fmtSI(p.params.omega_m / 2 / Math.PI, "Hz")}), ζ_m = ${fmt(p.params.zeta_m, 4)}. Not applied: check the predicted loop in the Controller panel, then apply there.`,
       "ok",
     );
     this.toReference(p.params, d.id, p.mode);
