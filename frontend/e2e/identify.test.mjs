@@ -1,7 +1,8 @@
 // End-to-end: the Identify tab against a real `stagelab serve` in headless Chromium. A refused start puts
 // the service's reason at the amplitude field; a 2 s set-point multisine on piezo-x runs to completed with
 // the progress bar at 100 %, the Bode chart drawn with the measured, fitted and nominal curves, the fitted
-// model's table, the recording's CSV, and a shaper designed from it handed to the Shaper tab.
+// model's table, the recording's CSV and spectrum, the reason no reference model can be taken from it for PI,
+// and a shaper designed from it handed to the Shaper tab.
 // Every wait is for a condition with a generous deadline (busy 2-core machines), never a fixed sleep.
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
@@ -133,6 +134,20 @@ describe("identification in headless Chromium", { timeout: 900_000 }, () => {
     assert.match(lines[0], /^t \[s\],excitation \[m\],setpoint \[m\],position \[m\]/);
     assert.equal(lines.length, 20_001);
     assert.equal(await page.getAttribute("#ident-mat", "href"), "/api/identifications/1/data.mat");
+
+    // the reference model: PI has no omega_m and zeta_m to set, and the fit is of the closed loop: the reason shows
+    assert.equal(await page.locator("#ident-reference").isDisabled(), true);
+    assert.match(await page.textContent("#ident-reference-status"), /^No reference model from identification #1: the controller pi has no reference-model mode to set/);
+    // the recording's spectrum: the position over the whole excitation, log-log in nm²/Hz
+    assert.equal(await page.inputValue("#ident-psd-channel"), "position");
+    await page.click("#ident-psd");
+    await waitFor(async () => /^position, all samples: rms [\d.]+ nm about the mean, 20,000 samples/.test(await page.textContent("#ident-psd-summary")), { what: "the recording's spectrum" });
+    const psd = await page.evaluate(() => {
+      const u = window.__stagelab.identify.spectrum.plot;
+      return { axes: u.axes.map((a) => a.label), distr: [u.scales.x.distr, u.scales.y.distr] };
+    });
+    assert.deepEqual(psd, { axes: ["frequency [Hz]", "PSD [nm²/Hz]"], distr: [3, 3] });
+    assert.ok((await page.locator("#ident-psd-channel option").evaluateAll((o) => o.map((e) => e.value))).includes("excitation"));
 
     // a shaper from the fitted closed-loop modes, handed to the Shaper tab
     await page.click("#ident-shaper");
