@@ -51,10 +51,12 @@ async function getJson(url) {
   return r.json();
 }
 
-/** Start `stagelab serve`; resolves when /api/health says every rig's loop runs. */
-export async function startBackend({ port, dataDir }) {
+/** Start `stagelab serve` (``env``: more of its settings, e.g. STAGELAB_CONFIG); resolves when /api/health
+ * says every rig's loop runs. */
+export async function startBackend({ port, dataDir, env: extra = {} }) {
   const env = {
     ...process.env,
+    ...extra,
     STAGELAB_TOKEN: TOKEN,
     STAGELAB_DATA_DIR: dataDir,
     STAGELAB_ALLOWED_ORIGINS: JSON.stringify([`http://127.0.0.1:${port}`, `http://localhost:${port}`]),
@@ -99,14 +101,14 @@ async function backendServesPanel(url) {
   }
 }
 
-/** The whole rig: backend, panel URL, and a fresh headless Chromium. */
-export async function startStack() {
+/** The whole rig: backend (``env``: more of its settings), panel URL, and a fresh headless Chromium. */
+export async function startStack({ env = {} } = {}) {
   if (!existsSync(join(dist, "index.html"))) throw new Error("backend/panel is missing: run `npm run build` first");
   if (!existsSync(CHROMIUM)) throw new Error(`no Chromium at ${CHROMIUM}: apt-get update && apt-get install -y chromium (or set CHROMIUM)`);
   if (!existsSync(STAGELAB)) throw new Error(`no ${STAGELAB}: run \`make install\` at the top level first (or set STAGELAB_BIN)`);
   const dataDir = mkdtempSync(join(tmpdir(), "stagelab-e2e-data-"));
   const backendPort = await freePort();
-  let backend = await startBackend({ port: backendPort, dataDir });
+  let backend = await startBackend({ port: backendPort, dataDir, env });
   if (!(await backendServesPanel(backend.url))) {
     await backend.stop();
     throw new Error(`the backend does not serve the panel at ${backend.url}/`);
@@ -129,7 +131,7 @@ export async function startStack() {
     dataDir,
     async restartBackend() {
       await backend.stop();
-      backend = await startBackend({ port: backendPort, dataDir });
+      backend = await startBackend({ port: backendPort, dataDir, env });
     },
     async close() {
       await context.close().catch(() => {});

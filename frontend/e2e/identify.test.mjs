@@ -5,7 +5,9 @@
 // and a shaper designed from it handed to the Shaper tab.
 // Every wait is for a condition with a generous deadline (busy 2-core machines), never a fixed sleep.
 import assert from "node:assert/strict";
-import { readFileSync } from "node:fs";
+import { mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
 import { after, before, describe, test } from "node:test";
 import { openPanel, startStack, TOKEN, waitFor } from "./harness.mjs";
 
@@ -160,6 +162,75 @@ describe("identification in headless Chromium", { timeout: 900_000 }, () => {
     await page.click("#tab-identify");
     await waitFor(async () => (await page.evaluate(() => window.__stagelab.identify.bode.plots.length)) === 3, { what: "the Bode chart again" });
     assert.match(await page.textContent("#ident-history"), /#1 multisine at the set point — completed/);
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+});
+
+// A friction oscillator (130 rad/s, ζ 0.05, no friction; the controller's nominal is 100 rad/s, 0.03) under
+// MRC at 1 kHz: its plant, identified at the plant input, gives MRC's reference model.
+const OSCILLATOR = `
+[[rigs]]
+id = "oscillator"
+sample_rate = 1000.0
+display_unit = "mm"
+travel = [-0.05, 0.05]
+safe_outputs = [0.0]
+controller = { name = "mrc", params = { k_mp = 1.0 } }
+plant = { model = "friction_oscillator", params = { omega_n = 130.0, zeta = 0.05, coulomb = 0.0 } }
+sensor = { noise_std = 1e-6, seed = 1 }
+`;
+
+describe("the reference model from a measured plant in headless Chromium", { timeout: 900_000 }, () => {
+  let stack;
+  let folder;
+  before(async () => {
+    folder = mkdtempSync(join(tmpdir(), "stagelab-e2e-rigs-"));
+    writeFileSync(join(folder, "rigs.toml"), OSCILLATOR);
+    stack = await startStack({ env: { STAGELAB_CONFIG: join(folder, "rigs.toml"), STAGELAB_SCENE: "false" } });
+  });
+  after(async () => {
+    await stack?.close();
+    rmSync(folder, { recursive: true, force: true });
+  });
+
+  test("a plant-input multisine's mode goes into MRC's omega_m and zeta_m as pending, predicted, then applied", async (t) => {
+    t.after(() => service(stack, "POST", "/api/rigs/oscillator/disarm"));
+    await waitFor(async () => (await service(stack, "POST", "/api/rigs/oscillator/arm")).status === 200, { what: "the oscillator armed" });
+    const spec = { excitation: { kind: "multisine", injection: "plant_input", amplitude: 1e-3, f_min: 1, f_max: 100, duration: 4, periods: 4 }, fit: { modes: 1 } };
+    const started = await service(stack, "POST", "/api/rigs/oscillator/identifications", spec);
+    assert.equal(started.status, 202, await started.text());
+    const { page, errors } = await openPanel(stack, { login: true, rig: "oscillator" });
+    await page.click("#tab-identify");
+    await waitFor(async () => /#1: completed/.test(await page.textContent("#ident-progress-text")), { timeout: 120_000, what: "the identification to complete" });
+    await waitFor(async () => !(await page.locator("#ident-reference").isDisabled()), { what: "Use for the reference model enabled" });
+    const before = (await status(page)).controller.params;
+    assert.deepEqual(before, { zeta_m: null, omega_m: null, k_mp: 1 });
+
+    await page.click("#ident-reference");
+    assert.match(await page.textContent("#ident-reference-status"), /^Proposed to mrc from identification #1's plant mode: ω_m = [\d.]+ rad\/s \([\d.]+ Hz\), ζ_m = [\d.]+\. Not applied/);
+    const omega = Number(await page.inputValue("#param-omega_m"));
+    const zeta = Number(await page.inputValue("#param-zeta_m"));
+    console.log(`the oscillator's plant mode as identified: omega_m = ${omega} rad/s (130 exact), zeta_m = ${zeta} (0.05 exact)`);
+    assert.ok(Math.abs(omega / 130 - 1) < 0.005, `omega_m ${omega} rad/s`);
+    assert.ok(Math.abs(zeta / 0.05 - 1) < 0.1, `zeta_m ${zeta}`);
+    assert.deepEqual(await page.locator(".field.pending").evaluateAll((e) => e.map((x) => x.dataset.field).sort()), ["omega_m", "zeta_m"]);
+    // nothing was applied: the rig runs the nominal reference model until the operator applies
+    assert.deepEqual((await status(page)).controller.params, before);
+    // the loop the proposal makes on the measured plant, beside the measured one
+    await waitFor(async () => (await page.locator("#params-prediction-margins tbody tr").count()) === 4, { what: "the predicted margins" });
+    const pm = await page.locator('#params-prediction-margins [data-key="phase_margin_deg"] td').allTextContents();
+    assert.ok(pm.every((c) => /^-?[\d.]+°$/.test(c)), pm.join(" | "));
+    assert.match(await page.textContent('#params-prediction-margins [data-key="crossover_hz"] [data-col="candidate"]'), /Hz$/);
+
+    await page.click("#params-apply-proposed");
+    await waitFor(async () => {
+      const p = (await status(page)).controller.params;
+      return p.omega_m === omega && p.zeta_m === zeta && p.k_mp === 1;
+    }, { what: "the proposed values applied" });
+    assert.equal(await page.locator(".field.pending").count(), 0);
+    assert.equal(await page.locator("#params-proposal").isHidden(), true);
+    assert.match(await page.textContent("#controller-status"), /^Retune omega_m = [\d.]+, zeta_m = [\d.]+: done/);
     assert.deepEqual(errors, []);
     await page.close();
   });
