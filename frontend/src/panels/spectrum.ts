@@ -12,6 +12,13 @@ import type { RecordRef } from "./record";
 
 type Spectrum = components["schemas"]["Spectrum"];
 
+/** A refusal in the chooser's words: ``segment: 3 samples before: ...`` for the service's ``query.part``. */
+export function refusal(e: ApiError): string {
+  const [key, msg] = Object.entries(e.fields)[0] ?? ["", e.message];
+  const name = { "query.part": "segment", "query.channel": "channel" }[key] ?? key;
+  return name ? `${name}: ${msg}` : msg;
+}
+
 export class SpectrumView {
   readonly element: HTMLElement;
   private channel: HTMLSelectElement;
@@ -22,7 +29,9 @@ export class SpectrumView {
   private chart: Chart | null = null;
   private summary: HTMLElement;
   private record: RecordRef | null = null;
-  /** The spectrum drawn (the chooser's changes redraw it). */
+  /** A spectrum of the record was asked for: the chooser's changes ask again. */
+  private asked = false;
+  /** The spectrum drawn. */
   shown: Spectrum | null = null;
 
   constructor(
@@ -36,7 +45,7 @@ export class SpectrumView {
     this.part.value = defaults.part;
     this.button = h("button", { type: "button", id: `${prefix}-psd`, disabled: true }, "Power spectral density");
     this.button.addEventListener("click", () => void this.load());
-    for (const e of [this.channel, this.part]) e.addEventListener("change", () => this.shown && void this.load());
+    for (const e of [this.channel, this.part]) e.addEventListener("change", () => this.asked && void this.load());
     this.out = h("div", { class: "status-line", role: "status", id: `${prefix}-psd-status` });
     this.chartBox = h("div", { class: "psd-chart", id: `${prefix}-psd-chart` });
     this.summary = h("p", { class: "muted", id: `${prefix}-psd-summary` });
@@ -65,6 +74,7 @@ export class SpectrumView {
 
   /** Remove the chart. */
   clear(): void {
+    this.asked = false;
     this.chart?.destroy();
     this.chart = null;
     this.shown = null;
@@ -77,6 +87,7 @@ export class SpectrumView {
     if (!record) return;
     const query = { channel: this.channel.value || this.defaults.channel, part: this.part.value as Part };
     say(this.out, `Estimating the spectrum of ${record.label}…`, "info");
+    this.asked = true;
     let s: Spectrum;
     try {
       const id = await record.resolve();
@@ -90,7 +101,11 @@ export class SpectrumView {
             : await this.ctx.api.call("get", "/api/identifications/{record_id}/psd", { path, query });
     } catch (e) {
       if (record !== this.record) return;
-      const msg = e instanceof ApiError ? (e.fields.part ?? e.fields.channel ?? e.message) : (e as Error).message;
+      this.chart?.destroy();
+      this.chart = null;
+      this.shown = null;
+      this.summary.textContent = "";
+      const msg = e instanceof ApiError ? refusal(e) : (e as Error).message;
       say(this.out, `No spectrum of ${record.label}: ${humanise(msg)}`, "error");
       return;
     }
