@@ -167,8 +167,8 @@ describe("identification in headless Chromium", { timeout: 900_000 }, () => {
   });
 });
 
-// A friction oscillator (130 rad/s, ζ 0.05, no friction; the controller's nominal is 100 rad/s, 0.03) under
-// MRC at 1 kHz: its plant, identified at the plant input, gives MRC's reference model.
+// A friction oscillator (130 rad/s, ζ 0.05, no friction) under MRC at 1 kHz whose reference model is the
+// thesis's 100 rad/s, 0.03: its plant, identified at the plant input, gives MRC's reference model.
 const OSCILLATOR = `
 [[rigs]]
 id = "oscillator"
@@ -176,7 +176,7 @@ sample_rate = 1000.0
 display_unit = "mm"
 travel = [-0.05, 0.05]
 safe_outputs = [0.0]
-controller = { name = "mrc", params = { k_mp = 1.0 } }
+controller = { name = "mrc", params = { k_mp = 1.0, omega_m = 100.0, zeta_m = 0.03 } }
 plant = { model = "friction_oscillator", params = { omega_n = 130.0, zeta = 0.05, coulomb = 0.0 } }
 sensor = { noise_std = 1e-6, seed = 1 }
 `;
@@ -205,7 +205,7 @@ describe("the reference model from a measured plant in headless Chromium", { tim
     await waitFor(async () => /#1: completed/.test(await page.textContent("#ident-progress-text")), { timeout: 120_000, what: "the identification to complete" });
     await waitFor(async () => !(await page.locator("#ident-reference").isDisabled()), { what: "Use for the reference model enabled" });
     const before = (await status(page)).controller.params;
-    assert.deepEqual(before, { zeta_m: null, omega_m: null, k_mp: 1 });
+    assert.deepEqual(before, { zeta_m: 0.03, omega_m: 100, k_mp: 1 });
 
     await page.click("#ident-reference");
     assert.match(await page.textContent("#ident-reference-status"), /^Proposed to mrc from identification #1's plant mode: ω_m = [\d.]+ rad\/s \([\d.]+ Hz\), ζ_m = [\d.]+\. Not applied/);
@@ -219,9 +219,21 @@ describe("the reference model from a measured plant in headless Chromium", { tim
     assert.deepEqual((await status(page)).controller.params, before);
     // the loop the proposal makes on the measured plant, beside the measured one
     await waitFor(async () => (await page.locator("#params-prediction-margins tbody tr").count()) === 4, { what: "the predicted margins" });
+    // MRC's reference model is outside the loop (u = r + k_mp (y_m - y)): the margins of L = k_mp P stay,
+    // the closed loop T = P (1 + k_mp G_m) / (1 + k_mp P) loses the 100 rad/s model's resonance
     const pm = await page.locator('#params-prediction-margins [data-key="phase_margin_deg"] td').allTextContents();
     assert.ok(pm.every((c) => /^-?[\d.]+°$/.test(c)), pm.join(" | "));
+    assert.equal(pm[0], pm[1]);
     assert.match(await page.textContent('#params-prediction-margins [data-key="crossover_hz"] [data-col="candidate"]'), /Hz$/);
+    const gap = await page.evaluate(() => {
+      const u = document.querySelector("#params-prediction .uplot") && window.__stagelab.controller.predictionPlot;
+      const [f, now, next] = u.data;
+      let worst = 0;
+      f.forEach((x, i) => x > 10 && x < 25 && Number.isFinite(now[i]) && Number.isFinite(next[i]) && (worst = Math.max(worst, Math.abs(now[i] - next[i]))));
+      return worst;
+    });
+    console.log(`predicted |T| against the measured one between 10 and 25 Hz: up to ${gap.toFixed(1)} dB apart`);
+    assert.ok(gap > 3, `${gap} dB`);
 
     await page.click("#params-apply-proposed");
     await waitFor(async () => {

@@ -106,5 +106,5 @@ async function boot(): Promise<void> {
 }
 
 // for the end-to-end tests and the benchmark: read-only handles on the live objects
-(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures, identify, experiments };
+(window as unknown as { __stagelab: unknown }).__stagelab = { ctx, scope, stream, captures, identify, experiments, controller };
 void boot();

@@ -311,6 +311,11 @@ export class ControllerPanel {
     this.predictionChart.setData([pick(r.frequencies), pick(r.current.closed_loop.magnitude_db), pick(r.candidate.closed_loop.magnitude_db)] as ArrayLike<number>[]);
   }
 
+  /** The predicted closed loop's uPlot (frequency, measured, predicted), for the page's tests. */
+  get predictionPlot() {
+    return this.predictionChart?.plot ?? null;
+  }
+
   /** Put the proposed fields back to the rig's values. */
   private discardProposal(): void {
     const p = this.proposal;
