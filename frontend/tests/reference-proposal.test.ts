@@ -69,9 +69,10 @@ const settle = async () => {
 };
 
 let catalog: Catalog;
+// the real catalog (its import takes long on a busy machine)
 beforeAll(() => {
   if (hasPython) catalog = JSON.parse(py("import json; from backend.api.offline import catalog; print(json.dumps(catalog()))"));
-});
+}, 60_000);
 
 async function panels(status: RigStatus = STATUS) {
   const api = new FakeApi();

@@ -33,7 +33,7 @@ export type ReferenceProposal = { params: { omega_m: number; zeta_m: number }; m
  */
 export function referenceProposal(result: Result, name: string, schema: JsonSchema | undefined): ReferenceProposal {
   const props = schema?.properties ?? {};
-  if (!("omega_m" in props && "zeta_m" in props)) return { why: `the controller ${name} has no reference-model mode to set (omega_m, zeta_m): its reference model comes from the rig's plant model` };
+  if (!("omega_m" in props && "zeta_m" in props)) return { why: `the controller ${name} has no reference-model mode to set (omega_m, zeta_m)` };
   if (result.fit.of !== "plant") return { why: "this fit is of the closed loop T, whose modes are the controller's doing; the reference model (3.41) is the plant's own mode: identify at the plant input, or fit the plant P" };
   const mode = dominantMode(result);
   if (!mode) return { why: "the fit has no under-damped second-order mode (0 ≤ ζ < 1)" };
