@@ -66,6 +66,7 @@ bench: install frontend chromium
 	$(BIN)/python -m benchmarks.identify
 	$(BIN)/python -m benchmarks.streaming
 	$(BIN)/python -m benchmarks.link
+	$(BIN)/python -m benchmarks.recorder
 	cd frontend && npm run bench
 
 # the installable package, front panel included, in dist/
