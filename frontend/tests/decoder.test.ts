@@ -57,7 +57,7 @@ print(encode_frame(data, first=123456789, sample_rate=10000.0, decimation=2, arm
     expect(columns[0][1]).toBe(0); // NaN goes out as 0
     expect(columns[1][0]).toBeCloseTo(-2.5e-6, 12);
     expect(columns[2][1]).toBe(-4);
-  });
+  }, 120_000); // the backend's import takes a minute on a loaded machine
 
   it("parses JSON messages and ignores others", () => {
     expect(parseMessage('{"type":"hello","rig":"x","channels":[]}')?.type).toBe("hello");

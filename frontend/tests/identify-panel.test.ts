@@ -4,17 +4,7 @@ import { Context, setHold } from "../src/context";
 import { IdentifyPanel } from "../src/panels/identify";
 import type { EventMessage, RigStatus } from "../src/api/types";
 import { identification, result } from "./identify-fixture";
-
-// happy-dom has no 2D canvas: the charts draw on a context and paths whose methods do nothing
-const inert = () =>
-  new Proxy({} as Record<string | symbol, unknown>, {
-    get: (t, k) => (k in t ? t[k] : () => ({ width: 0 })),
-    set: (t, k, v) => ((t[k] = v), true),
-  });
-HTMLCanvasElement.prototype.getContext = inert as never;
-(globalThis as Record<string, unknown>).Path2D = function Path2D() {
-  return inert();
-};
+import "./canvas-stub";
 
 /** An Api that records the requests and answers from ``reply`` (a thrown ApiError becomes a refusal). */
 class FakeApi extends Api {

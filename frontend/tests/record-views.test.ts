@@ -6,16 +6,7 @@ import { ReplayView } from "../src/panels/replay";
 import { SpectrumView } from "../src/panels/spectrum";
 import type { RigStatus } from "../src/api/types";
 import { identification, result } from "./identify-fixture";
-
-const inert = () =>
-  new Proxy({} as Record<string | symbol, unknown>, {
-    get: (t, k) => (k in t ? t[k] : () => ({ width: 0 })),
-    set: (t, k, v) => ((t[k] = v), true),
-  });
-HTMLCanvasElement.prototype.getContext = inert as never;
-(globalThis as Record<string, unknown>).Path2D = function Path2D() {
-  return inert();
-};
+import "./canvas-stub";
 
 class FakeApi extends Api {
   sent: { method: string; url: string; body: unknown; query: unknown }[] = [];

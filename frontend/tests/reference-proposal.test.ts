@@ -9,16 +9,7 @@ import { IdentifyPanel } from "../src/panels/identify";
 import type { Catalog, RigStatus } from "../src/api/types";
 import { identification, result } from "./identify-fixture";
 import { hasPython, py } from "./python";
-
-const inert = () =>
-  new Proxy({} as Record<string | symbol, unknown>, {
-    get: (t, k) => (k in t ? t[k] : () => ({ width: 0 })),
-    set: (t, k, v) => ((t[k] = v), true),
-  });
-HTMLCanvasElement.prototype.getContext = inert as never;
-(globalThis as Record<string, unknown>).Path2D = function Path2D() {
-  return inert();
-};
+import "./canvas-stub";
 
 const STATUS = {
   id: "stage",
@@ -72,7 +63,7 @@ let catalog: Catalog;
 // the real catalog (its import takes long on a busy machine)
 beforeAll(() => {
   if (hasPython) catalog = JSON.parse(py("import json; from backend.api.offline import catalog; print(json.dumps(catalog()))"));
-}, 60_000);
+}, 120_000);
 
 async function panels(status: RigStatus = STATUS) {
   const api = new FakeApi();

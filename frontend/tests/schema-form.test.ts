@@ -200,7 +200,7 @@ describe.skipIf(!hasPython)("SchemaForm on every controller of the real catalog"
   let catalog: Catalog;
   beforeAll(() => {
     catalog = JSON.parse(py("import json; from backend.api.offline import catalog; print(json.dumps(catalog()))"));
-  });
+  }, 120_000); // the catalog's import takes a minute on a loaded machine
 
   it("renders each controller's defaults as a valid form that gives the defaults back", () => {
     let count = 0;
