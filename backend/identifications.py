@@ -41,7 +41,7 @@ from simulation.identify.request import (
     predicted_answer,
     summary,
 )
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 log = logging.getLogger(__name__)
 
@@ -358,6 +358,7 @@ def prediction(
     spec = PlantSpec(model=rig.plant.name, params=rig.plant.params.model_dump(mode="json"))
     try:
         plant, design = resolve(spec, choice)
+        check_rate(design, row.sample_rate)
         candidate = predict(f, measured, plant, design, row.sample_rate)
     except ScenarioError as e:
         raise CommandError(e.field, e.detail) from None

@@ -33,7 +33,7 @@ class DiscreteController:
         self.low = np.ascontiguousarray(low, dtype=np.float64)
         self.high = np.ascontiguousarray(high, dtype=np.float64)
         self._cp = np.ascontiguousarray(image.cp, dtype=np.float64).copy()
-        self._cs = np.zeros(2)
+        self._cs = np.zeros(kernel.state_size(image.stages))
         self._u = np.zeros(self.low.shape[0])
         self._xm = np.zeros(image.order)
         self._shaper = StaircaseShaper(Impulses(image.times, image.amplitudes), self.sample_rate, 0.0)
@@ -51,13 +51,14 @@ class DiscreteController:
         """Start from the measured position ``y`` (m), the shaper holding ``setpoint`` (m).
 
         With ``u_prev`` (plant units) the integrator of a linear controller is preset so its first
-        output continues ``u_prev`` (bumpless), as :meth:`simulation.loop.Loop.switch` does.
+        output continues ``u_prev`` (bumpless), as :meth:`simulation.loop.Loop.switch` does; the filter
+        stages start at rest under the output before them.
         """
-        self._cs = np.zeros(2)
         self._xm = self.image.rest_state(y)
         self._shaper.reset(setpoint)
+        ym = self.model_position() if self.image.order else 0.0
+        self._cs = self.image.start_state(setpoint, y, ym, self.low, self.high)
         if u_prev is not None:
-            ym = self.model_position() if self.image.order else 0.0
             prev = np.asarray(u_prev, dtype=np.float64)
             self.image.preset_integrator(self._cs, prev, setpoint, y, ym, self.low, self.high)
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation import kernel
+from simulation import filters, kernel
 from simulation.compiled import discretize, kernel_vector, zoh
 from simulation.controllers.base import ControllerDesign, LinearModel
 from simulation.metrics import step_metrics
@@ -25,6 +25,7 @@ from simulation.scenario import (
     PlantSpec,
     ScenarioError,
     ShaperImpulses,
+    check_rate,
     resolve,
     validate_request,
 )
@@ -71,19 +72,28 @@ def plant_jacobian(plant: PlantModel, x: FloatArray, u: FloatArray) -> tuple[Flo
 
 @dataclass(frozen=True)
 class ControllerForm:
-    """The affine form of a controller: ``u = u0 + D [r, y, ym] + E cs``, ``cs+ = cs + G [r, y, ym]``."""
+    """The affine form of one controller sample: ``u = u0 + D [r, y, ym] + E cs`` and
+    ``cs+ = F cs + G [r, y, ym]`` (``cs`` the kernel's state: integrators, the outputs before and after
+    the filter stages, the filter states)."""
 
     u0: FloatArray
     d: FloatArray
     e: FloatArray
+    f: FloatArray
     g: FloatArray
 
 
-def controller_form(plant: PlantModel, design: ControllerDesign, dt: float) -> ControllerForm:
-    """Probe the kernel's control law at sample period ``dt`` (s) about zero inputs."""
+def controller_form(
+    plant: PlantModel, design: ControllerDesign, dt: float, *, filtered: bool = True
+) -> ControllerForm:
+    """Probe the kernel's control law at sample period ``dt`` (s) about zero inputs (``filtered``:
+    with the filter stages, else without them)."""
     if design.kind == kernel.CTRL_ONOFF:
         raise ScenarioError("controller.name", f"{design.name} is a relay (on-off): it has no linear model")
     cp = kernel_vector(design, dt)
+    if not filtered:
+        cp = cp[: kernel.FILTER_SLOTS.get(design.kind, cp.shape[0])]
+    ns = kernel.state_size(kernel.stages(design.kind, cp))
     lo, hi = np.full(plant.n_inputs, -np.inf), np.full(plant.n_inputs, np.inf)
 
     def law(v: FloatArray, cs: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -92,21 +102,60 @@ def controller_form(plant: PlantModel, design: ControllerDesign, dt: float) -> C
         kernel.controller_step(design.kind, cp, cs, v[0], v[1], v[2], lo, hi, u)
         return u, cs
 
-    zero3, zero2 = np.zeros(3), np.zeros(2)
-    u0, _ = law(zero3, zero2)
-    d, g = np.zeros((plant.n_inputs, 3)), np.zeros((2, 3))
+    zero3, zeros = np.zeros(3), np.zeros(ns)
+    u0, c0 = law(zero3, zeros)
+    d, g = np.zeros((plant.n_inputs, 3)), np.zeros((ns, 3))
     for j in range(3):
-        v = zero3.copy()
-        v[j] = 1.0
-        u, cs = law(v, zero2)
-        d[:, j], g[:, j] = u - u0, cs
-    e = np.zeros((plant.n_inputs, 2))
-    for j in range(2):
-        cs = zero2.copy()
-        cs[j] = 1.0
-        u, _ = law(zero3, cs)
-        e[:, j] = u - u0
-    return ControllerForm(u0, d, e, g)
+        u, cs = law(np.eye(3)[j], zeros)
+        d[:, j], g[:, j] = u - u0, cs - c0
+    e, f = np.zeros((plant.n_inputs, ns)), np.zeros((ns, ns))
+    for j in range(ns):
+        u, cs = law(zero3, np.eye(ns)[j])
+        e[:, j], f[:, j] = u - u0, cs - c0
+    return ControllerForm(u0, d, e, f, g)
+
+
+@dataclass(frozen=True)
+class ControllerSystem:
+    """A controller as a linear system from ``v = [r, y, ym]`` to ``u - u0``: ``x' = A x + B v`` (or
+    ``x+``, sampled), ``u - u0 = C x + D v``."""
+
+    a: FloatArray
+    b: FloatArray
+    c: FloatArray
+    d: FloatArray
+
+
+def sampled_controller(form: ControllerForm) -> ControllerSystem:
+    """The sampled controller of ``form``, without the states that never reach the output or another
+    state (an unused integrator, the recorded outputs) or that are always zero after a sample."""
+    ns = form.f.shape[0]
+    off = form.f - np.diag(np.diag(form.f))
+    keep = [
+        i
+        for i in range(ns)
+        if (np.any(form.e[:, i] != 0) or np.any(off[:, i] != 0))
+        and (np.any(form.f[i] != 0) or np.any(form.g[i] != 0))
+    ]
+    return ControllerSystem(form.f[np.ix_(keep, keep)], form.g[keep], form.e[:, keep], form.d)
+
+
+def continuous_controller(design: ControllerDesign, form: ControllerForm, dt: float) -> ControllerSystem:
+    """The continuous controller: the integrators of ``form`` (probed without filters at a tiny ``dt``,
+    s) followed by the filter stages' analog prototypes (:func:`simulation.filters.analog_state_space`)."""
+    used = [i for i in (kernel.CS_IE, kernel.CS_IM) if np.any(form.e[:, i] != 0)]
+    a_i, b_i, e_i = np.zeros((len(used), len(used))), form.g[used] / dt, form.e[:, used]
+    if not design.filters:
+        return ControllerSystem(a_i, b_i, e_i, form.d)
+    af, bf, cf, df = filters.analog_state_space(design.filters)
+    direction = np.asarray(kernel.FILTER_DIRECTION[design.kind], dtype=float)
+    d_w, e_w = form.g[kernel.CS_RAW], form.f[kernel.CS_RAW, used]  # the output before the filters
+    ni, nf = len(used), af.shape[0]
+    a = np.zeros((ni + nf, ni + nf))
+    a[ni:, :ni], a[ni:, ni:] = np.outer(bf, e_w), af
+    b = np.vstack([b_i, np.outer(bf, d_w)])
+    c = np.hstack([df * e_i, np.outer(direction, cf)])
+    return ControllerSystem(a, b, c, df * form.d)
 
 
 @dataclass(frozen=True)
@@ -120,54 +169,52 @@ class ClosedLoop:
     dt: float
 
 
+def _interconnect(
+    plant: tuple[FloatArray, FloatArray, FloatArray],
+    reference: tuple[FloatArray, FloatArray, FloatArray],
+    ctrl: ControllerSystem,
+) -> LinearModel:
+    """``[plant, reference model, controller]`` states closed by ``v = [r, C_p x_p, c_m x_m]``; the same
+    rows for derivatives and for sampled updates."""
+    (pa, pb, c_p), (a_m, b_m, c_m) = plant, reference
+    n_p, n_m, n_c = pa.shape[0], a_m.shape[0], ctrl.a.shape[0]
+    n = n_p + n_m + n_c
+    sp, sm, sc = slice(0, n_p), slice(n_p, n_p + n_m), slice(n_p + n_m, n)
+    a, b = np.zeros((n, n)), np.zeros(n)
+    a[sp, sp] = pa + pb @ ctrl.d[:, 1:2] @ c_p[None, :]
+    a[sp, sc] = pb @ ctrl.c
+    b[sp] = pb @ ctrl.d[:, 0]
+    a[sc, sp] = ctrl.b[:, 1:2] @ c_p[None, :]
+    a[sc, sc] = ctrl.a
+    b[sc] = ctrl.b[:, 0]
+    if n_m:
+        a[sp, sm] = pb @ ctrl.d[:, 2:3] @ c_m[None, :]
+        a[sc, sm] = ctrl.b[:, 2:3] @ c_m[None, :]
+        a[sm, sm], b[sm] = a_m, b_m
+    c = np.zeros(n)
+    c[sp] = c_p
+    return LinearModel(a, b, c)
+
+
 def closed_loop(plant: PlantModel, design: ControllerDesign, sample_rate: float) -> ClosedLoop:
-    """Assemble ``[plant, reference model, controller states]`` in continuous and sampled time."""
-    dt = 1.0 / sample_rate
+    """Assemble ``[plant, reference model, controller states]`` in continuous and sampled time; the
+    sampled loop runs the kernel's own law (filter stages as the biquads it runs), the continuous one
+    the integrators and the filters' analog prototypes."""
+    dt, tiny = 1.0 / sample_rate, 1e-9
     ref = design.reference
-    form_c = controller_form(plant, design, 1e-9)
-    form_d = controller_form(plant, design, dt)
+    form_c = controller_form(plant, design, tiny, filtered=False)
     x_op = plant.rest_state(0.0, form_c.u0)
     a_p, b_p = plant_jacobian(plant, x_op, form_c.u0)
     c_p = plant.c[list(plant.linear_states)]
-    n_p, n_m = a_p.shape[0], 0 if ref is None else ref.a.shape[0]
-    a_m = np.zeros((0, 0)) if ref is None else ref.a
-    b_m = np.zeros(0) if ref is None else ref.b
-    c_m = np.zeros(0) if ref is None else ref.c
-    n = n_p + n_m + 2
-    sp, sm, sc = slice(0, n_p), slice(n_p, n_p + n_m), slice(n_p + n_m, n)
-
-    def assemble(
-        form: ControllerForm, rate: float, dynamic: tuple[FloatArray, FloatArray]
-    ) -> tuple[FloatArray, FloatArray]:
-        """Rows of [xp, xm, cs]: input map of u and of cs, either as derivatives or as updates."""
-        a, b = np.zeros((n, n)), np.zeros(n)
-        pa, pb = dynamic
-        a[sp, sp] = pa + pb @ form.d[:, 1:2] @ c_p[None, :]
-        if n_m:
-            a[sp, sm] = pb @ form.d[:, 2:3] @ c_m[None, :]
-        a[sp, sc] = pb @ form.e
-        b[sp] = pb @ form.d[:, 0]
-        a[sc, sp] = rate * form.g[:, 1:2] @ c_p[None, :]
-        if n_m:
-            a[sc, sm] = rate * form.g[:, 2:3] @ c_m[None, :]
-        b[sc] = rate * form.g[:, 0]
-        return a, b
-
-    a, b = assemble(form_c, 1e9, (a_p, b_p))
-    if n_m:
-        a[sm, sm] = a_m
-        b[sm] = b_m
+    empty = (np.zeros((0, 0)), np.zeros(0), np.zeros(0))
+    model = empty if ref is None else (ref.a, ref.b, ref.c)
+    continuous = _interconnect((a_p, b_p, c_p), model, continuous_controller(design, form_c, tiny))
     phi, gamma = zoh(a_p, b_p, dt)
-    ad, bd = assemble(form_d, 1.0, (phi, gamma))
-    ad[sc, sc] += np.eye(2)
-    if n_m:
-        ad[sm, sm], bd[sm] = discretize(LinearModel(a_m, b_m, c_m), dt)
-    c = np.zeros(n)
-    c[sp] = c_p
-    keep = [i for i in range(n) if i < n_p + n_m or np.any(form_c.e[:, i - n_p - n_m] != 0)]
-    return ClosedLoop(
-        LinearModel(a[np.ix_(keep, keep)], b[keep], c[keep]), ad[np.ix_(keep, keep)], bd[keep], c[keep], dt
+    model_d = empty if ref is None else (*discretize(ref, dt), ref.c)
+    sampled = _interconnect(
+        (phi, gamma, c_p), model_d, sampled_controller(controller_form(plant, design, dt))
     )
+    return ClosedLoop(continuous, sampled.a, sampled.b, sampled.c, dt)
 
 
 @dataclass(frozen=True)
@@ -306,6 +353,7 @@ def linearize(data: Any) -> dict[str, Any]:
 def _linearize(req: LinearizeRequest) -> dict[str, Any]:
     plant, ctrl = resolve(req.plant, req.controller)
     rate = req.sample_rate or plant.default_sample_rate
+    check_rate(ctrl, rate)
     loop = closed_loop(plant, ctrl, rate)
     poles = np.linalg.eigvals(loop.continuous.a)
     zpoles = np.linalg.eigvals(loop.a_d)

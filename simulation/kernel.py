@@ -34,6 +34,29 @@ BAL, K, K_MO, B_KMP = range(4)
 # ON-OFF (4.25)/(4.26), dead band |k_e (r - y)| <= a: u2 = u0 above the band, u1 = u0 below
 A, K_E, U0 = range(3)
 # HOLD: u = cp (the safe outputs of a disarmed or tripped rig)
+LINEAR_SIZE, BALANCE_SIZE = 6, 4
+# LINEAR and BALANCE vectors may carry filter stages after their slots (simulation.filters): the number
+# of stages, then b0, b1, b2, a1, a2 of each biquad; they filter u (LINEAR) or k e (BALANCE) before
+# the clamp. A vector of the kind's size carries none.
+FILTER_SLOTS = {CTRL_LINEAR: LINEAR_SIZE, CTRL_BALANCE: BALANCE_SIZE}
+FILTER_DIRECTION = {CTRL_LINEAR: (1.0,), CTRL_BALANCE: (-1.0, 1.0)}
+"""How the filtered output moves each plant input: u = f (LINEAR), u = bal -+ f (BALANCE)."""
+# controller state: the integrators I_e and I_m, the controller's output before the filters and after
+# them (unclamped), then two direct-form-II-transposed states per filter stage
+CS_IE, CS_IM, CS_RAW, CS_FILTERED, CS_FILTER = range(5)
+INTERNALS = CS_FILTER
+"""The state slots ``run`` records per sample (``internals``): I_e, I_m, output before and after filters."""
+
+
+def stages(kind: int, cp: FloatArray) -> int:
+    """Number of filter stages the kernel vector ``cp`` of ``kind`` carries."""
+    slot = FILTER_SLOTS.get(kind)
+    return 0 if slot is None or cp.shape[0] <= slot else int(cp[slot])
+
+
+def state_size(stages: int) -> int:
+    """Length of the controller state with ``stages`` filter stages."""
+    return CS_FILTER + 2 * stages
 
 
 def linear_vector(
@@ -41,14 +64,14 @@ def linear_vector(
 ) -> FloatArray:
     """The LINEAR kernel vector; its sample period slot ``TS`` is filled when the design is compiled for
     a rate (:func:`simulation.compiled.kernel_vector`)."""
-    cp = np.zeros(6)
+    cp = np.zeros(LINEAR_SIZE)
     cp[G_FF], cp[G_FB], cp[K_MP], cp[K_I], cp[K_MI] = g_ff, g_fb, k_mp, k_i, k_mi
     return cp
 
 
 def balance_vector(bal: float, k: float, k_mo: float, k_mp: float = 0.0) -> FloatArray:
     """The BALANCE kernel vector of (4.50)-(4.53) (k_mp = 0: the balance control (4.27)/(4.28))."""
-    cp = np.zeros(4)
+    cp = np.zeros(BALANCE_SIZE)
     cp[BAL], cp[K], cp[K_MO], cp[B_KMP] = bal, k, k_mo, k_mp
     return cp
 
@@ -263,6 +286,7 @@ def _specialize(
         ymeas: FloatArray,
         ym_out: FloatArray,
         u_out: FloatArray,
+        internals: FloatArray,
     ) -> int:
         """Run ``len(r)`` samples of the closed loop; returns how many completed before a trip.
 
@@ -270,7 +294,8 @@ def _specialize(
         output, controller, ``inject[n]`` (samples x inputs, if given) added to its outputs and clamped
         again, zero-order hold over ``dt`` while the plant integrates, reference model update. A
         non-finite state or output, or ``|position| > limit``, trips the run at that sample.
-        Outputs (samples, or samples x inputs for ``u_out``) are written in place.
+        Outputs (samples, or samples x inputs for ``u_out``, samples x ``INTERNALS`` for ``internals``:
+        the controller state's first slots after the sample) are written in place.
         """
         n_in = u_out.shape[1]
         u = np.zeros(n_in)
@@ -305,6 +330,8 @@ def _specialize(
                 if not np.isfinite(u[j]):
                     return n
                 u_out[n, j] = u[j]
+            for j in range(INTERNALS):
+                internals[n, j] = cs[j]
             pos[n] = y_true
             ymeas[n] = y
             ym_out[n] = ym
@@ -418,6 +445,22 @@ def _specialize(
 
 
 @no_refcount
+def filtered(cp: FloatArray, slot: int, cs: FloatArray, x: float) -> float:
+    """``x`` through the biquads in ``cp`` from ``slot`` (none if ``cp`` ends there), direct form II
+    transposed, their states in ``cs`` from ``CS_FILTER`` (updated)."""
+    if cp.shape[0] <= slot:
+        return x
+    stages = min(int(cp[slot]), (cs.shape[0] - CS_FILTER) // 2, (cp.shape[0] - slot - 1) // 5)
+    for k in range(stages):
+        c, s = slot + 1 + 5 * k, CS_FILTER + 2 * k
+        y = cp[c] * x + cs[s]
+        cs[s] = cp[c + 1] * x - cp[c + 3] * y + cs[s + 1]
+        cs[s + 1] = cp[c + 2] * x - cp[c + 4] * y
+        x = y
+    return x
+
+
+@no_refcount
 def controller_step(
     ckind: int,
     cp: FloatArray,
@@ -429,21 +472,28 @@ def controller_step(
     hi: FloatArray,
     u: FloatArray,
 ) -> None:
-    """One controller sample: writes the clamped outputs to ``u`` and updates the state ``cs``.
+    """One controller sample: writes the clamped outputs to ``u`` and updates the state ``cs`` (of
+    :func:`state_size`, at least ``CS_FILTER`` long).
 
-    Integrators stop integrating while their output is clamped (no wind-up)."""
+    The filter stages act on the output before the clamp; integrators stop integrating while the
+    filtered output is clamped (no wind-up)."""
     if ckind == CTRL_LINEAR:
-        ie = cs[0] + cp[TS] * (r - y)
-        im = cs[1] + cp[TS] * (ym - y)
+        ie = cs[CS_IE] + cp[TS] * (r - y)
+        im = cs[CS_IM] + cp[TS] * (ym - y)
         raw = cp[G_FF] * r - cp[G_FB] * y + cp[K_MP] * (ym - y) + cp[K_I] * ie + cp[K_MI] * im
-        u[0] = min(max(raw, lo[0]), hi[0])
-        if u[0] == raw:
-            cs[0] = ie
-            cs[1] = im
+        v = filtered(cp, LINEAR_SIZE, cs, raw)
+        cs[CS_RAW], cs[CS_FILTERED] = raw, v
+        u[0] = min(max(v, lo[0]), hi[0])
+        if u[0] == v:
+            cs[CS_IE] = ie
+            cs[CS_IM] = im
     elif ckind == CTRL_BALANCE:
         e = cp[K_MO] * (r - cp[B_KMP] * (y - ym)) - y
-        u[0] = min(max(cp[BAL] - cp[K] * e, lo[0]), hi[0])
-        u[1] = min(max(cp[BAL] + cp[K] * e, lo[1]), hi[1])
+        raw = cp[K] * e
+        v = filtered(cp, BALANCE_SIZE, cs, raw)
+        cs[CS_RAW], cs[CS_FILTERED] = raw, v
+        u[0] = min(max(cp[BAL] - v, lo[0]), hi[0])
+        u[1] = min(max(cp[BAL] + v, lo[1]), hi[1])
     elif ckind == CTRL_ONOFF:
         e = cp[K_E] * (r - y)
         u[0] = cp[U0] if e < -cp[A] else 0.0

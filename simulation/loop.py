@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from simulation import kernel
-from simulation.compiled import ControllerImage
+from simulation.compiled import ControllerImage, settle_filters
 from simulation.controllers.base import ControllerDesign
 from simulation.params import Params
 from simulation.plants.base import FloatArray, PlantModel
@@ -51,6 +51,10 @@ class Block:
     model_position: FloatArray | None
     control: FloatArray
     tripped: bool
+    internals: FloatArray
+    """The controller's internals after each sample (samples x ``kernel.INTERNALS``): the integrators
+    I_e and I_m (m s), the output before the filter stages and after them, unclamped (the controller
+    output's unit; for balance control the differential drive k e, V)."""
 
 
 @dataclass(frozen=True)
@@ -126,9 +130,10 @@ class Loop:
         """Make ``design`` the running controller, its reference model and shaper starting at ``y``."""
         image = ControllerImage.from_design(design, self.sample_rate)
         self._cp = image.cp
-        self._cs = np.zeros(2)
         self._am, self._bm, self._cm = image.ad, image.bd, image.cm
         self._xm = image.rest_state(y)
+        ym = float(self._cm @ self._xm) if self._xm.size else 0.0
+        self._cs = image.start_state(self.setpoint, y, ym, self.output_low, self.output_high)
         self._shaper = StaircaseShaper(design.shaper, self.sample_rate, self.setpoint)
         self.design = design
         return image
@@ -168,6 +173,7 @@ class Loop:
         return self._u.copy()
 
     _STATE = ("x", "_aux", "_u", "_mstate", "_cs", "_xm", "_cp", "_am", "_bm", "_cm")
+    # the filter states are in ``_cs``, their coefficients in ``_cp``
     """The arrays of the plant's, the sensor's and the controller's state and of the running design."""
 
     def save(self) -> LoopState:
@@ -197,18 +203,25 @@ class Loop:
 
     def retune(self, design: ControllerDesign) -> None:
         """Replace the controller's parameters at the next sample, keeping its integrator and reference
-        model states (same kind of controller); otherwise behaves like :meth:`switch`."""
+        model states (same kind of controller); otherwise behaves like :meth:`switch`.
+
+        Unchanged filter stages keep their states; changed ones restart at rest under the last output
+        before the filters (exact at rest; a stage retuned during a motion starts from its DC state)."""
         if design.kind != self.design.kind or (design.reference is None) != (self.design.reference is None):
             self.switch(design)
             return
-        cs, xm = self._cs, self._xm
+        cs, xm, old_filters = self._cs, self._xm, self._cp[kernel.FILTER_SLOTS.get(self.design.kind, 0) :]
         same_order = design.reference is None or (
             self.design.reference is not None and design.reference.a.shape == self.design.reference.a.shape
         )
         self._install(design, self.measured)
-        self._cs = cs
         if same_order:
             self._xm = xm
+        self._cs[: kernel.CS_FILTER] = cs[: kernel.CS_FILTER]
+        if np.array_equal(self._cp[kernel.FILTER_SLOTS.get(design.kind, 0) :], old_filters):
+            self._cs[kernel.CS_FILTER :] = cs[kernel.CS_FILTER :]
+        else:
+            settle_filters(self._cp, design.kind, self._cs, float(cs[kernel.CS_RAW]))
 
     def run(
         self, setpoints: FloatArray, noise: FloatArray | None = None, injection: FloatArray | None = None
@@ -229,6 +242,7 @@ class Loop:
             noise = np.asarray(self._rng.normal(0.0, self.measurement.noise_std, n), dtype=float)
         pos, meas, ym = np.empty(n), np.empty(n), np.empty(n)
         u = np.empty((n, self.plant.n_inputs))
+        internals = np.empty((n, kernel.INTERNALS))
         done = 0
         if not self.tripped:
             done = kernel.run(
@@ -258,6 +272,7 @@ class Loop:
                 meas,
                 ym,
                 u,
+                internals,
             )
         if done < n:
             self.tripped = True
@@ -275,4 +290,5 @@ class Loop:
             model_position=ym[:done] if self._xm.size else None,
             control=u[:done],
             tripped=self.tripped,
+            internals=internals[:done],
         )

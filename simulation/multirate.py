@@ -98,7 +98,7 @@ class MultiRateLoop:
         self._cps = np.zeros((len(channels), width))
         for k, image in enumerate(images):
             self._cps[k, : image.cp.shape[0]] = image.cp
-        self._css = np.zeros((len(channels), 2))
+        self._css = np.zeros((len(channels), kernel.state_size(max((im.stages for im in images), default=0))))
         self._kinds = np.array([image.kind for image in images], dtype=np.int64)
         self._every = np.array([ch.every for ch in channels], dtype=np.int64)
         self._measure = np.array([names.index(ch.measure) for ch in channels], dtype=np.int64)
@@ -119,6 +119,11 @@ class MultiRateLoop:
             o = image.order
             self._ams[k, :o, :o], self._bms[k, :o], self._cms[k, :o] = image.ad, image.bd, image.cm
             self._xms[k, :o] = image.rest_state(float(y0[m]))
+            ym = float(image.cm @ self._xms[k, :o]) if o else 0.0
+            f, count = channels[k].first_input, channels[k].n_inputs
+            lo, hi = plant.input_low[f : f + count], plant.input_high[f : f + count]
+            start = image.start_state(float(y0[m]), float(y0[m]), ym, lo, hi)
+            self._css[k, : start.shape[0]] = start
         self._shapers = [
             StaircaseShaper(ch.design.shaper, self.sample_rate, float(y0[m]))
             for ch, m in zip(channels, self._measure, strict=True)

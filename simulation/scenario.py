@@ -15,6 +15,7 @@ from typing import Any, TypeVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from simulation import filters
 from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
 from simulation.loop import Block, Loop, Measurement
 from simulation.metrics import Metrics, StepMetrics, step_metrics
@@ -129,7 +130,25 @@ def resolve_controller(model: PlantModel, controller: ControllerChoice) -> Contr
     try:
         return build_controller(model, controller.name, ctrl_params)
     except ValueError as e:
-        raise ScenarioError("controller.params", str(e)) from None
+        raise _named(e, ctrl_params) from None
+
+
+def _named(error: ValueError, params: Params) -> ScenarioError:
+    """A design's refusal as a ScenarioError: one that names a parameter (``"k: ..."``,
+    ``"filters.0.frequency: ..."``) names ``controller.params.<it>``."""
+    inner, sep, rest = str(error).partition(": ")
+    if sep and inner.split(".")[0] in type(params).model_fields:
+        return ScenarioError(f"controller.params.{inner}", rest)
+    return ScenarioError("controller.params", str(error))
+
+
+def check_rate(design: ControllerDesign, sample_rate: float) -> None:
+    """Refuse filter stages that ``sample_rate`` (Hz) cannot run (at or above its Nyquist frequency):
+    ScenarioError naming ``controller.params.filters.<i>.<field>``."""
+    try:
+        filters.check_rate(design.filters, sample_rate)
+    except ValueError as e:
+        raise _named(e, design.params) from None
 
 
 def resolve(plant: PlantSpec, controller: ControllerChoice) -> tuple[PlantModel, ControllerDesign]:
@@ -147,6 +166,7 @@ def prepare(data: Any) -> Prepared:
 def assemble(scenario: Scenario, plant: PlantModel, design: ControllerDesign) -> Prepared:
     """A validated scenario with its resolved plant and controller; ScenarioError if it is too long."""
     rate = scenario.sample_rate or plant.default_sample_rate
+    check_rate(design, rate)
     samples = scenario.duration * rate
     if samples > MAX_SAMPLES:
         raise ScenarioError(

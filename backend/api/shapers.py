@@ -17,7 +17,7 @@ from backend.rigs.live import LiveRig
 from simulation.analysis import closed_loop, modes, shaped_modes
 from simulation.controllers import CONTROLLERS
 from simulation.params import Params, quantity
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.shapers import design, mode_from_step, residual_vibration, sensitivity
 
 router = APIRouter(prefix="/api/shapers", tags=["offline"])
@@ -102,7 +102,9 @@ def model_modes(request: ShaperRequest) -> list[tuple[float, float]]:
     dominant first."""
     assert request.plant is not None and request.controller is not None
     plant, controller = resolve(request.plant, request.controller)
-    loop = closed_loop(plant, controller, request.sample_rate or plant.default_sample_rate)
+    rate = request.sample_rate or plant.default_sample_rate
+    check_rate(controller, rate)
+    loop = closed_loop(plant, controller, rate)
     chosen = [(m.omega_n, m.zeta) for m in shaped_modes(modes(loop.continuous))]
     if not chosen:
         raise ScenarioError("controller", "the closed loop has no lightly damped mode to shape")

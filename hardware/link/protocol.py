@@ -19,7 +19,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hardware.io import FloatArray
+from simulation import kernel
 from simulation.compiled import ControllerImage
+from simulation.filters import MAX_STAGES
 
 VERSION = 1
 MAX_FRAME = 1024  # bytes of a decoded frame, header and CRC included
@@ -422,4 +424,11 @@ def decode_image(payload: bytes) -> ControllerImage:
         raise ValueError(f"load: unknown kernel kind {kind} or no shaper impulse")
     if times[0] != 0 or np.any(np.diff(times) < 0) or abs(float(amps.sum()) - 1.0) > 1e-9:
         raise ValueError("load: shaper impulses must start at 0 s, ascend and sum to 1")
+    slot = kernel.FILTER_SLOTS.get(kind)
+    if slot is not None and n_cp > slot:
+        count = float(cp[slot])
+        if count not in range(MAX_STAGES + 1) or n_cp != slot + 1 + 5 * int(count):
+            raise ValueError(
+                f"load: {n_cp} kernel values do not hold whole filter stages (at most {MAX_STAGES})"
+            )
     return ControllerImage(name, kind, cp, times, amps, ad.reshape(n, n), bd, cm)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from simulation import kernel
 from simulation.controllers import generic, piezo, solenoid
 from simulation.controllers.base import ControllerDesign, ControllerSpec
 
@@ -18,5 +19,9 @@ for _plant in PLANTS:  # every plant has a table; hybrid_xy's dual-stage control
 
 
 def build_controller(plant: PlantModel, name: str, params: Params) -> ControllerDesign:
-    """Build controller ``name`` of ``plant`` from its validated parameters."""
-    return CONTROLLERS[plant.name][name].build(params, plant)
+    """Build controller ``name`` of ``plant`` from its validated parameters (ValueError naming
+    ``filters`` for filter stages on a kernel without a continuous output, a relay)."""
+    design = CONTROLLERS[plant.name][name].build(params, plant)
+    if design.filters and design.kind not in kernel.FILTER_SLOTS:
+        raise ValueError(f"filters: {name} is a relay (on-off): it has no continuous output to filter")
+    return design

@@ -9,6 +9,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import model_validator
 
+from simulation.filters import FilterFields, FilterStage
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.shapers import IDENTITY, Impulses, design
@@ -44,6 +45,12 @@ class ControllerDesign:
     params: Params
     shaper: Impulses = IDENTITY
     reference: LinearModel | None = None
+
+    @property
+    def filters(self) -> list[FilterStage]:
+        """The filter stages in series with the output (:class:`FilterFields`), none for parameters
+        without them."""
+        return list(self.params.filters) if isinstance(self.params, FilterFields) else []
 
 
 @dataclass(frozen=True)

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 from simulation import kernel
 from simulation.controllers.base import ControllerDesign, ControllerSpec, ShaperFields, second_order
-from simulation.params import Params, quantity
+from simulation.filters import FilterFields
+from simulation.params import quantity
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.plants.friction_oscillator import FrictionOscillatorParams
 
 PLANT = "friction_oscillator"
 
 
-class ReferenceFields(Params):
+class ReferenceFields(FilterFields):
     """The reference model (3.41); ``None`` takes the plant's nominal value."""
 
     zeta_m: float | None = quantity(
@@ -30,7 +31,7 @@ class ReferenceFields(Params):
         return omega, zeta
 
 
-class OpenLoopParams(Params):
+class OpenLoopParams(FilterFields):
     """No parameters: u = r."""
 
 

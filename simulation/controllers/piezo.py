@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from simulation import kernel
 from simulation.controllers.base import ControllerDesign, ControllerSpec, LinearModel, Mode, ShaperFields
-from simulation.params import Params, quantity
+from simulation.filters import FilterFields
+from simulation.params import quantity
 from simulation.plants.base import PlantModel
 from simulation.plants.piezo_cruciform import PiezoCruciformParams, closed_loop_matrices
 
@@ -14,13 +15,13 @@ MODE_1 = Mode(omega_n=3436.9, zeta=0.08)
 MODE_3 = Mode(omega_n=10264.0, zeta=0.0046)
 
 
-class PParams(Params):
+class PParams(FilterFields):
     """The identification loop u = r - kp y of (5.4)/(5.12)."""
 
     kp: float = quantity(0.3, "1", "Proportional feedback gain")
 
 
-class PiParams(Params):
+class PiParams(FilterFields):
     """PI control (5.6): u = kp (r - y) + ki integral(r - y), the gains of Table 7.7."""
 
     kp: float = quantity(0.3, "1", "Proportional gain K_p (Table 5.2 tries -0.5 too)")

@@ -15,7 +15,8 @@ from simulation.controllers.base import (
     ShaperFields,
     dominant_pair,
 )
-from simulation.params import Params, quantity
+from simulation.filters import FilterFields
+from simulation.params import quantity
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.plants.dual_solenoid import DualSolenoidParams
 from simulation.shapers import Impulses, from_step
@@ -23,7 +24,7 @@ from simulation.shapers import Impulses, from_step
 PLANT = "dual_solenoid"
 
 
-class OnOffParams(Params):
+class OnOffParams(FilterFields):
     """On-off control (4.25)/(4.26) with the parameters (7.2)."""
 
     a: float = quantity(0.02e-3, "m", "Dead band a on the scaled error k_e (r - x)", ge=0.0)
@@ -41,7 +42,7 @@ class ZvooParams(OnOffParams):
     t2_offset: float = quantity(0.008, "s", "t_2 = t_p - offset, (4.47)", ge=0.0)
 
 
-class BalanceParams(Params):
+class BalanceParams(FilterFields):
     """Balance control (4.27)/(4.28) with the parameters (7.3)."""
 
     bal: float = quantity(4.0, "V", "Balance level Bal", gt=0.0)

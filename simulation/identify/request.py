@@ -49,6 +49,7 @@ from simulation.scenario import (
     PlantSpec,
     ScenarioError,
     SensorSpec,
+    check_rate,
     resolve,
     validate_request,
 )
@@ -231,6 +232,7 @@ def run(request: IdentifyRequest) -> Identification:
     plant, design = resolve(request.plant, request.controller)
     check_parameters(request.fit, plant)
     rate = request.sample_rate or plant.default_sample_rate
+    check_rate(design, rate)
     if request.excitation.duration * rate > MAX_SAMPLES:
         raise ScenarioError("excitation.duration", f"duration x sample_rate exceeds {MAX_SAMPLES} samples")
     signal = generate(request.excitation, rate)

@@ -1,6 +1,7 @@
 """Exact frequency responses of the sampled loop's parts, from the code that runs them.
 
-The controller's response is read off the kernel's own control law (``analysis.controller_form``);
+The controller's response is read off the kernel's own control law (``analysis.controller_form``,
+its filter stages included);
 the plant and the closed loop are the zero-order-hold discretizations of ``simulation.analysis``
 (linearized about position 0, Coulomb friction ignored). Frequencies in Hz, responses complex; the
 sampled response at ``f`` is the z-transform at ``z = exp(2j pi f / sample_rate)``.
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from simulation.analysis import closed_loop, controller_form, plant_jacobian
+from simulation.analysis import closed_loop, controller_form, plant_jacobian, sampled_controller
 from simulation.compiled import discretize
 from simulation.controllers.base import ControllerDesign, LinearModel
 from simulation.plants.base import FloatArray, PlantModel
@@ -59,11 +60,12 @@ def controller_response(
 ) -> ControllerResponse:
     """The sampled controller of ``design`` on ``plant`` (ScenarioError for a relay)."""
     dt = 1.0 / sample_rate
-    form = controller_form(plant, design, dt)
+    ctrl = sampled_controller(controller_form(plant, design, dt))
     z = _z(frequencies, sample_rate)
     v = np.asarray(direction, dtype=float) / float(direction @ direction)
-    d, e_g = v @ form.d, v @ form.e @ form.g  # on [r, y, ym]
-    law = d[None, :] + e_g[None, :] / (z[:, None] - 1.0)
+    d, c = v @ ctrl.d, v @ ctrl.c  # on [r, y, ym]
+    eye = np.eye(ctrl.a.shape[0])
+    law = np.array([d + c @ np.linalg.solve(zk * eye - ctrl.a, ctrl.b) for zk in z]).reshape(z.size, 3)
     if design.reference is None:
         model = np.zeros(z.size, dtype=complex)
     else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hardware.link import protocol as p
+from simulation import kernel
 from simulation.compiled import ControllerImage
 from simulation.scenario import ControllerChoice, PlantSpec, resolve
 
@@ -117,6 +119,24 @@ def test_a_controller_image_round_trips_exactly() -> None:
     assert back.name == "mrzv" and back.kind == image.kind
     for a in ("cp", "times", "amplitudes", "ad", "bd", "cm"):
         assert np.array_equal(getattr(back, a), getattr(image, a))
+
+
+def test_a_controller_image_carries_its_filter_stages_and_malformed_ones_are_refused() -> None:
+    stages = [
+        {"kind": "notch", "frequency": 1582.6, "depth": 20.0},
+        {"kind": "lead_lag", "zero": 1e3, "pole": 2e3},
+    ]
+    _, design = resolve(
+        PlantSpec(model="piezo_cruciform"), ControllerChoice(name="pi", params={"filters": stages})
+    )
+    image = ControllerImage.from_design(design, 10_000.0)
+    back = p.decode_image(p.encode_image(image))
+    assert back.stages == 2 and np.array_equal(back.sos, image.sos)
+    for count in (3.0, 2.5, -1.0, 1e12):
+        cp = image.cp.copy()
+        cp[kernel.LINEAR_SIZE] = count
+        with pytest.raises(ValueError, match="filter stages"):
+            p.decode_image(p.encode_image(dataclasses.replace(image, cp=cp)))
 
 
 def test_malformed_controller_images_are_refused() -> None:
