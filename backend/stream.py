@@ -33,6 +33,7 @@ from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.guard import too_deep
 from backend.messages import Hello
 from backend.outbox import OPCODE_BINARY, TRANSPORT_KEY, AsgiOutbox, Outbox, SocketOutbox, ws_frame
+from backend.records import rig_units
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData, CommandError
@@ -96,12 +97,8 @@ def reply_error(request_id: Any, field: str, message: str, details: Mapping[str,
 
 
 def channel_units(rig: LiveRig) -> dict[str, str]:
-    """The SI unit of every channel of ``rig``."""
-    units = {"position": "m", "command": "m", "model_position": "m", "error": "m"}
-    units.update(
-        {f"control_{name}": unit for name, unit in zip(rig.plant.inputs, rig.plant.input_units, strict=True)}
-    )
-    return {name: units.get(name, "") for name in rig.channels}
+    """The SI unit of every channel of ``rig`` (:func:`backend.records.rig_units`)."""
+    return dict(zip(rig.channels, rig_units(rig, rig.channels), strict=True))
 
 
 # ---- the hub ---------------------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ from simulation.instruments import (
 )
 from simulation.params import Params, quantity
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 BUILTIN = ("thesis-solenoid", "thesis-piezo", "example-stage")
 
@@ -325,7 +325,8 @@ def parse_rig(text: str, source: str = "rig.toml") -> RigFile:
             key = f"{key}.{inner}" if key else inner
         raise ConfigError(f"{source}: {key}: {msg}") from None
     try:
-        plant, _ = resolve(rig.plant, rig.controller)
+        plant, design = resolve(rig.plant, rig.controller)
+        check_rate(design, rig.sample_rate)
     except ScenarioError as e:
         raise ConfigError(f"{source}: {e.field}: {e.detail}") from None
     if len(rig.outputs) != plant.n_inputs:

@@ -19,7 +19,7 @@ from backend.records.models import AuditRow, CaptureRow, utcnow
 from backend.records.store import Store, jsonable
 from backend.records.traces import encode_trace
 from backend.rigs.live import LiveRig
-from backend.rigs.rig import CHANNELS, BlockData, Capture
+from backend.rigs.rig import CHANNELS, INTERNALS, BlockData, Capture
 
 log = logging.getLogger(__name__)
 
@@ -27,9 +27,12 @@ log = logging.getLogger(__name__)
 def channel_units(
     channels: Iterable[str], input_names: Iterable[str], input_units: Iterable[str]
 ) -> list[str]:
-    """The unit of each rig channel: m for positions and errors, the plant's input units for controls."""
-    by_input = {f"control_{name}": unit for name, unit in zip(input_names, input_units, strict=True)}
-    return ["m" if c in CHANNELS else by_input.get(c, "") for c in channels]
+    """The unit of each rig channel: m for positions and errors, the plant's input units for controls,
+    m s for the integrators and the first input's unit for the controller's outputs (:data:`INTERNALS`)."""
+    units = list(input_units)
+    by_name = {f"control_{name}": unit for name, unit in zip(input_names, units, strict=True)}
+    by_name |= dict(zip(INTERNALS, ("m s", "m s", units[0], units[0]), strict=True))
+    return ["m" if c in CHANNELS else by_name.get(c, "") for c in channels]
 
 
 def rig_units(rig: LiveRig, channels: Iterable[str]) -> list[str]:

@@ -25,7 +25,7 @@ from pydantic import Field, PrivateAttr, ValidationError, field_validator, model
 from hardware.config import BUILTIN, RigFile, load_rig
 from hardware.config import ConfigError as RigFileError
 from simulation.params import Params, quantity
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, SensorSpec, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, SensorSpec, check_rate, resolve
 
 
 class ConfigError(ValueError):
@@ -197,7 +197,8 @@ def parse_rigs(text: str, source: str = "rigs.toml", base: Path | None = None) -
 def _simulated(raw: dict[str, Any], label: str, source: str) -> RigConfig:
     rig: RigConfig = _validated(RigConfig, raw, label, source)
     try:
-        plant, _ = resolve(rig.plant, rig.controller)
+        plant, design = resolve(rig.plant, rig.controller)
+        check_rate(design, rig.sample_rate)
     except ScenarioError as e:
         raise ConfigError(f"{source}: rigs[{rig.id}].{e.field}: {e.detail}") from None
     if len(rig.safe_outputs) != plant.n_inputs:

@@ -46,10 +46,14 @@ from simulation.envelope import check_envelope, error_envelope, measurement_nois
 from simulation.identify.excitation import Limits, Signal, check
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")
+INTERNALS = ("integrator_e", "integrator_m", "output_unfiltered", "output_filtered")
+"""A simulated rig's controller internals, after the controls (``simulation.kernel.CS_IE`` ...
+``CS_FILTERED``): the integrators I_e and I_m (m s), the controller's output before its filter stages
+and after them, unclamped (the unit of the plant's first input; for balance control the drive k e)."""
 CAPTURES_KEPT = 20
 """Captures a rig keeps (the oldest goes first)."""
 WARM_UP_TIMEOUT = 120.0
@@ -164,6 +168,8 @@ class Rig:
 
     simulated = True
     """Whether the rig's I/O is simulated (status ``simulated``)."""
+    internals: tuple[str, ...] = ()
+    """The controller-internal channels the rig streams after its controls (:data:`INTERNALS`)."""
 
     def __init__(
         self,
@@ -187,7 +193,7 @@ class Rig:
         self.armed = False
         self.trip: dict[str, Any] | None = None
         self.setpoint = config.initial_position
-        self.channels = (*CHANNELS, *(f"control_{name}" for name in plant.inputs))
+        self.channels = (*CHANNELS, *(f"control_{name}" for name in plant.inputs), *self.internals)
         self.stats = LoopStats()
         self.pacing: dict[str, float] = {}
         self.captures: collections.deque[Capture] = collections.deque(maxlen=CAPTURES_KEPT)
@@ -716,16 +722,13 @@ class Rig:
         return self._submit(apply)
 
     def _design(self, name: str, params: dict[str, Any]) -> ControllerDesign:
-        """``name`` with ``params`` designed for the rig's plant; CommandError names a bad parameter
-        (a design's refusal that names its parameter, ``"k: ..."``, names ``params.k``)."""
+        """``name`` with ``params`` designed for the rig's plant and its rate; CommandError names a bad
+        parameter (``params.k``, ``params.filters.0.frequency``)."""
         try:
             _, design = resolve(self._plant_spec, ControllerChoice(name=name, params=params))
+            check_rate(design, self.rate)
         except ScenarioError as e:
-            field, detail = e.field.removeprefix("controller."), e.detail
-            inner, sep, rest = detail.partition(": ")
-            if field == "params" and sep and inner in CONTROLLERS[self.plant.name][name].params.model_fields:
-                field, detail = f"params.{inner}", rest
-            raise CommandError(field, detail) from None
+            raise CommandError(e.field.removeprefix("controller."), e.detail) from None
         return design
 
     def _sampled_check(
@@ -807,7 +810,7 @@ class Rig:
                 design = self._design(name, {**self.controller_params, **params})
             except CommandError as e:
                 changed = [f"params.{key}" for key in params]
-                if e.field in changed or not changed:
+                if not changed or any(e.field == c or e.field.startswith(f"{c}.") for c in changed):
                     raise
                 values = ", ".join(f"{key} = {value}" for key, value in params.items())
                 reason = e.detail if e.field == "params" else f"{e.field.removeprefix('params.')}: {e.detail}"
@@ -1057,16 +1060,23 @@ def finite(value: float) -> float | None:
 
 
 def channel_block(
-    position: FloatArray, command: FloatArray, model: FloatArray, control: FloatArray
+    position: FloatArray,
+    command: FloatArray,
+    model: FloatArray,
+    control: FloatArray,
+    internals: FloatArray | None = None,
 ) -> FloatArray:
-    """Samples x channels in the live rigs' layout: position, command, model position (the command
-    without a reference model), error (command - position), then the controls (samples x inputs);
-    non-finite values become 0."""
-    n = position.shape[0]
-    data = np.empty((n, 4 + control.shape[1]))
+    """Samples x channels in the live rigs' layout: position, command (the shaped set point the
+    controller follows), model position (the command without a reference model), error (command -
+    position), the controls (samples x inputs), then the controller's internals if given (samples x
+    :data:`INTERNALS`); non-finite values become 0."""
+    n, inputs = position.shape[0], control.shape[1]
+    extra = np.zeros((n, 0)) if internals is None else internals
+    data = np.empty((n, 4 + inputs + extra.shape[1]))
     data[:, 0] = position
     data[:, 1] = command
     data[:, 2] = np.where(np.isfinite(model), model, command)
     data[:, 3] = command - position
-    data[:, 4:] = control
+    data[:, 4 : 4 + inputs] = control
+    data[:, 4 + inputs :] = extra
     return np.where(np.isfinite(data), data, 0.0)

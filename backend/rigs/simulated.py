@@ -27,7 +27,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from backend.rigs.config import RigConfig
-from backend.rigs.rig import CommandError, FloatArray, Rig, channel_block
+from backend.rigs.rig import INTERNALS, CommandError, FloatArray, Rig, channel_block
 from simulation.controllers import ControllerDesign
 from simulation.identify.excitation import Limits
 from simulation.identify.experiment import input_direction, limits_of
@@ -43,6 +43,8 @@ DISTURBANCE_SPAN = 1000.0
 
 class SimulatedRig(Rig):
     """One simulated rig (see the module docstring)."""
+
+    internals = INTERNALS
 
     config: RigConfig
 
@@ -143,7 +145,7 @@ class SimulatedRig(Rig):
         if playback is not None:
             playback.record(block.setpoint[:played], block.control[:played], block.measured[:played])
         model = block.model_position if block.model_position is not None else block.command
-        data = channel_block(block.measured, block.command, model, block.control)
+        data = channel_block(block.measured, block.command, model, block.control, block.internals)
         self._tick_faults(n)
         return first, data
 
@@ -374,4 +376,5 @@ def _concat(a: Any, b: Any) -> Any:
         model_position=model,
         control=np.concatenate([a.control, b.control]),
         tripped=True,
+        internals=np.concatenate([a.internals, b.internals]),
     )

@@ -147,10 +147,14 @@ def test_experiment_completes_with_runs_table_exports_and_audit(server: Server) 
         "error [m]",
         "control_u1 [V]",
         "control_u2 [V]",
+        "integrator_e [m s]",  # the controller's internals (backend.rigs.rig.INTERNALS)
+        "integrator_m [m s]",
+        "output_unfiltered [V]",
+        "output_filtered [V]",
     ]
     data = np.array(rows[1:], dtype=float)
     assert (
-        data.shape == (SAMPLES, 7)
+        data.shape == (SAMPLES, 11)
         and data[200, 0] == 0.0
         and data[-1, 1] == pytest.approx(0.3e-3, abs=0.03e-3)
     )

@@ -386,9 +386,10 @@ def test_recorder_writes_commands_and_captures_off_the_loop_thread(store: Store)
     )
     assert entries["setpoint"].sample == step["sample"] and entries["setpoint"].wall_time.tzinfo is not None
     [capture] = store.captures("solenoid-x")
-    assert capture.trigger_sample == step["sample"] and capture.units == UNITS
+    internals = ["m s", "m s", "V", "V"]  # the controller's integrators and outputs (rig.INTERNALS)
+    assert capture.trigger_sample == step["sample"] and capture.units == [*UNITS, *internals]
     trace = store.capture_trace(capture.id)
-    assert trace is not None and trace.data.shape == (2200, 6) and trace.t[200] == 0.0
+    assert trace is not None and trace.data.shape == (2200, 10) and trace.t[200] == 0.0
     assert capture.metrics["settling_time"] is not None
     assert store.counts() == {"audit": 3, "captures": 1, "experiments": 0, "runs": 0}
 

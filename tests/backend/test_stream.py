@@ -20,14 +20,15 @@ from websockets.sync.client import connect
 from backend.client import ApiError, Event, Frame, Reply, StagelabClient, Stream
 from backend.frames import HEADER_SIZE, FrameError, FrameHeader, decode_frame, encode_frame, with_dropped
 from backend.messages import SERVER_MESSAGES
+from backend.rigs.rig import CHANNELS, INTERNALS
 
 from .helpers import wait_for
 
 if TYPE_CHECKING:
     from .conftest import RunningServer
 
-SOLENOID = "solenoid-x"  # 10 kHz, blocks of 100 samples, 6 channels
-PIEZO = "piezo-x"  # 10 kHz, 5 channels, settles within 0.1 % in 50 ms
+SOLENOID = "solenoid-x"  # 10 kHz, blocks of 100 samples, 10 channels (2 coils, 4 controller internals)
+PIEZO = "piezo-x"  # 10 kHz, 9 channels, settles within 0.1 % in 50 ms
 BLOCK = 100
 
 
@@ -121,14 +122,15 @@ def test_hello_then_contiguous_frames(api: StagelabClient) -> None:
         hello = s.hello
         assert hello["format"] == "SLF1" and hello["rig"] == SOLENOID and hello["operator"] is True
         assert hello["sample_rate"] == 10_000.0 and hello["decimation"] == 1
-        assert hello["channels"][:4] == ["position", "command", "model_position", "error"]
+        assert hello["channels"][:6] == [*CHANNELS, "control_u1", "control_u2"]
+        assert hello["channels"][6:] == list(INTERNALS)
         assert hello["units"]["position"] == "m" and hello["units"]["control_u1"] == "V"
         got = frames(s, 40)
     assert_contiguous(got)
     for f in got:
         h = f.header
         assert (h.channels, h.samples, h.decimation, h.dropped) == (len(hello["channels"]), BLOCK, 1, 0)
-        assert f.samples.shape == (BLOCK, 6) and np.isfinite(f.samples).all()
+        assert f.samples.shape == (BLOCK, 10) and np.isfinite(f.samples).all()
     assert got[0].header.first % BLOCK == 0
 
 
@@ -248,7 +250,7 @@ def test_foreign_origin_is_refused(api: StagelabClient, stagelab_server: tuple[s
     with pytest.raises(InvalidStatus):
         api.stream(SOLENOID, origin="http://127.0.0.1:1")
     with api.stream(SOLENOID, origin=stagelab_server[0]) as s:  # the service's own page may
-        assert s.next_frame().header.channels == 6
+        assert s.next_frame().header.channels == 10  # 4 positions, 2 coils, 4 controller internals
 
 
 def test_token_in_the_query_is_refused(api: StagelabClient, stagelab_server: tuple[str, str]) -> None:

@@ -10,7 +10,10 @@ from simulation.loop import Loop
 from tests.simulation.helpers import make
 
 RATE = 10_000.0
-STAGES = [{"kind": "notch", "frequency": 1582.6, "depth": 20.0}, {"kind": "lead_lag", "zero": 1e3, "pole": 2e3}]
+STAGES = [
+    {"kind": "notch", "frequency": 1582.6, "depth": 20.0},
+    {"kind": "lead_lag", "zero": 1e3, "pole": 2e3},
+]
 
 
 def test_the_discrete_controller_runs_the_filter_stages_as_the_loop_does() -> None:
