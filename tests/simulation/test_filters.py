@@ -213,6 +213,18 @@ def test_a_retune_at_rest_is_bumpless_and_unchanged_filters_keep_their_state() -
     assert np.array_equal(loop._cs, cs)  # same stages: integrators and filter states kept
 
 
+def test_a_switch_to_an_integrating_controller_with_filters_is_bumpless() -> None:
+    plant, design = make("piezo_cruciform", "p", controller_params={"filters": [_notch()]})
+    loop = Loop(plant, design, RATE)
+    loop.run(np.full(int(0.5 * RATE), 1e-6))
+    u_rest = loop.outputs[0]
+    _, pi = make("piezo_cruciform", "pi", controller_params={"filters": [STAGES[2], _notch(20.0)]})
+    loop.switch(pi)
+    block = loop.run(np.full(5, 1e-6))
+    assert abs(block.control[0, 0] - u_rest) < 1e-9 * abs(u_rest)  # then PI removes P's static error
+    assert block.internals[0, kernel.CS_IE] != 0.0  # the integrator carries the output
+
+
 @pytest.mark.parametrize(
     ("plant_name", "controller", "params", "step"),
     [
