@@ -171,10 +171,16 @@ def test_a_low_pass_too_low_destabilises_a_stable_loop_and_the_check_catches_it(
     assert Loop(plant, lagged, RATE, limit=1e-3).run(np.full(int(0.5 * RATE), 1e-6)).tripped
 
 
-def test_the_continuous_loop_carries_the_analog_prototypes() -> None:
-    """At 1 MHz the sampled loop's poles approach the continuous loop's, filters included."""
-    plant, design = make("piezo_cruciform", "p", controller_params={"filters": STAGES})
+@pytest.mark.parametrize(
+    ("plant_name", "controller"), [("piezo_cruciform", "p"), ("dual_solenoid", "balance")]
+)
+def test_the_continuous_loop_carries_the_analog_prototypes(plant_name: str, controller: str) -> None:
+    """At 1 MHz the sampled loop's poles approach the continuous loop's, filters included (on u, and on
+    the balance law's differential drive k e)."""
+    plant, design = make(plant_name, controller, controller_params={"filters": STAGES})
     loop = closed_loop(plant, design, 1e6)
+    _, bare = make(plant_name, controller)
+    assert loop.continuous.a.shape[0] == closed_loop(plant, bare, 1e6).continuous.a.shape[0] + 5  # 2 + 2 + 1
     continuous = np.linalg.eigvals(loop.continuous.a)
     sampled = np.log(np.linalg.eigvals(loop.a_d).astype(complex)) * 1e6
     for p in continuous:
