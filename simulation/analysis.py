@@ -140,11 +140,11 @@ def sampled_controller(form: ControllerForm) -> ControllerSystem:
     return ControllerSystem(form.f[np.ix_(keep, keep)], form.g[keep], form.e[:, keep], form.d)
 
 
-def continuous_controller(design: ControllerDesign, form: ControllerForm, dt: float) -> ControllerSystem:
-    """The continuous controller: the integrators of ``form`` (probed without filters at a tiny ``dt``,
-    s) followed by the filter stages' analog prototypes (:func:`simulation.filters.analog_state_space`)."""
+def continuous_controller(design: ControllerDesign, form: ControllerForm, rate: float) -> ControllerSystem:
+    """The continuous controller: the integrators of ``form`` (probed without filters at a fast ``rate``,
+    Hz) followed by the filter stages' analog prototypes (:func:`simulation.filters.analog_state_space`)."""
     used = [i for i in (kernel.CS_IE, kernel.CS_IM) if np.any(form.e[:, i] != 0)]
-    a_i, b_i, e_i = np.zeros((len(used), len(used))), form.g[used] / dt, form.e[:, used]
+    a_i, b_i, e_i = np.zeros((len(used), len(used))), rate * form.g[used], form.e[:, used]
     if not design.filters:
         return ControllerSystem(a_i, b_i, e_i, form.d)
     af, bf, cf, df = filters.analog_state_space(design.filters)
@@ -200,15 +200,15 @@ def closed_loop(plant: PlantModel, design: ControllerDesign, sample_rate: float)
     """Assemble ``[plant, reference model, controller states]`` in continuous and sampled time; the
     sampled loop runs the kernel's own law (filter stages as the biquads it runs), the continuous one
     the integrators and the filters' analog prototypes."""
-    dt, tiny = 1.0 / sample_rate, 1e-9
+    dt, fast = 1.0 / sample_rate, 1e9
     ref = design.reference
-    form_c = controller_form(plant, design, tiny, filtered=False)
+    form_c = controller_form(plant, design, 1 / fast, filtered=False)
     x_op = plant.rest_state(0.0, form_c.u0)
     a_p, b_p = plant_jacobian(plant, x_op, form_c.u0)
     c_p = plant.c[list(plant.linear_states)]
     empty = (np.zeros((0, 0)), np.zeros(0), np.zeros(0))
     model = empty if ref is None else (ref.a, ref.b, ref.c)
-    continuous = _interconnect((a_p, b_p, c_p), model, continuous_controller(design, form_c, tiny))
+    continuous = _interconnect((a_p, b_p, c_p), model, continuous_controller(design, form_c, fast))
     phi, gamma = zoh(a_p, b_p, dt)
     model_d = empty if ref is None else (*discretize(ref, dt), ref.c)
     sampled = _interconnect(
