@@ -427,7 +427,7 @@ def _check_controllers(rig: LiveRig, spec: ExperimentSpec) -> None:
             )
         labels[label] = i
         try:
-            design = design_for(plant, controller.name, dict(controller.params))
+            design = design_for(plant, controller.name, dict(controller.params), rig.rate)
         except CommandError as e:
             raise e.at(f"{field}.{e.field}") from None
         try:

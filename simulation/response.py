@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from simulation.loop import Block
+from simulation.loop import INTERNALS, Block, internal_units
 from simulation.plants.base import FloatArray
 from simulation.scenario import (
     Prepared,
@@ -30,7 +30,9 @@ class Response:
     ``signals`` maps each name to its samples: ``setpoint`` (the raw command, m), ``command`` (the
     shaped set point the loop follows, m), ``position`` (true, m), ``measured`` (as sensed, m),
     ``model_position`` (the reference model's output, m; only with a reference model) and
-    ``control_<input>`` (each plant input, in ``units``). ``response["position"]`` reads one.
+    ``control_<input>`` (each plant input, in ``units``), then the controller's internals
+    (:data:`simulation.loop.INTERNALS`: the integrators, m s, and its output before and after the filter
+    stages). ``response["position"]`` reads one.
     ``metrics`` are those of :data:`simulation.scenario.METRICS` (None where undefined).
     """
 
@@ -65,6 +67,9 @@ def response(prepared: Prepared, block: Block) -> Response:
     for j, (name, unit) in enumerate(zip(plant.inputs, plant.input_units, strict=True)):
         signals[f"control_{name}"] = block.control[:, j]
         units[f"control_{name}"] = unit
+    for j, (name, unit) in enumerate(zip(INTERNALS, internal_units(plant.input_units[0]), strict=True)):
+        signals[name] = block.internals[:, j]
+        units[name] = unit
     return Response(
         t=block.t,
         signals=signals,

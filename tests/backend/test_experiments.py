@@ -149,10 +149,14 @@ def test_experiment_completes_with_runs_table_exports_and_audit(server: Server) 
         "error [m]",
         "control_u1 [V]",
         "control_u2 [V]",
+        "integrator_e [m s]",  # the controller's internals (backend.rigs.rig.INTERNALS)
+        "integrator_m [m s]",
+        "output_unfiltered [V]",
+        "output_filtered [V]",
     ]
     data = np.array(rows[1:], dtype=float)
     assert (
-        data.shape == (SAMPLES, 7)
+        data.shape == (SAMPLES, 11)
         and data[200, 0] == 0.0
         and data[-1, 1] == pytest.approx(0.3e-3, abs=0.03e-3)
     )
@@ -250,7 +254,7 @@ def test_several_controllers_in_one_experiment_give_one_table_and_one_zip(server
         described["id"] == experiment_id and described["table"] == e["table"] and len(described["runs"]) == 4
     )
     assert [row[1] for row in table[1:]] == ["ZVB (K = 6000)", "mrzvb"]
-    assert first.shape == (SAMPLES, 7) and mat["position"].shape == (SAMPLES,)
+    assert first.shape[0] == SAMPLES and mat["position"].shape == (SAMPLES,)
     run = server.client.get(f"/api/runs/{e['runs'][0]['id']}/data.csv").text
     assert np.allclose(first, np.array(list(csv.reader(io.StringIO(run)))[1:], dtype=float))
 

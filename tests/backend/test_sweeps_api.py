@@ -142,9 +142,7 @@ def test_a_crash_keeps_the_stored_rows_and_marks_the_sweep_interrupted(
     server.process.send_signal(signal.SIGKILL)
     server.process.wait(30)
     _gone, alive = psutil.wait_procs(children, timeout=20)
-    assert not alive, (
-        f"orphaned after the service died: {[p.cmdline()[-1][:80] for p in alive]}"
-    )
+    assert not alive, f"orphaned after the service died: {[p.cmdline()[-1][:80] for p in alive]}"
     store = Store(f"sqlite:///{server.data_dir / 'stagelab.db'}")
     try:
         stored = store.sweep_rows(sweep_id)

@@ -42,6 +42,10 @@ def test_simulate_returns_the_contract_s_run_as_arrays_with_units() -> None:
         "measured": "m",
         "model_position": "m",
         "control_u": "m",
+        "integrator_e": "m s",
+        "integrator_m": "m s",
+        "output_unfiltered": "m",
+        "output_filtered": "m",
     }
     for name in ("t", "position", "command", "model_position"):
         values = response.t if name == "t" else response[name]
