@@ -33,6 +33,10 @@ def test_simulate_returns_the_contract_s_run_as_arrays_with_units() -> None:
         "measured",
         "model_position",
         "control_u",
+        "integrator_e",
+        "integrator_m",
+        "output_unfiltered",
+        "output_filtered",
     ]
     assert response.units == {
         "t": "s",
