@@ -245,9 +245,20 @@ class ScenarioResult(BaseModel):
     traces: Traces
 
 
+METRIC_UNITS = {
+    "overshoot_percent": "%",
+    "settling_time": "s",
+    "steady_state_error": "m",
+    "rmse": "m",
+    "peak_time": "s",
+    "final_value": "m",
+    "rise_time": "s",
+    "max_model_error": "m",
+}
+"""The SI unit of each metric a scenario can report (:class:`~simulation.metrics.StepMetrics` and the
+largest distance to the reference model)."""
 METRICS = (*(f.name for f in fields(StepMetrics)), "max_model_error")
-"""Names of the metrics a scenario can report (:class:`~simulation.metrics.StepMetrics` and the largest
-distance to the reference model, m)."""
+"""Names of the metrics a scenario can report (the keys of :data:`METRIC_UNITS`)."""
 
 
 def metric_values(prepared: Prepared, block: Block) -> dict[str, float | None]:

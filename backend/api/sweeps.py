@@ -55,6 +55,9 @@ class SweepOut(BaseModel):
     message: str | None = Field(description="Why it ended other than completed")
     spec: SweepSpec
     columns: list[str] = Field(description="The rows' columns: varied fields, stable, metrics, error")
+    units: dict[str, str] = Field(
+        description='SI unit of each varied field and metric ("1" dimensionless, "" for names and flags)'
+    )
     created: datetime
     finished: datetime | None
     progress: SweepProgress
@@ -102,6 +105,7 @@ def _out(row: SweepRow, sweeps: SweepManager) -> SweepOut:
         message=row.message,
         spec=spec,
         columns=[*spec.paths, "stable", *spec.metrics, "error"],
+        units=spec.units(),
         created=row.created,
         finished=row.finished,
         progress=SweepProgress(

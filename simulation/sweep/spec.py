@@ -20,7 +20,7 @@ from pydantic import Field, ValidationError, model_validator
 from simulation.controllers import CONTROLLERS
 from simulation.params import Params
 from simulation.plants import PLANTS
-from simulation.scenario import METRICS, Scenario, ScenarioError, resolve, validate_model
+from simulation.scenario import METRIC_UNITS, METRICS, Scenario, ScenarioError, resolve, validate_model
 
 __all__ = [
     "DEFAULT_METRICS",
@@ -132,6 +132,13 @@ class SweepSpec(Params):
         """Number of scenarios."""
         return math.prod(len(a.points()) for a in self.grid.values()) * (self.random.n if self.random else 1)
 
+    def units(self) -> dict[str, str]:
+        """The SI unit of each numeric column of the table: the varied fields' ("1" dimensionless, ""
+        for names and flags) and the metrics'. The spec must have passed :func:`parse_spec`."""
+        base = Scenario.model_validate(self.base)
+        fields = {path: check_path(base, path) for path in self.paths}
+        return {**fields, **{name: METRIC_UNITS[name] for name in self.metrics}}
+
 
 def _params_model(annotation: Any) -> type[Params] | None:
     """The Params model a field holds (also inside ``X | None``), or None."""
@@ -142,8 +149,9 @@ def _params_model(annotation: Any) -> type[Params] | None:
     return None
 
 
-def check_path(base: Scenario, path: str) -> None:
-    """Raise ValueError unless ``path`` names one leaf field of ``base`` that a sweep may vary."""
+def check_path(base: Scenario, path: str) -> str:
+    """The SI unit of the leaf field of ``base`` that ``path`` names ("" when it has none: a name, a
+    flag); ValueError unless a sweep may vary it."""
     model: type[Params] = Scenario
     parts = path.split(".")
     for depth, name in enumerate(parts):
@@ -160,7 +168,8 @@ def check_path(base: Scenario, path: str) -> None:
         if inner is None:
             if depth != len(parts) - 1:
                 raise ValueError(f"{'.'.join(parts[: depth + 1])} has no fields")
-            return
+            extra = model.model_fields[name].json_schema_extra
+            return str(extra.get("unit", "")) if isinstance(extra, dict) else ""
         model = inner
     raise ValueError("names a group of fields, not one field")
 

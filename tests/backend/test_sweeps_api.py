@@ -67,6 +67,12 @@ def test_a_reader_runs_a_sweep_and_gets_the_engines_rows(server: RunningServer) 
         assert out["status"] == "completed" and out["message"] is None, out
         assert out["progress"] == {"done": 9, "stored": 9, "total": 9, "fraction": 1.0}
         assert out["columns"] == [*GRID, "stable", "overshoot_percent", "rmse", "error"]
+        assert out["units"] == {
+            "plant.params.coulomb": "m/s^2",
+            "controller.params.k_mp": "1",
+            "overshoot_percent": "%",
+            "rmse": "m",
+        }
         rows = client.get(f"/api/sweeps/{sweep_id}/rows").json()
         with LocalExecutor(1) as here:
             assert rows == run_sweep(parse_spec(SPEC), here)  # the same rows, in input order
@@ -142,9 +148,7 @@ def test_a_crash_keeps_the_stored_rows_and_marks_the_sweep_interrupted(
     server.process.send_signal(signal.SIGKILL)
     server.process.wait(30)
     _gone, alive = psutil.wait_procs(children, timeout=20)
-    assert not alive, (
-        f"orphaned after the service died: {[p.cmdline()[-1][:80] for p in alive]}"
-    )
+    assert not alive, f"orphaned after the service died: {[p.cmdline()[-1][:80] for p in alive]}"
     store = Store(f"sqlite:///{server.data_dir / 'stagelab.db'}")
     try:
         stored = store.sweep_rows(sweep_id)

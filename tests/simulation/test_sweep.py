@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from simulation.scenario import ScenarioError, run_scenario
+from simulation.scenario import METRIC_UNITS, METRICS, ScenarioError, run_scenario
 from simulation.sweep import LocalExecutor, parse_spec, run_sweep, write_table
 from simulation.sweep.design import design
 from simulation.sweep.engine import plan_of, run_chunk
@@ -103,6 +103,31 @@ def test_grid_is_the_product_of_axes_times_each_random_draw() -> None:
     assert design(spec) == values  # the seed makes it repeatable
     other = parse_spec({**spec.model_dump(), "random": {**spec.random.model_dump(), "seed": 8}})  # type: ignore[union-attr]
     assert [v[2] for v in design(other)[:4]] != draws
+
+
+def test_units_name_each_varied_field_and_metric() -> None:
+    assert tuple(METRIC_UNITS) == METRICS
+    spec = parse_spec(
+        {
+            "base": base(),
+            "grid": {
+                "duration": [0.01, 0.02],
+                "controller.params.k_mp": [0.5],
+                "plant.model": ["friction_oscillator"],
+            },
+            "random": {"n": 2, "vary": {"sensor.noise_std": {"uniform": [0, 1e-9]}}},
+            "metrics": ["rmse", "overshoot_percent", "settling_time"],
+        }
+    )
+    assert spec.units() == {
+        "duration": "s",
+        "controller.params.k_mp": "1",
+        "plant.model": "",
+        "sensor.noise_std": "m",
+        "rmse": "m",
+        "overshoot_percent": "%",
+        "settling_time": "s",
+    }
 
 
 def test_latin_hypercube_has_one_draw_per_stratum_and_maps_the_distributions() -> None:

@@ -4476,6 +4476,13 @@ export interface components {
              */
             columns: string[];
             /**
+             * Units
+             * @description SI unit of each varied field and metric ("1" dimensionless, "" for names and flags)
+             */
+            units: {
+                [key: string]: string;
+            };
+            /**
              * Created
              * Format: date-time
              */
