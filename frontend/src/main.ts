@@ -13,6 +13,7 @@ import { Header } from "./panels/header";
 import { IdentifyPanel } from "./panels/identify";
 import { ScenePanel } from "./panels/scene";
 import { ShaperPanel } from "./panels/shaper";
+import { SweepPanel } from "./panels/sweeps";
 import { LiveScope } from "./scope/live";
 import { StreamConnection } from "./stream/connection";
 import { tabs } from "./tabs";
@@ -42,6 +43,7 @@ const shaper = new ShaperPanel(ctx, captures);
 const disturb = new DisturbancePanel(ctx);
 const experiments = new ExperimentPanel(ctx);
 const scene = new ScenePanel(ctx);
+const sweeps = new SweepPanel(ctx);
 // a shaper designed from an identification goes to the Shaper tab, to be previewed and applied there
 // reference-model parameters from one go into the controller's form, pending until applied there
 const identify = new IdentifyPanel(
@@ -75,6 +77,7 @@ app.replaceChildren(
       { id: "shaper", title: "Shaper", panel: shaper.element },
       { id: "experiments", title: "Experiments", panel: experiments.element },
       { id: "identify", title: "Identify", panel: identify.element },
+      { id: "sweeps", title: "Sweeps", panel: sweeps.element },
       { id: "disturbances", title: "Disturbances & faults", panel: disturb.element },
       { id: "scene", title: "3D view", panel: scene.element },
     ])),
