@@ -111,6 +111,9 @@ describe("units", () => {
     expect(cellText(2.5e-8, "m")).toBe("25 nm");
     expect(cellText(0.0123, "s")).toBe("12.3 ms");
     expect(cellText(12.5, "%")).toBe("12.5 %");
+    expect(cellText(2.2e-14, "%")).toBe("0 %");
+    expect(cellText(0.9167, "m/s^2")).toBe("0.9167 m/s^2");
+    expect(cellText(333, "1/s")).toBe("333 1/s");
     expect(cellText(-0.5, "1")).toBe("-0.5");
     expect(cellText(null, "m")).toBe("–");
     expect(cellText(false, undefined)).toBe("false");

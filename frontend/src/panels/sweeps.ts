@@ -14,6 +14,8 @@ import { humanise, unitLabel } from "../units";
 type Sweep = components["schemas"]["SweepOut"];
 
 const PAGE = 50;
+/** Rows the tab holds for its pictures and table (about 1 kB each in the browser). */
+const MAX_ROWS = 200_000;
 const EXPORTS: [string, string][] = [
   ["csv", "CSV"],
   ["jsonl", "JSON lines"],
@@ -29,7 +31,7 @@ export class SweepPanel {
   readonly element: HTMLElement;
   private preset = h("select", { id: "sweep-preset" });
   private editor = h("textarea", { id: "sweep-spec", rows: "16", spellcheck: "false", class: "code" });
-  private status = h("div", { class: "field-error", role: "alert", id: "sweep-status" });
+  private status = h("div", { class: "status-line", role: "status", id: "sweep-status" });
   private startButton = h("button", { type: "submit", id: "sweep-start", class: "primary" }, "Start sweep");
   private cancelButton = h("button", { type: "button", id: "sweep-cancel", disabled: true }, "Cancel");
   private progress = h("progress", { id: "sweep-progress", max: "1", value: "0", "aria-label": "Sweep progress" });
@@ -50,6 +52,8 @@ export class SweepPanel {
   private rows: Row[] = [];
   private page = 0;
   private polling = 0;
+  /** The sweep being opened: a late answer for another is dropped. */
+  private opening = 0;
 
   constructor(private ctx: Context) {
     this.preset.append(...PRESETS.map((p) => h("option", { value: p.id }, p.title)));
@@ -149,17 +153,21 @@ export class SweepPanel {
       this.rows = [];
       this.page = 0;
     }
+    this.opening = id;
     const sweep = await this.ctx.api.call("get", "/api/sweeps/{sweep_id}", { path: { sweep_id: id } });
-    if (sweep.progress.stored > this.rows.length) {
+    while (this.opening === id && this.rows.length < Math.min(sweep.progress.stored, MAX_ROWS)) {
       const more = await this.ctx.api.call("get", "/api/sweeps/{sweep_id}/rows", { path: { sweep_id: id }, query: { offset: this.rows.length, limit: 100_000 } });
+      if (this.opening !== id || !more.length) break;
       this.rows.push(...(more as Row[]));
     }
+    if (this.opening !== id) return; // another sweep was chosen meanwhile
     const first = this.sweep?.id !== id;
     this.sweep = sweep;
     const p = sweep.progress;
     this.progress.value = p.fraction;
     this.progress.dataset.status = sweep.status;
-    this.progressText.textContent = `Sweep #${id}: ${sweep.status} — ${p.done}/${p.total} scenarios${sweep.message ? ` — ${humanise(sweep.message)}` : ""}`;
+    const capped = p.stored > MAX_ROWS ? ` (the first ${MAX_ROWS.toLocaleString()} rows shown: the whole table is in the exports)` : "";
+    this.progressText.textContent = `Sweep #${id}: ${sweep.status} — ${p.done}/${p.total} scenarios${capped}${sweep.message ? ` — ${humanise(sweep.message)}` : ""}`;
     const running = sweep.status === "running";
     this.cancelButton.disabled = !running;
     if (first) this.choices();

@@ -1,7 +1,7 @@
 // The sweep's pictures as SVG: a heatmap of a metric over two varied fields (unstable and error cells
 // hatched and crossed, a colour bar in the metric's unit) and a histogram of a metric.
-import { fmt, fmtSI, unitLabel } from "../units";
-import { cellText, colourAt, logRange, scaleOf, valueRange, type Axis, type Bins, type Cell } from "./table";
+import { unitLabel } from "../units";
+import { cellText, colourAt, logRange, scaleOf, valueRange, type Axis, type Bins, type Cell, type Value } from "./table";
 
 const NS = "http://www.w3.org/2000/svg";
 
@@ -12,10 +12,9 @@ function el(tag: string, attrs: Record<string, string | number>, ...children: (N
   return e;
 }
 
-/** A tick's text for a value of a field in ``unit``: engineering format with the unit's prefix. */
-function tick(value: unknown, unit: string): string {
-  if (typeof value !== "number") return String(value);
-  return unit && unit !== "1" ? fmtSI(value, unit, 3) : fmt(value, 3);
+/** A tick's text for a value of a field in ``unit``, as in the table. */
+function tick(value: Value, unit: string): string {
+  return typeof value === "number" ? cellText(value, unit) : String(value);
 }
 
 const STATE_TEXT = { unstable: "unstable", error: "error", undefined: "undefined", missing: "not computed yet" };
@@ -79,7 +78,7 @@ export function histogramSvg(bins: Bins, metric: string, unit: string): SVGEleme
   const top = 10;
   const w = 480;
   const hgt = 180;
-  const width = left + w + 20;
+  const width = left + w + 50;
   const height = top + hgt + 44;
   const svg = el("svg", { width, height, viewBox: `0 0 ${width} ${height}`, role: "img", "aria-label": `histogram of ${metric}` });
   const most = Math.max(1, ...bins.counts);

@@ -176,7 +176,12 @@ export function heading(column: string, units: Record<string, string>): string {
 /** A cell's text: a quantity in engineering format with its unit, a flag or name as it is, an error's field. */
 export function cellText(value: Value, unit: string | undefined): string {
   if (value === null || value === undefined) return "–";
-  if (typeof value === "number") return unit && unit !== "1" ? fmtSI(value, unit) : fmt(value);
+  if (typeof value === "number") {
+    if (!unit || unit === "1") return fmt(value);
+    // a compound unit (m/s^2) takes no prefix; a percentage's round-off (1e-14 %) reads 0
+    if (/[/^]/.test(unit) && unit !== "1/s") return `${fmt(value)} ${unitLabel(unit)}`;
+    return fmtSI(value, unit, 4, unit === "%" ? 1e-9 : undefined);
+  }
   if (typeof value === "object") return `${value.field}: ${value.message}`;
   return String(value);
 }
