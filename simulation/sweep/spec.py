@@ -9,6 +9,7 @@ field's range gives that scenario an error row, never a spec error.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import types
 import typing
@@ -133,11 +134,15 @@ class SweepSpec(Params):
         return math.prod(len(a.points()) for a in self.grid.values()) * (self.random.n if self.random else 1)
 
     def units(self) -> dict[str, str]:
-        """The SI unit of each numeric column of the table: the varied fields' ("1" dimensionless, ""
-        for names and flags) and the metrics'. The spec must have passed :func:`parse_spec`."""
-        base = Scenario.model_validate(self.base)
-        fields = {path: check_path(base, path) for path in self.paths}
-        return {**fields, **{name: METRIC_UNITS[name] for name in self.metrics}}
+        """The SI unit of each column of the table: the varied fields' ("1" dimensionless, "" for names
+        and flags, and for any field a stored spec of an older version no longer names) and the metrics'."""
+        fields = dict.fromkeys(self.paths, "")
+        with contextlib.suppress(ValidationError):
+            base = Scenario.model_validate(self.base)
+            for path in self.paths:
+                with contextlib.suppress(ValueError, KeyError):
+                    fields[path] = check_path(base, path)
+        return {**fields, **{name: METRIC_UNITS.get(name, "") for name in self.metrics}}
 
 
 def _params_model(annotation: Any) -> type[Params] | None:

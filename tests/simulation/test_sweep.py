@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from simulation.scenario import METRIC_UNITS, METRICS, ScenarioError, run_scenario
-from simulation.sweep import LocalExecutor, parse_spec, run_sweep, write_table
+from simulation.sweep import LocalExecutor, SweepSpec, parse_spec, run_sweep, write_table
 from simulation.sweep.design import design
 from simulation.sweep.engine import plan_of, run_chunk
 
@@ -124,6 +124,17 @@ def test_units_name_each_varied_field_and_metric() -> None:
         "controller.params.k_mp": "1",
         "plant.model": "",
         "sensor.noise_std": "m",
+        "rmse": "m",
+        "overshoot_percent": "%",
+        "settling_time": "s",
+    }
+    # a stored spec that this version no longer reads (a renamed parameter) still names its columns
+    old = SweepSpec.model_validate(
+        {**spec.model_dump(), "grid": {"controller.params.kmp": [1.0], "duration": [0.1]}, "random": None}
+    )
+    assert old.units() == {
+        "controller.params.kmp": "",
+        "duration": "s",
         "rmse": "m",
         "overshoot_percent": "%",
         "settling_time": "s",
