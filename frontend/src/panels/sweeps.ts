@@ -237,8 +237,11 @@ export class SweepPanel {
       .map((r) => [r[field] as number, r[metric] as number])
       .sort((a, b) => a[0] - b[0]);
     const fieldUnit = unitLabel(s.units[field]);
+    // a log x axis for a log-uniform draw, a logspace axis or values that are log-spaced
+    const xLog = Boolean(s.spec.random?.vary[field]?.log_uniform || s.spec.grid?.[field]?.logspace || axesOf(this.rows, [field])[0].log);
     this.scatter = new Chart(this.scatterBox, {
-      xLabel: fieldUnit ? `${field} [${fieldUnit}]` : field,
+      xLabel: `${fieldUnit ? `${field} [${fieldUnit}]` : field}${xLog ? " (log)" : ""}`,
+      xLog,
       yLabel: metric,
       yUnit: s.units[metric] || "1",
       points: true,
