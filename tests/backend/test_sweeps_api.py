@@ -67,6 +67,12 @@ def test_a_reader_runs_a_sweep_and_gets_the_engines_rows(server: RunningServer) 
         assert out["status"] == "completed" and out["message"] is None, out
         assert out["progress"] == {"done": 9, "stored": 9, "total": 9, "fraction": 1.0}
         assert out["columns"] == [*GRID, "stable", "overshoot_percent", "rmse", "error"]
+        assert out["units"] == {
+            "plant.params.coulomb": "m/s^2",
+            "controller.params.k_mp": "1",
+            "overshoot_percent": "%",
+            "rmse": "m",
+        }
         rows = client.get(f"/api/sweeps/{sweep_id}/rows").json()
         with LocalExecutor(1) as here:
             assert rows == run_sweep(parse_spec(SPEC), here)  # the same rows, in input order
