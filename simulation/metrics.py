@@ -78,20 +78,31 @@ class Metrics(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     overshoot_percent: float | None = Field(
-        description="Peak beyond the final value in the step's direction, % of the step"
+        description="Peak beyond the final value in the step's direction, % of the step",
+        json_schema_extra={"unit": "%"},
     )
     settling_time: float | None = Field(
-        description="Time after the step until it stays in the band, s (None: not settled within the record)"
+        description="Time after the step until it stays in the band, s (None: not settled within the record)",
+        json_schema_extra={"unit": "s"},
     )
-    steady_state_error: float | None = Field(description="Set point minus final value, m")
+    steady_state_error: float | None = Field(
+        description="Set point minus final value, m", json_schema_extra={"unit": "m"}
+    )
     rmse: float | None = Field(
-        description="RMS error against the set point over the record after the step, m"
+        description="RMS error against the set point over the record after the step, m",
+        json_schema_extra={"unit": "m"},
     )
     peak_time: float | None = Field(
-        None, description="Time of the peak after the step, s (None: no overshoot)"
+        None,
+        description="Time of the peak after the step, s (None: no overshoot)",
+        json_schema_extra={"unit": "s"},
     )
-    final_value: float | None = Field(None, description="Mean of the last 10 % of the record, m")
-    rise_time: float | None = Field(None, description="10 % to 90 % rise time, s")
+    final_value: float | None = Field(
+        None, description="Mean of the last 10 % of the record, m", json_schema_extra={"unit": "m"}
+    )
+    rise_time: float | None = Field(
+        None, description="10 % to 90 % rise time, s", json_schema_extra={"unit": "s"}
+    )
 
 
 def _first_crossing(t: FloatArray, progress: FloatArray, level: float) -> float | None:

@@ -211,7 +211,7 @@ class ScenarioMetrics(Metrics):
     ``final_value`` and ``rise_time``), and the largest ``|model_position - position|`` (m; null without a
     reference model)."""
 
-    max_model_error: float | None = Field(description="m")
+    max_model_error: float | None = Field(description="m", json_schema_extra={"unit": "m"})
 
 
 class TraceUnits(BaseModel):
@@ -265,18 +265,11 @@ class ScenarioResult(BaseModel):
     traces: Traces
 
 
-METRIC_UNITS = {
-    "overshoot_percent": "%",
-    "settling_time": "s",
-    "steady_state_error": "m",
-    "rmse": "m",
-    "peak_time": "s",
-    "final_value": "m",
-    "rise_time": "s",
-    "max_model_error": "m",
+METRIC_UNITS: dict[str, str] = {
+    name: str((field.json_schema_extra or {})["unit"])  # type: ignore[index]
+    for name, field in ScenarioMetrics.model_fields.items()
 }
-"""The SI unit of each metric a scenario can report (:class:`~simulation.metrics.StepMetrics` and the
-largest distance to the reference model)."""
+"""The SI unit of each metric a scenario can report (:class:`ScenarioMetrics`' field units)."""
 METRICS = (*(f.name for f in fields(StepMetrics)), "max_model_error")
 """Names of the metrics a scenario can report (the keys of :data:`METRIC_UNITS`)."""
 
