@@ -11,6 +11,7 @@ import { DisturbancePanel } from "./panels/disturb";
 import { ExperimentPanel } from "./panels/experiments";
 import { Header } from "./panels/header";
 import { IdentifyPanel } from "./panels/identify";
+import { RecorderPanel } from "./panels/recorder";
 import { ScenePanel } from "./panels/scene";
 import { ShaperPanel } from "./panels/shaper";
 import { LiveScope } from "./scope/live";
@@ -42,6 +43,7 @@ const shaper = new ShaperPanel(ctx, captures);
 const disturb = new DisturbancePanel(ctx);
 const experiments = new ExperimentPanel(ctx);
 const scene = new ScenePanel(ctx);
+const recorder = new RecorderPanel(ctx);
 // a shaper designed from an identification goes to the Shaper tab, to be previewed and applied there
 // reference-model parameters from one go into the controller's form, pending until applied there
 const identify = new IdentifyPanel(
@@ -75,6 +77,7 @@ app.replaceChildren(
       { id: "shaper", title: "Shaper", panel: shaper.element },
       { id: "experiments", title: "Experiments", panel: experiments.element },
       { id: "identify", title: "Identify", panel: identify.element },
+      { id: "recorder", title: "Recorder", panel: recorder.element },
       { id: "disturbances", title: "Disturbances & faults", panel: disturb.element },
       { id: "scene", title: "3D view", panel: scene.element },
     ])),

@@ -44,6 +44,13 @@ function drawBand(u: uPlot, s: number): void {
   ctx.restore();
 }
 
+/** What fired a capture: a step, or the channel trigger (its channel, edge and cause). */
+function source(c: CaptureFull): string {
+  const t = c.trigger_config;
+  if (c.source !== "trigger" || !t) return "step";
+  return `trigger: ${t.channel} ${t.edge}${t.cause === "timeout" ? " (auto timeout)" : ""} #${t.number}`;
+}
+
 export class CapturePanel {
   readonly element: HTMLElement;
   captures: CaptureFull[] = [];
@@ -224,6 +231,7 @@ export class CapturePanel {
         "tr",
         { "data-capture": String(c.id), class: c === this.shown ? "current" : "" },
         h("td", {}, String(c.id)),
+        h("td", { "data-source": c.source }, source(c)),
         h("td", {}, c.controller.name),
         h("td", {}, `${fmt(c.initial * f)} → ${fmt(c.setpoint * f)}`),
         h("td", { "data-metric": "overshoot" }, fmt(m.overshoot_percent, 3)),
@@ -244,7 +252,7 @@ export class CapturePanel {
           h(
             "tr",
             {},
-            ...["#", "controller", `step [${lengthLabel(unit)}]`, "overshoot [%]", "settling time", `steady-state error [${lengthLabel(fine)}]`, `RMSE [${lengthLabel(fine)}]`, ""].map((t) => h("th", { scope: "col" }, t)),
+            ...["#", "source", "controller", `step [${lengthLabel(unit)}]`, "overshoot [%]", "settling time", `steady-state error [${lengthLabel(fine)}]`, `RMSE [${lengthLabel(fine)}]`, ""].map((t) => h("th", { scope: "col" }, t)),
           ),
         ),
         h("tbody", {}, ...rows),

@@ -1,8 +1,10 @@
-// Experiments: controller, set points and repeats; a progress bar while it runs; the results table of
+// Experiments: one controller or several in turn (each with its parameters and table label), set points
+// and repeats; a progress bar while it runs; the results table of
 // means and standard deviations (Tables 7.2-7.7); run overlays across experiments; CSV and .mat exports;
 // a chosen run replayed on a model and its power spectral density.
 import type { components } from "../api/schema";
 import { ApiError } from "../api/client";
+import { controllersPart, duplicateLabels, groupRows, runLabel, specLabels, splitErrors, type ControllerEntry } from "../experiments/spec";
 import { act, setHold, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
@@ -28,13 +30,87 @@ export function parseTraceCsv(text: string): Record<string, number[]> {
 }
 
 const DASHES: (number[] | undefined)[] = [undefined, [8, 4], [2, 3], [12, 3, 2, 3]];
+const MAX_CONTROLLERS = 10;
+
+/** One controller of the experiment builder: its name from the rig's catalog, its parameter form, its
+ * optional label, and the refusals that name it. */
+class ControllerSlot {
+  readonly element: HTMLElement;
+  readonly select: HTMLSelectElement;
+  readonly label: HTMLInputElement;
+  readonly remove: HTMLButtonElement;
+  readonly errors: HTMLElement;
+  private title: HTMLElement;
+  private formBox: HTMLElement;
+  form: SchemaForm | null = null;
+  private prefix = "exp-param";
+
+  constructor(private ctx: Context, name: string, onRemove: () => void) {
+    this.select = h("select", {}, ...(ctx.status?.controllers ?? []).map((n) => h("option", { value: n }, n)));
+    this.select.value = name;
+    this.label = h("input", { type: "text", autocomplete: "off", maxlength: "64" });
+    this.remove = h("button", { type: "button", class: "small" }, "Remove");
+    this.remove.addEventListener("click", onRemove);
+    this.errors = h("div", { class: "field-error", role: "alert" });
+    this.title = h("legend", {});
+    this.formBox = h("div", { class: "form-box" });
+    this.select.addEventListener("change", () => this.buildForm(null));
+    this.element = h(
+      "fieldset",
+      { class: "controller-entry" },
+      this.title,
+      h("div", { class: "field-row" }, labelled("Controller", this.select), labelled("Label in the table", this.label), this.remove),
+      h("details", {}, h("summary", {}, "Controller parameters"), this.formBox),
+      this.errors,
+    );
+  }
+
+  /** Ids and title for position ``i`` (the first keeps the one-controller ids); the form keeps its values. */
+  place(i: number, only: boolean): void {
+    const n = i === 0 ? "" : `-${i + 1}`;
+    this.element.dataset.entry = String(i);
+    this.select.id = `experiment-controller${n}`;
+    this.label.id = `experiment-label${n}`;
+    this.errors.id = `experiment-controller-errors${n}`;
+    this.remove.id = `experiment-remove${n}`;
+    for (const l of this.element.querySelectorAll(":scope > .field-row label")) (l as HTMLLabelElement).htmlFor = l.nextElementSibling?.id ?? "";
+    this.remove.disabled = only;
+    this.title.textContent = `Controller ${i + 1}`;
+    this.label.placeholder = this.select.value;
+    this.prefix = `exp-param${n}`;
+    this.buildForm(this.form?.result().value ?? null);
+  }
+
+  /** The parameter form for the chosen controller: ``values``, else the rig's when it runs it, else its defaults. */
+  buildForm(values: Record<string, unknown> | null): void {
+    const info = this.ctx.controllerInfo(this.select.value);
+    this.label.placeholder = this.select.value;
+    this.formBox.replaceChildren();
+    this.form = null;
+    if (!info) return;
+    const s = this.ctx.status;
+    const v = values ?? (s && s.controller.name === this.select.value ? s.controller.params : info.defaults);
+    this.form = new SchemaForm(info.schema, v, { idPrefix: this.prefix });
+    this.formBox.append(this.form.element);
+  }
+
+  entry(): ControllerEntry {
+    return { name: this.select.value, params: this.form?.result().value ?? {}, label: this.label.value };
+  }
+
+  /** Show the refusals naming this controller (keys: ``params.k``, ``name``, ``label``, "" for the whole). */
+  showErrors(fields: Record<string, string>): void {
+    this.errors.textContent = Object.entries(fields).map(([k, v]) => (k ? `${k}: ${humanise(v)}` : humanise(v))).join("; ");
+    this.form?.setServerErrors(Object.fromEntries(Object.entries(fields).filter(([k]) => k.startsWith("params."))));
+  }
+}
 
 export class ExperimentPanel {
   readonly element: HTMLElement;
   private fieldset: HTMLFieldSetElement;
-  private controller: HTMLSelectElement;
-  private formBox: HTMLElement;
-  private form: SchemaForm | null = null;
+  private slots: ControllerSlot[] = [];
+  private slotBox: HTMLElement;
+  private add: HTMLButtonElement;
   private setpoints: HTMLInputElement;
   private repeats: HTMLInputElement;
   private settle: HTMLInputElement;
@@ -61,9 +137,9 @@ export class ExperimentPanel {
     this.replay = new ReplayView(ctx, "run");
     this.spectrum = new SpectrumView(ctx, "run", { channel: "error", part: "before" });
     this.analysed = h("p", { class: "muted", id: "run-analysed" }, "Press “analyse” on a completed run to replay it on a model or see its spectrum.");
-    this.controller = h("select", { id: "experiment-controller" });
-    this.controller.addEventListener("change", () => this.buildForm());
-    this.formBox = h("div", { class: "form-box" });
+    this.slotBox = h("div", { class: "controller-entries" });
+    this.add = h("button", { type: "button", id: "experiment-add-controller" }, "Add controller");
+    this.add.addEventListener("click", () => this.addSlot(this.slots.at(-1)?.select.value ?? ""));
     const unit = () => {
       const e = h("span", { class: "field-unit" });
       this.unitSpans.push(e);
@@ -87,8 +163,8 @@ export class ExperimentPanel {
     const form = h(
       "form",
       { class: "experiment-form", "aria-label": "New experiment" },
-      h("div", { class: "field-row" }, labelled("Controller", this.controller)),
-      h("details", {}, h("summary", {}, "Controller parameters"), this.formBox),
+      this.slotBox,
+      h("div", { class: "button-row" }, this.add, h("span", { class: "field-hint" }, "several controllers run in turn, each for every set point and repeat")),
       h("div", { class: "field" }, h("label", { for: "experiment-setpoints" }, "Set points ", unit()), this.setpoints, h("div", { class: "field-hint" }, "comma-separated, within the travel")),
       h("div", { class: "field-row" }, labelled("Repeats", this.repeats), labelled("Settle time [s]", this.settle), h("div", { class: "control" }, h("label", { for: "experiment-initial" }, "Start at ", unit()), this.initial)),
       this.errors,
@@ -123,9 +199,8 @@ export class ExperimentPanel {
       clearTimeout(this.polling);
       this.current = null;
       setHold(ctx, null);
-      this.controller.replaceChildren(...s.controllers.map((n) => h("option", { value: n }, n)));
-      this.controller.value = s.controller.name;
-      this.buildForm();
+      this.slots = [];
+      this.addSlot(s.controller.name);
       const f = lengthFactor(ctx.unit);
       for (const e of this.unitSpans) e.textContent = `[${lengthLabel(ctx.unit)}]`;
       const [lo, hi] = s.travel;
@@ -138,15 +213,21 @@ export class ExperimentPanel {
     });
   }
 
-  private buildForm(): void {
-    const info = this.ctx.controllerInfo(this.controller.value);
-    this.formBox.replaceChildren();
-    this.form = null;
-    if (!info) return;
-    const s = this.ctx.status;
-    const values = s && s.controller.name === this.controller.value ? s.controller.params : info.defaults;
-    this.form = new SchemaForm(info.schema, values, { idPrefix: "exp-param" });
-    this.formBox.append(this.form.element);
+  private addSlot(name: string): void {
+    if (this.slots.length >= MAX_CONTROLLERS) return;
+    const slot: ControllerSlot = new ControllerSlot(this.ctx, name, () => {
+      this.slots = this.slots.filter((x) => x !== slot);
+      this.placeSlots();
+    });
+    slot.buildForm(null);
+    this.slots.push(slot);
+    this.placeSlots();
+  }
+
+  private placeSlots(): void {
+    this.slots.forEach((x, i) => x.place(i, this.slots.length === 1));
+    this.slotBox.replaceChildren(...this.slots.map((x) => x.element));
+    this.add.disabled = this.slots.length >= MAX_CONTROLLERS;
   }
 
   private async loadHistory(select?: number): Promise<void> {
@@ -155,7 +236,7 @@ export class ExperimentPanel {
     const list = (await this.ctx.api.call("get", "/api/experiments", { query: { rig, limit: 50 } })) as Experiment[];
     this.history.replaceChildren(
       h("option", { value: "" }, list.length ? "(choose an experiment)" : "(no experiments yet)"),
-      ...list.map((e) => h("option", { value: String(e.id) }, `#${e.id} ${String((e.spec.controller as { name?: string })?.name ?? "")} — ${e.status} — ${new Date(e.created).toLocaleString()}`)),
+      ...list.map((e) => h("option", { value: String(e.id) }, `#${e.id} ${specLabels(e.spec).join(", ")} — ${e.status} — ${new Date(e.created).toLocaleString()}`)),
     );
     const running = list.find((e) => e.status === "running");
     if (select !== undefined) this.history.value = String(select);
@@ -177,12 +258,18 @@ export class ExperimentPanel {
     if (settle === null || settle <= 0 || settle > 60) errs.push("settle time: between 0 and 60 s");
     const initial = this.initial.value.trim() ? parseNumber(this.initial.value) : null;
     if (this.initial.value.trim() && initial === null) errs.push("start: not a number");
-    const params = this.form?.result();
-    if (params && !params.valid) errs.push(`controller parameters: ${Object.entries(params.errors).map(([k, v]) => `${k} ${v}`).join(", ")}`);
+    const entries = this.slots.map((x) => x.entry());
+    const dup = duplicateLabels(entries);
+    this.slots.forEach((x, i) => {
+      const r = x.form?.result();
+      const bad = [...(r && !r.valid ? Object.entries(r.errors).map(([k, v]) => `${k} ${v}`) : []), ...(dup.has(i) ? [dup.get(i)!] : [])];
+      x.errors.textContent = bad.join("; ");
+      if (bad.length) errs.push(`controller ${i + 1}: see its entry`);
+    });
     this.errors.textContent = errs.join("; ");
     if (errs.length) return null;
     return {
-      controller: { name: this.controller.value, params: params?.value ?? {} },
+      ...controllersPart(entries),
       setpoints: sp.map((v) => (v as number) / f),
       repeats: repeats!,
       settle_time: settle!,
@@ -199,7 +286,7 @@ export class ExperimentPanel {
       try {
         return await this.ctx.api.call("post", "/api/rigs/{rig_id}/experiments", { path: { rig_id: rig }, body: spec });
       } catch (e) {
-        if (e instanceof ApiError && Object.keys(e.fields).length) this.errors.textContent = humanise(e.message);
+        if (e instanceof ApiError && Object.keys(e.fields).length) this.showRefusal(e.fields);
         throw e;
       }
     });
@@ -209,6 +296,15 @@ export class ExperimentPanel {
     this.out.textContent = `Experiment #${id} started: it runs until its outcome shows here.`;
     await this.loadHistory(id);
     this.follow(id);
+  }
+
+  /** A refusal's fields: each controller's next to its entry, the others under the form. */
+  private showRefusal(fields: Record<string, string>): void {
+    const { entries, other } = splitErrors(fields);
+    this.slots.forEach((x, i) => x.showErrors(entries.get(i) ?? {}));
+    const rest = Object.entries(other).map(([k, v]) => (k ? `${k}: ${v}` : v));
+    if (entries.size) rest.push(`see controller ${[...entries.keys()].map((i) => i + 1).join(", ")}`);
+    this.errors.textContent = humanise(rest.join("; "));
   }
 
   private follow(id: number): void {
@@ -255,7 +351,9 @@ export class ExperimentPanel {
   private showProgress(d: Detail | Experiment): void {
     const p = d.progress;
     this.progress.value = p.fraction;
-    const phase = p.current ? `run ${p.current.index + 1} of ${p.total_runs}: ${p.current.phase}` : "";
+    const c = p.current;
+    const phase = c ? `run ${c.index + 1} of ${p.total_runs} (${c.controller}, set point ${fmt(c.setpoint * lengthFactor(this.ctx.unit))} ${lengthLabel(this.ctx.unit)}): ${c.phase}` : "";
+    this.progress.dataset.controller = c?.controller ?? "";
     this.progressText.textContent = `Experiment #${d.id}: ${d.status} — ${p.completed_runs}/${p.total_runs} runs${phase ? ` — ${phase}` : ""}${d.message ? ` — ${humanise(d.message)}` : ""}`;
     this.progress.dataset.status = d.status;
   }
@@ -279,22 +377,25 @@ export class ExperimentPanel {
       h(
         "thead",
         {},
-        h("tr", {}, ...["set point [" + lengthLabel(unit) + "]", "controller", "n", "overshoot [%]", "settling time [ms]", `steady-state error [${lengthLabel(fine)}]`, `RMSE [${lengthLabel(fine)}]`].map((t) => h("th", { scope: "col" }, t))),
+        h("tr", {}, ...["controller", "set point [" + lengthLabel(unit) + "]", "n", "overshoot [%]", "settling time [ms]", `steady-state error [${lengthLabel(fine)}]`, `RMSE [${lengthLabel(fine)}]`].map((t) => h("th", { scope: "col" }, t))),
       ),
-      h(
-        "tbody",
-        {},
-        ...d.table.map((r) =>
+      // one row group per controller, in the order they ran
+      ...groupRows(d.table).map((g) =>
+        h(
+          "tbody",
+          { "data-controller": g.controller },
+          ...g.rows.map((r, i) =>
           h(
             "tr",
             {},
+            i === 0 ? h("th", { scope: "rowgroup", rowspan: String(g.rows.length) }, g.controller) : null,
             h("td", {}, fmt(r.setpoint * f)),
-            h("td", {}, r.controller),
             h("td", {}, String(r.n)),
             h("td", {}, pm(r.overshoot_mean, r.overshoot_std)),
             h("td", {}, pm(r.settling_time_mean, r.settling_time_std, 1e3)),
             h("td", {}, pm(r.steady_state_error_mean, r.steady_state_error_std, ff)),
             h("td", {}, pm(r.rmse_mean, r.rmse_std, ff)),
+          ),
           ),
         ),
       ),
@@ -303,12 +404,14 @@ export class ExperimentPanel {
       "p",
       { class: "exports" },
       h("a", { href: `/api/experiments/${d.id}/table.csv`, download: `experiment-${d.id}-table.csv`, id: "export-table-csv" }, "Table as CSV"),
+      " ",
+      h("a", { href: `/api/experiments/${d.id}/data.zip`, download: `experiment-${d.id}.zip`, id: "export-zip" }, "Download all (.zip)"),
     );
     const runs = h(
       "table",
       { class: "data runs", id: "experiment-runs" },
       h("caption", {}, "Runs (tick to overlay; overlays are kept across experiments)"),
-      h("thead", {}, h("tr", {}, ...["overlay", "#", "set point", "repeat", "status", "overshoot [%]", "settling time [ms]", "export", ""].map((t) => h("th", { scope: "col" }, t)))),
+      h("thead", {}, h("tr", {}, ...["overlay", "#", "controller", "set point", "repeat", "status", "overshoot [%]", "settling time [ms]", "export", ""].map((t) => h("th", { scope: "col" }, t)))),
       h("tbody", {}, ...d.runs.map((r) => this.runRow(d, r, f))),
     );
     this.results.replaceChildren(table, exports, runs);
@@ -327,6 +430,7 @@ export class ExperimentPanel {
       { "data-run": String(r.id) },
       h("td", {}, box),
       h("td", {}, String(r.index + 1)),
+      h("td", {}, runLabel(d.spec, r.index)),
       h("td", {}, fmt(r.setpoint * f)),
       h("td", {}, String(r.repeat + 1)),
       h("td", {}, r.status),
@@ -357,7 +461,7 @@ export class ExperimentPanel {
       return;
     }
     const cols = parseTraceCsv(await res.text());
-    const controller = String((r.controller as { name?: string } | null)?.name ?? (d.spec.controller as { name?: string })?.name ?? "");
+    const controller = runLabel(d.spec, r.index) || String((r.controller as { name?: string } | null)?.name ?? "");
     this.overlaid.set(r.id, {
       label: `run ${r.id} (#${d.id} ${controller}, ${fmt(r.setpoint * lengthFactor(this.ctx.unit))} ${lengthLabel(this.ctx.unit)}, rep ${r.repeat + 1})`,
       t: cols.t.map((v) => v * 1e3),
