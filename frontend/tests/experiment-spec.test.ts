@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { parseDetail } from "../src/api/client";
-import { controllersPart, duplicateLabels, groupRows, runLabel, specLabels, splitErrors } from "../src/experiments/spec";
+import { controllersPart, duplicateLabels, groupRows, runLabel, runPhase, specLabels, splitErrors } from "../src/experiments/spec";
 
 const row = (controller: string, setpoint: number) => ({ controller, setpoint, n: 1 }) as unknown as Parameters<typeof groupRows>[0][number];
 
@@ -61,5 +61,12 @@ describe("an experiment of several controllers", () => {
     expect([0, 3, 4, 7].map((i) => runLabel(spec, i))).toEqual(["ZVB (K = 6000)", "ZVB (K = 6000)", "mrzvb", "mrzvb"]);
     expect(specLabels({ controller: { name: "pid", params: {} } })).toEqual(["pid"]);
     expect(runLabel({ controller: { name: "pid" }, setpoints: [1], repeats: 3 }, 2)).toBe("pid");
+  });
+
+  it("says which controller runs, at which set point in the display unit", () => {
+    const c = { run_id: 7, index: 2, controller: "ZVB (K = 6000)", setpoint: 3e-4, repeat: 0, phase: "stepping" };
+    expect(runPhase(c, 4, "mm")).toBe("run 3 of 4 (ZVB (K = 6000), set point 0.3 mm): stepping");
+    expect(runPhase(c, 4, "um")).toBe("run 3 of 4 (ZVB (K = 6000), set point 300 µm): stepping");
+    expect(runPhase(null, 4, "mm")).toBe("");
   });
 });

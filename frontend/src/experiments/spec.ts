@@ -1,9 +1,11 @@
 // An experiment of one controller or several in turn: the request's controllers, the POST's refusals
 // sorted to the controller they name, and the summary table grouped by controller label.
 import type { components } from "../api/schema";
+import { fmt, lengthFactor, lengthLabel, type LengthUnit } from "../units";
 
 type SpecController = components["schemas"]["ExperimentController"];
 type Row = components["schemas"]["ExperimentDetail"]["table"][number];
+type CurrentRun = components["schemas"]["CurrentRun"];
 
 /** One controller of the builder: its catalog name, its parameters (SI) and its table label ("" = none). */
 export interface ControllerEntry {
@@ -78,4 +80,9 @@ export function specLabels(spec: Record<string, unknown>): string[] {
 export function runLabel(spec: Record<string, unknown>, index: number): string {
   const per = ((spec.setpoints as unknown[] | undefined)?.length ?? 1) * Number(spec.repeats ?? 1);
   return specLabels(spec)[Math.floor(index / Math.max(1, per))] ?? "";
+}
+
+/** The run under way in words: which of ``total``, which controller, which set point (in ``unit``), its phase. */
+export function runPhase(c: CurrentRun | null | undefined, total: number, unit: LengthUnit): string {
+  return c ? `run ${c.index + 1} of ${total} (${c.controller}, set point ${fmt(c.setpoint * lengthFactor(unit))} ${lengthLabel(unit)}): ${c.phase}` : "";
 }

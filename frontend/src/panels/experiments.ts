@@ -4,7 +4,7 @@
 // a chosen run replayed on a model and its power spectral density.
 import type { components } from "../api/schema";
 import { ApiError } from "../api/client";
-import { controllersPart, duplicateLabels, groupRows, runLabel, specLabels, splitErrors, type ControllerEntry } from "../experiments/spec";
+import { controllersPart, duplicateLabels, groupRows, runLabel, runPhase, specLabels, splitErrors, type ControllerEntry } from "../experiments/spec";
 import { act, setHold, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
@@ -352,7 +352,7 @@ export class ExperimentPanel {
     const p = d.progress;
     this.progress.value = p.fraction;
     const c = p.current;
-    const phase = c ? `run ${c.index + 1} of ${p.total_runs} (${c.controller}, set point ${fmt(c.setpoint * lengthFactor(this.ctx.unit))} ${lengthLabel(this.ctx.unit)}): ${c.phase}` : "";
+    const phase = runPhase(c, p.total_runs, this.ctx.unit);
     this.progress.dataset.controller = c?.controller ?? "";
     this.progressText.textContent = `Experiment #${d.id}: ${d.status} — ${p.completed_runs}/${p.total_runs} runs${phase ? ` — ${phase}` : ""}${d.message ? ` — ${humanise(d.message)}` : ""}`;
     this.progress.dataset.status = d.status;
