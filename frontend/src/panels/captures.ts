@@ -182,7 +182,7 @@ export class CapturePanel {
     this.chart?.destroy();
     this.chartBox.replaceChildren();
     this.chart = new Chart(this.chartBox, {
-      xLabel: "time after the step [ms]",
+      xLabel: c.source === "trigger" ? "time after the trigger [ms]" : "time after the step [ms]",
       yLabel: `position [${lengthLabel(unit)}]`,
       y2Label: `model error [${lengthLabel(fine)}]`,
       series,

@@ -139,7 +139,11 @@ export class ExperimentPanel {
     this.analysed = h("p", { class: "muted", id: "run-analysed" }, "Press “analyse” on a completed run to replay it on a model or see its spectrum.");
     this.slotBox = h("div", { class: "controller-entries" });
     this.add = h("button", { type: "button", id: "experiment-add-controller" }, "Add controller");
-    this.add.addEventListener("click", () => this.addSlot(this.slots.at(-1)?.select.value ?? ""));
+    // a controller not in the experiment yet, else the last one again (to be labelled apart)
+    this.add.addEventListener("click", () => {
+      const used = this.slots.map((x) => x.select.value);
+      this.addSlot(this.ctx.status?.controllers.find((n) => !used.includes(n)) ?? used.at(-1) ?? "");
+    });
     const unit = () => {
       const e = h("span", { class: "field-unit" });
       this.unitSpans.push(e);

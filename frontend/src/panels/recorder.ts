@@ -49,6 +49,7 @@ export class RecorderPanel {
   private builtFor = "";
   private running: number | null = null;
   private polling = 0;
+  private loads = 0;
 
   constructor(private ctx: Context) {
     this.channel.addEventListener("change", () => this.showUnit());
@@ -100,6 +101,8 @@ export class RecorderPanel {
     ctx.on("role", role);
     role();
     ctx.on("rig", (s) => this.build(s));
+    // recordings started elsewhere (the CLI, another panel) show when the tab is opened
+    this.element.addEventListener("tab-shown", () => void this.loadRecordings());
     ctx.on("status", (s) => s.id === ctx.rigId && this.showState(s.trigger ?? null, s));
   }
 
@@ -209,6 +212,7 @@ export class RecorderPanel {
   private async loadRecordings(): Promise<void> {
     const rig = this.ctx.rigId;
     clearTimeout(this.polling);
+    const load = ++this.loads;
     if (!rig) return;
     let list: Recording[] = [];
     try {
@@ -216,7 +220,8 @@ export class RecorderPanel {
     } catch {
       /* shown again at the next poll */
     }
-    if (rig !== this.ctx.rigId) return;
+    // only the latest load shows and polls on
+    if (rig !== this.ctx.rigId || load !== this.loads) return;
     this.running = list.find((r) => r.status === "running")?.id ?? null;
     this.stop.disabled = this.running === null;
     this.renderList(list);
