@@ -364,8 +364,9 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.locator("#experiment-table").scrollIntoViewIfNeeded();
     await shot(page, "experiments");
     // an experiment that does not complete shows its outcome in red, not a green "done"
+    // (long enough that the cancel comes before its end: 40 runs take about 17 s of rig time)
     await page.fill("#experiment-setpoints", "0.3, 0.6");
-    await page.fill("#experiment-repeats", "5");
+    await page.fill("#experiment-repeats", "20");
     await page.click("#experiment-run");
     await waitFor(async () => /#3: running/.test(await page.textContent("#experiment-progress-text")), { what: "the third experiment" });
     // the service refuses manual motion while it runs, naming the experiment
