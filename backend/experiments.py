@@ -1,11 +1,13 @@
 """Step-response experiments on a live rig, like the thesis's Chapter 7 (Tables 7.2-7.7).
 
-An experiment switches the rig to one controller and arms it, then for every set point and repeat: moves to
-the initial position, waits ``settle_time``, steps to the set point, waits ``settle_time`` and for the rig's
-capture of that step (the capture whose trigger is the step's sample), measures it with ``settling_band`` and
-commits the run. It runs in real time (rig time: a slowed-down rig slows the experiment down) in a background
-thread. The result is every run's metrics and a table of means and population standard deviations (7.4)
-per set point (:func:`simulation.metrics.summarize`).
+An experiment switches the rig to its (first) controller and arms it, then for every set point and repeat:
+moves to the initial position, waits ``settle_time``, steps to the set point, waits ``settle_time`` and for
+the rig's capture of that step (the capture whose trigger is the step's sample), measures it with
+``settling_band`` and commits the run. With several controllers, each one's runs follow the previous one's,
+the next controller switched in while armed (bumpless); every controller is checked against the rig first.
+It runs in real time (rig time: a slowed-down rig slows the experiment down) in a background thread. The
+result is every run's metrics and a table of means and population standard deviations (7.4)
+per controller and set point (:func:`simulation.metrics.summarize`).
 
 A cancel takes effect at the next motion: a run whose step was already commanded is completed first. A
 rig trip (an e-stop too), a refused command or a stalled loop fails the experiment; the runs completed
