@@ -1,6 +1,6 @@
 // An identification job in the operator's words: why it cannot start now, how far it got, how it ended.
 import type { components } from "../api/schema";
-import { holdText, type Hold } from "../context";
+import { holdText, type Context, type Hold } from "../context";
 import { latched } from "../panels/header";
 import type { RigStatus } from "../api/types";
 import { fmt, fmtSI, fmtTime, humanise } from "../units";
@@ -62,4 +62,17 @@ export function historyLabel(d: Identification): string {
   const e = (d.spec as { excitation?: { kind?: string; injection?: string } }).excitation;
   const where = e?.injection === "plant_input" ? "at the plant input" : "at the set point";
   return `#${d.id} ${kindText(e?.kind)} ${where} — ${d.status} — ${new Date(d.created).toLocaleString()}`;
+}
+
+/** The current rig's latest identifications, newest first; null when the request failed or the rig was
+ * switched before the answer came (the answer is then not this rig's). */
+export async function rigIdentifications(ctx: Context): Promise<Identification[] | null> {
+  const rig = ctx.rigId;
+  if (!rig) return null;
+  try {
+    const list = await ctx.api.call("get", "/api/identifications", { query: { rig, limit: 50 } });
+    return rig === ctx.rigId ? list : null;
+  } catch {
+    return null;
+  }
 }

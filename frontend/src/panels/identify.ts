@@ -12,7 +12,7 @@ import { act, setHold, type Context } from "../context";
 import { h, labelled, say } from "../dom";
 import { marginsTable, modelTable, parametersTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
-import { historyLabel, kindText, outcomeText, progressText, startBlocked } from "../identify/job";
+import { historyLabel, kindText, outcomeText, progressText, rigIdentifications, startBlocked } from "../identify/job";
 import { referenceProposal, type DominantMode } from "../identify/reference-model";
 import { amplitudeUnit, buildRequest, defaultAmplitude, defaultForm, fieldsFor, KINDS, type FieldKey, type IdentifyForm } from "../identify/request";
 import { BodeChart } from "../scope/bode";
@@ -429,15 +429,8 @@ export class IdentifyPanel {
   // ---- past identifications and the answer ----------------------------------------------------------
 
   private async loadHistory(select?: number): Promise<void> {
-    const rig = this.ctx.rigId;
-    if (!rig) return;
-    let list: Identification[];
-    try {
-      list = await this.ctx.api.call("get", "/api/identifications", { query: { rig, limit: 50 } });
-    } catch {
-      return;
-    }
-    if (rig !== this.ctx.rigId) return;
+    const list = await rigIdentifications(this.ctx);
+    if (!list) return;
     this.history.replaceChildren(
       h("option", { value: "" }, list.length ? "(reopen an identification)" : "(none on this rig yet)"),
       ...list.map((d) => h("option", { value: String(d.id) }, historyLabel(d))),

@@ -10,6 +10,7 @@ import { modelErrorText, modelLabel, replayRows, replayTraces } from "../records
 import { Chart, PALETTE } from "../scope/chart";
 import { humanise } from "../units";
 import type { RecordRef } from "./record";
+import { rigIdentifications } from "../identify/job";
 
 type Replay = components["schemas"]["ReplayOut"];
 type Identification = components["schemas"]["IdentificationOut"];
@@ -88,16 +89,9 @@ export class ReplayView {
 
   /** The rig's identifications that fitted plant parameters, as the model's choices. */
   private async loadModels(): Promise<void> {
-    const rig = this.ctx.rigId;
-    if (!rig) return;
-    let list: Identification[];
-    try {
-      list = await this.ctx.api.call("get", "/api/identifications", { query: { rig, limit: 50 } });
-    } catch {
-      return;
-    }
-    if (rig !== this.ctx.rigId) return;
-    this.modelsFor = rig;
+    const list = await rigIdentifications(this.ctx);
+    if (!list) return;
+    this.modelsFor = this.ctx.rigId ?? "";
     const chosen = this.model.value;
     this.model.replaceChildren(
       h("option", { value: "" }, modelLabel(null)),
