@@ -20,6 +20,7 @@ from backend.auth import Operator, Reader
 from backend.records.export import trace_mat
 from backend.records.models import RecordingRow
 from backend.records.recording import (
+    MAT_SAMPLES,
     RecordingManager,
     RecordingSpec,
     merge_parquet,
@@ -31,8 +32,6 @@ from backend.records.recording import (
 from backend.rigs.commands import CommandError
 
 router = APIRouter(prefix="/api", tags=["recordings"])
-MAT_SAMPLES = 3_000_000
-"""Samples a recording's .mat export holds at most (5 min at 10 kHz; built in memory)."""
 
 
 def get_recordings(request: Request) -> RecordingManager:

@@ -46,6 +46,9 @@ from backend.rigs.rig import BlockData
 from simulation.params import Params, quantity
 
 METADATA_KEY = b"stagelab.recording"
+MAT_SAMPLES = 3_000_000
+"""Samples a recording's .mat export holds at most (5 min at 10 kHz; built in memory): a longer one
+offers no .mat link."""
 PART_KEY = b"stagelab.part"
 METADATA_KEYS = (
     "id",
@@ -460,6 +463,6 @@ def recording_summary(row: RecordingRow, active: Recording | None) -> dict[str, 
             "self": f"/api/recordings/{row.id}",
             "parquet": f"/api/recordings/{row.id}/data.parquet",
             "csv": f"/api/recordings/{row.id}/data.csv",
-            "mat": f"/api/recordings/{row.id}/data.mat",
+            **({"mat": f"/api/recordings/{row.id}/data.mat"} if samples <= MAT_SAMPLES else {}),
         },
     }

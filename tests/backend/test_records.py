@@ -29,6 +29,7 @@ from backend.experiments import ExperimentSpec, summary_table
 from backend.records import Recorder, Store, Trace
 from backend.records.export import table_csv, trace_csv, trace_mat
 from backend.records.models import AuditRow, Base, RecordingRow, utcnow
+from backend.records.recording import MAT_SAMPLES, recording_summary
 from backend.records.traces import decode_trace, encode_trace
 from backend.rigs.config import load_rigs
 from backend.rigs.simulated import SimulatedRig
@@ -291,6 +292,10 @@ def test_a_recording_row_keeps_its_counts_and_a_dead_one_is_interrupted(store: S
         dead = reopened.recording(running.id)
         assert dead is not None and dead.status == "interrupted" and dead.finished is not None
         assert [r.id for r in reopened.recordings("piezo-x")] == [running.id, done.id]
+        assert "mat" in recording_summary(kept, None)["links"]
+        reopened.update_recording(done.id, samples=MAT_SAMPLES + 1)
+        longer = reopened.recording(done.id)
+        assert longer is not None and "mat" not in recording_summary(longer, None)["links"]  # 413: no link
     finally:
         reopened.close()
 

@@ -234,7 +234,9 @@ export class RecorderPanel {
       return;
     }
     const link = (r: Recording, kind: "parquet" | "csv" | "mat", text: string) =>
-      h("a", { href: r.links[kind], download: `recording-${r.id}.${kind}`, class: `export-${kind}` }, text);
+      r.links[kind] // no .mat beyond the service's limit on its size
+        ? h("span", {}, " ", h("a", { href: r.links[kind], download: `recording-${r.id}.${kind}`, class: `export-${kind}` }, text))
+        : "";
     const rows = list.map((r) =>
       h(
         "tr",
@@ -246,7 +248,7 @@ export class RecorderPanel {
         h("td", {}, r.samples.toLocaleString()),
         h("td", {}, r.gaps.length ? `${r.gaps.length} (${r.lost_samples.toLocaleString()} samples lost)` : "none"),
         h("td", {}, fmtSI(r.size_bytes, "B", 3)),
-        h("td", {}, r.parts ? h("span", {}, link(r, "parquet", "Parquet"), " ", link(r, "csv", "CSV"), " ", link(r, "mat", ".mat")) : "–"),
+        h("td", {}, r.parts ? h("span", {}, link(r, "parquet", "Parquet"), link(r, "csv", "CSV"), link(r, "mat", ".mat")) : "–"),
       ),
     );
     this.list.replaceChildren(
