@@ -375,4 +375,4 @@ def test_a_refusal_by_the_rig_state_is_a_409_on_the_experiment_route_too(
     lab.arm(SOLENOID)
     spec = {"controller": {"name": "zvb", "params": {"k": 11250.0}}, "setpoints": [0.3e-3], "repeats": 1}
     error = _error(_call(server, "POST", f"/api/rigs/{SOLENOID}/experiments", spec), 409)
-    assert error["loc"] == ["body", "controller", "controller"] and "unstable" in error["msg"]
+    assert error["loc"] == ["body", "controller"] and "unstable" in error["msg"]  # checked before any motion
