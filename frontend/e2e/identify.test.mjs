@@ -205,7 +205,7 @@ describe("the reference model from a measured plant in headless Chromium", { tim
     await waitFor(async () => /#1: completed/.test(await page.textContent("#ident-progress-text")), { timeout: 120_000, what: "the identification to complete" });
     await waitFor(async () => !(await page.locator("#ident-reference").isDisabled()), { what: "Use for the reference model enabled" });
     const before = (await status(page)).controller.params;
-    assert.deepEqual(before, { zeta_m: 0.03, omega_m: 100, k_mp: 1 });
+    assert.deepEqual(before, { zeta_m: 0.03, omega_m: 100, k_mp: 1, filters: [] });
 
     await page.click("#ident-reference");
     assert.match(await page.textContent("#ident-reference-status"), /^Proposed to mrc from identification #1's plant mode: ω_m = [\d.]+ rad\/s \([\d.]+ Hz\), ζ_m = [\d.]+\. Not applied/);

@@ -399,6 +399,7 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     const [min, max] = [Number(await slider.getAttribute("min")), Number(await slider.getAttribute("max"))];
     assert.ok(min > 0 && max > 7500, `k slider ${min} … ${max}`);
     // drag with pauses: nothing is sent until the pointer is released, then exactly one retune
+    await slider.scrollIntoViewIfNeeded(); // the form holds the filter stages too: k may be below the fold
     const box = await slider.boundingBox();
     await page.mouse.move(box.x + box.width * 0.15, box.y + box.height / 2);
     await page.mouse.down();
