@@ -2,35 +2,42 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from collections.abc import Callable
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Path, Request, status
 
+from backend.records.store import Store
 from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.settings import Settings
 
-
-def get_settings(request: Request) -> Settings:
-    """The service's settings."""
-    settings: Settings = request.app.state.settings
-    return settings
+T = TypeVar("T")
 
 
-def get_rigs(request: Request) -> RigManager:
-    """The rig manager."""
-    manager: RigManager = request.app.state.rigs
-    return manager
+def app_state(name: str, kind: type[T]) -> Callable[[Request], T]:
+    """A dependency giving the service part the app built at its start as ``app.state.<name>`` (a
+    ``kind``): the one place the routes read ``app.state``."""
+
+    def part(request: Request) -> T:
+        value: T = getattr(request.app.state, name)
+        return value
+
+    part.__name__ = f"get_{name}"
+    return part
 
 
-def get_rig(rig_id: str, rigs: Annotated[RigManager, Depends(get_rigs)]) -> LiveRig:
+SettingsDep = Annotated[Settings, Depends(app_state("settings", Settings))]
+RigsDep = Annotated[RigManager, Depends(app_state("rigs", RigManager))]
+StoreDep = Annotated[Store, Depends(app_state("store", Store))]
+
+
+def get_rig(rig_id: str, rigs: RigsDep) -> LiveRig:
     """The rig named in the path, or 404."""
     return rigs.get(rig_id)
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
-RigsDep = Annotated[RigManager, Depends(get_rigs)]
 RigDep = Annotated[LiveRig, Depends(get_rig)]
 
 

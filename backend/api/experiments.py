@@ -10,11 +10,11 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, refused
+from backend.api.deps import RecordId, RigDep, StoreDep, app_state, refused
 from backend.auth import Operator, Reader
 from backend.experiments import (
     ExperimentConflictError,
@@ -37,20 +37,7 @@ ZIP = "application/zip"
 PARQUET = "application/vnd.apache.parquet"
 
 
-def get_store(request: Request) -> Store:
-    """The records store."""
-    store: Store = request.app.state.store
-    return store
-
-
-def get_experiments(request: Request) -> ExperimentManager:
-    """The experiment manager."""
-    manager: ExperimentManager = request.app.state.experiments
-    return manager
-
-
-StoreDep = Annotated[Store, Depends(get_store)]
-ExperimentsDep = Annotated[ExperimentManager, Depends(get_experiments)]
+ExperimentsDep = Annotated[ExperimentManager, Depends(app_state("experiments", ExperimentManager))]
 
 
 # ---- response models -------------------------------------------------------------------------------

@@ -6,12 +6,12 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, RigsDep, refused
-from backend.api.experiments import CSV, MAT, StoreDep, download, not_found
+from backend.api.deps import RecordId, RigDep, RigsDep, StoreDep, app_state, refused
+from backend.api.experiments import CSV, MAT, download, not_found
 from backend.auth import Operator, Reader
 from backend.identifications import IdentificationManager, prediction
 from backend.records.export import trace_csv, trace_mat
@@ -25,13 +25,9 @@ from simulation.scenario import ControllerChoice
 router = APIRouter(prefix="/api", tags=["identification"])
 
 
-def get_identifications(request: Request) -> IdentificationManager:
-    """The identification jobs."""
-    manager: IdentificationManager = request.app.state.identifications
-    return manager
-
-
-IdentificationsDep = Annotated[IdentificationManager, Depends(get_identifications)]
+IdentificationsDep = Annotated[
+    IdentificationManager, Depends(app_state("identifications", IdentificationManager))
+]
 
 
 class IdentificationProgress(BaseModel):

@@ -10,8 +10,7 @@ from fastapi import APIRouter, HTTPException, Path, Query, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field, ValidationError
 
-from backend.api.deps import RigDep, unprocessable
-from backend.api.experiments import StoreDep
+from backend.api.deps import RigDep, StoreDep, unprocessable
 from backend.auth import Operator, Reader
 from backend.records.models import ParamSetRow
 from simulation.controllers import CONTROLLERS

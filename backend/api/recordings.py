@@ -8,14 +8,14 @@ from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from starlette.background import BackgroundTask
 
-from backend.api.deps import RecordId, RigDep, refused
-from backend.api.experiments import CSV, MAT, PARQUET, StoreDep, download, not_found
+from backend.api.deps import RecordId, RigDep, StoreDep, app_state, refused
+from backend.api.experiments import CSV, MAT, PARQUET, download, not_found
 from backend.auth import Operator, Reader
 from backend.records.export import trace_mat
 from backend.records.models import RecordingRow
@@ -34,13 +34,7 @@ from backend.rigs.commands import CommandError
 router = APIRouter(prefix="/api", tags=["recordings"])
 
 
-def get_recordings(request: Request) -> RecordingManager:
-    """The recordings of the service."""
-    manager: RecordingManager = request.app.state.recordings
-    return manager
-
-
-RecordingsDep = Annotated[RecordingManager, Depends(get_recordings)]
+RecordingsDep = Annotated[RecordingManager, Depends(app_state("recordings", RecordingManager))]
 
 
 class RecordingOut(BaseModel):

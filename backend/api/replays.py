@@ -5,8 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.concurrency import run_in_threadpool
 
-from backend.api.deps import RigsDep, refused
-from backend.api.experiments import StoreDep
+from backend.api.deps import RigsDep, StoreDep, refused
 from backend.auth import Operator
 from backend.replay import ReplayOut, ReplayRequest, replay
 from backend.rigs.commands import CommandError

@@ -9,8 +9,7 @@ from typing import Literal
 import numpy as np
 from fastapi import APIRouter, status
 
-from backend.api.deps import RigsDep, unprocessable
-from backend.api.experiments import StoreDep
+from backend.api.deps import RigsDep, StoreDep, unprocessable
 from backend.auth import Reader
 from backend.records.store import Store
 from backend.rigs.live import LiveRig

@@ -8,12 +8,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Body, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, refused, unprocessable
-from backend.api.experiments import CSV, StoreDep, download, not_found
+from backend.api.deps import RecordId, StoreDep, app_state, refused, unprocessable
+from backend.api.experiments import CSV, download, not_found
 from backend.auth import Reader
 from backend.records.models import SweepRow
 from backend.rigs.commands import CommandError
@@ -28,13 +28,7 @@ PARQUET = "application/vnd.apache.parquet"
 TABLES = {"csv": CSV, "jsonl": JSONL, "parquet": PARQUET}
 
 
-def get_sweeps(request: Request) -> SweepManager:
-    """The sweep jobs."""
-    manager: SweepManager = request.app.state.sweeps
-    return manager
-
-
-SweepsDep = Annotated[SweepManager, Depends(get_sweeps)]
+SweepsDep = Annotated[SweepManager, Depends(app_state("sweeps", SweepManager))]
 
 
 class SweepProgress(BaseModel):
