@@ -6,6 +6,7 @@ from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Path, Request, status
+from pydantic import BaseModel
 
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
@@ -42,6 +43,14 @@ RigDep = Annotated[LiveRig, Depends(get_rig)]
 
 
 RecordId = Annotated[int, Path(ge=1, le=2**63 - 1, description="Record id")]
+
+
+class JobCreated(BaseModel):
+    """A started job (an experiment, identification or sweep): its id, its status and where to follow it."""
+
+    id: int
+    status: str
+    links: dict[str, str]
 
 
 def unprocessable(

@@ -14,7 +14,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, StoreDep, app_state, refused
+from backend.api.deps import JobCreated, RecordId, RigDep, StoreDep, app_state, refused
 from backend.auth import Operator, Reader
 from backend.experiments import (
     ExperimentConflictError,
@@ -174,14 +174,6 @@ class ExperimentDetail(ExperimentOut):
     table: list[SummaryOut]
 
 
-class ExperimentCreated(BaseModel):
-    """A started experiment."""
-
-    id: int
-    status: str
-    links: dict[str, str]
-
-
 # ---- conversions -----------------------------------------------------------------------------------
 
 
@@ -318,7 +310,7 @@ def _run_trace(store: Store, run_id: int) -> Trace:
 @router.post("/rigs/{rig_id}/experiments", status_code=status.HTTP_202_ACCEPTED, tags=["experiments"])
 async def start_experiment(
     rig: RigDep, spec: ExperimentSpec, lab: ExperimentsDep, response: Response, who: Operator
-) -> ExperimentCreated:
+) -> JobCreated:
     """Start a step-response experiment on a live rig (runs in the background, in rig time).
 
     The rig is switched to ``controller`` and armed; then for each set point (m) and repeat: move to
@@ -333,7 +325,7 @@ async def start_experiment(
     except ExperimentConflictError as e:
         raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from None
     response.headers["Location"] = f"/api/experiments/{experiment_id}"
-    return ExperimentCreated(id=experiment_id, status="running", links=_experiment_links(experiment_id))
+    return JobCreated(id=experiment_id, status="running", links=_experiment_links(experiment_id))
 
 
 @router.get("/experiments", tags=["experiments"])

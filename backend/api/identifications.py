@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, RigDep, RigsDep, StoreDep, app_state, refused
+from backend.api.deps import JobCreated, RecordId, RigDep, RigsDep, StoreDep, app_state, refused
 from backend.api.experiments import CSV, MAT, download, not_found
 from backend.auth import Operator, Reader
 from backend.identifications import IdentificationManager, prediction
@@ -61,14 +61,6 @@ class IdentificationOut(BaseModel):
     links: dict[str, str]
 
 
-class IdentificationCreated(BaseModel):
-    """A started identification."""
-
-    id: int
-    status: str
-    links: dict[str, str]
-
-
 def _links(row_id: int, recorded: bool) -> dict[str, str]:
     base = f"/api/identifications/{row_id}"
     links = {"self": base, "cancel": f"{base}/cancel"}
@@ -107,7 +99,7 @@ def _out(row: IdentificationRow, jobs: IdentificationManager) -> IdentificationO
 @router.post("/rigs/{rig_id}/identifications", status_code=status.HTTP_202_ACCEPTED)
 async def start_identification(
     rig: RigDep, spec: IdentificationSpec, jobs: IdentificationsDep, response: Response, who: Operator
-) -> IdentificationCreated:
+) -> JobCreated:
     """Excite the armed rig about its set point, record it at the loop rate, then estimate the plant's,
     the closed loop's, the loop gain's and the sensitivity's frequency responses, fit the modal model
     and compute the margins (in the background; ``identification_progress`` events on the rig's
@@ -120,7 +112,7 @@ async def start_identification(
     except CommandError as e:
         raise refused(e) from None
     response.headers["Location"] = f"/api/identifications/{job_id}"
-    return IdentificationCreated(id=job_id, status="running", links=_links(job_id, False))
+    return JobCreated(id=job_id, status="running", links=_links(job_id, False))
 
 
 @router.get("/identifications")

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException, Query, Response, st
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, StoreDep, app_state, refused, unprocessable
+from backend.api.deps import JobCreated, RecordId, StoreDep, app_state, refused, unprocessable
 from backend.api.experiments import CSV, download, not_found
 from backend.auth import Reader
 from backend.records.models import SweepRow
@@ -70,14 +70,6 @@ SweepTableRow = dict[str, float | int | str | bool | RowError | None]
 null where undefined) and ``error`` (null, or a :class:`RowError`)."""
 
 
-class SweepCreated(BaseModel):
-    """A started sweep."""
-
-    id: int
-    status: str
-    links: dict[str, str]
-
-
 def _links(sweep_id: int) -> dict[str, str]:
     base = f"/api/sweeps/{sweep_id}"
     return {
@@ -119,7 +111,7 @@ def _sweep(store: StoreDep, sweep_id: int) -> SweepRow:
 @router.post("/sweeps", status_code=status.HTTP_202_ACCEPTED)
 async def start_sweep(
     sweeps: SweepsDep, response: Response, who: Reader, spec: Annotated[dict[str, Any], Body()]
-) -> SweepCreated:
+) -> JobCreated:
     """Run a sweep (docs/sweeps.md: a base scenario, grid axes and random designs over any scenario
     field, the metrics to keep, the executor) in the background. 422 names a bad spec field
     (``grid.controller.params.k_mp``, ``base.duration``); 409 ``sweep`` while another sweep runs."""
@@ -130,7 +122,7 @@ async def start_sweep(
     except CommandError as e:
         raise refused(e) from None
     response.headers["Location"] = f"/api/sweeps/{sweep_id}"
-    return SweepCreated(id=sweep_id, status="running", links=_links(sweep_id))
+    return JobCreated(id=sweep_id, status="running", links=_links(sweep_id))
 
 
 @router.get("/sweeps")

@@ -2268,20 +2268,6 @@ export interface components {
             label?: string | null;
         };
         /**
-         * ExperimentCreated
-         * @description A started experiment.
-         */
-        ExperimentCreated: {
-            /** Id */
-            id: number;
-            /** Status */
-            status: string;
-            /** Links */
-            links: {
-                [key: string]: string;
-            };
-        };
-        /**
          * ExperimentDetail
          * @description An experiment with its runs and summary table.
          */
@@ -2582,20 +2568,6 @@ export interface components {
             redo: number;
         };
         /**
-         * IdentificationCreated
-         * @description A started identification.
-         */
-        IdentificationCreated: {
-            /** Id */
-            id: number;
-            /** Status */
-            status: string;
-            /** Links */
-            links: {
-                [key: string]: string;
-            };
-        };
-        /**
          * IdentificationOut
          * @description An identification: its state, and (once estimated) the identify contract's answer.
          */
@@ -2785,6 +2757,20 @@ export interface components {
             address?: string | null;
             /** Decimation */
             decimation?: number | null;
+        };
+        /**
+         * JobCreated
+         * @description A started job (an experiment, identification or sweep): its id, its status and where to follow it.
+         */
+        JobCreated: {
+            /** Id */
+            id: number;
+            /** Status */
+            status: string;
+            /** Links */
+            links: {
+                [key: string]: string;
+            };
         };
         /**
          * Linearization
@@ -4435,20 +4421,6 @@ export interface components {
              * @description m
              */
             rmse_std: number;
-        };
-        /**
-         * SweepCreated
-         * @description A started sweep.
-         */
-        SweepCreated: {
-            /** Id */
-            id: number;
-            /** Status */
-            status: string;
-            /** Links */
-            links: {
-                [key: string]: string;
-            };
         };
         /**
          * SweepOut
@@ -6458,7 +6430,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["ExperimentCreated"];
+                    "application/json": components["schemas"]["JobCreated"];
                 };
             };
             /** @description Validation Error */
@@ -6943,7 +6915,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["IdentificationCreated"];
+                    "application/json": components["schemas"]["JobCreated"];
                 };
             };
             /** @description Validation Error */
@@ -7432,7 +7404,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["SweepCreated"];
+                    "application/json": components["schemas"]["JobCreated"];
                 };
             };
             /** @description Validation Error */

@@ -22,7 +22,7 @@ import { SHAPER_KINDS } from "./shaper";
 import { SpectrumView } from "./spectrum";
 
 type Identification = components["schemas"]["IdentificationOut"];
-type Created = components["schemas"]["IdentificationCreated"];
+type Created = components["schemas"]["JobCreated"];
 type ShaperDesign = components["schemas"]["ShaperDesign"];
 
 /** ms without a stream event before the job is polled (the events come about twice a second). */

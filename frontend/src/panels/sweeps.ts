@@ -115,7 +115,7 @@ export class SweepPanel {
     say(this.status, "Starting…");
     try {
       const out = await this.ctx.api.request("post", "/api/sweeps", spec);
-      const id = (out as components["schemas"]["SweepCreated"]).id;
+      const id = (out as components["schemas"]["JobCreated"]).id;
       say(this.status, `Sweep #${id} started`, "ok");
       await this.refreshList(id);
       await this.open(id);
