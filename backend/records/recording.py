@@ -79,7 +79,7 @@ class RecordingSpec(Params):
     """A recording to start: which channels, how long at most, how large at most, how often a part."""
 
     channels: list[str] | None = Field(
-        None, description="Channels to record (default: every channel of the rig)"
+        None, description="Channels to record (default: every channel of the rig)", max_length=64
     )
     max_duration: float = quantity(600.0, "s", "Stop after this much rig time", gt=0.0, le=86400.0)
     max_bytes: int = quantity(

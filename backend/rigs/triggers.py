@@ -35,7 +35,9 @@ Mode = Literal["single", "normal", "auto"]
 class TriggerConfig(Params):
     """A channel trigger: which channel crosses which level in which direction, the window, the mode."""
 
-    channel: str = quantity(..., "", "The channel watched: any of the rig's channels (its status lists them)")
+    channel: str = quantity(
+        ..., "", "The channel watched: any of the rig's channels (its status lists them)", max_length=64
+    )
     level: float = quantity(..., "channel", "Level, in the channel's unit (m for positions and errors)")
     edge: Edge = quantity("rising", "", "rising, falling or either")
     pre: float = quantity(0.01, "s", "Window before the trigger sample", ge=0.0, le=WINDOW_MAX)
