@@ -39,7 +39,7 @@ def _read_input(source: str) -> tuple[bool, Any]:
 
 
 def _json_verb(run: Callable[[Any], dict[str, Any]], source: str) -> int:
-    from simulation.scenario import ScenarioError
+    from simulation.catalog import ScenarioError
 
     ok, data = _read_input(source)
     if not ok:
@@ -92,7 +92,7 @@ class _Progress:
 
 def _sweep(args: argparse.Namespace) -> int:
     from backend.settings import Settings
-    from simulation.scenario import ScenarioError
+    from simulation.catalog import ScenarioError
     from simulation.sweep import FORMATS, dump_row, iter_sweep, open_executor, parse_spec, write_table
 
     out = Path(args.out) if args.out else None

@@ -38,9 +38,9 @@ from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData, Capture, design_for
 from simulation.analysis import closed_loop, stability
+from simulation.catalog import PlantSpec, ScenarioError
 from simulation.metrics import StepMetrics, step_metrics, summarize
 from simulation.params import Params, quantity
-from simulation.scenario import PlantSpec, ScenarioError
 
 log = logging.getLogger(__name__)
 

@@ -30,6 +30,7 @@ from backend.rigs.commands import CommandError, acting_for
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.identify.answer import Bode, IdentifyResult, PredictedLoop, Prediction
 from simulation.identify.excitation import Signal, generate
 from simulation.identify.experiment import Recording, input_direction
@@ -41,7 +42,6 @@ from simulation.identify.request import (
     predicted_answer,
     summary,
 )
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 log = logging.getLogger(__name__)
 

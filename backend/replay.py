@@ -19,11 +19,11 @@ from pydantic import BaseModel, Field
 from backend.records.store import Store, Trace
 from backend.rigs.commands import CommandError
 from backend.rigs.manager import RigManager
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, resolve
 from simulation.loop import Loop, Measurement
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 MAX_POINTS = 20_000
 """Traces are decimated to at most this many points."""

@@ -22,7 +22,7 @@ from typing import Any
 
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
-from simulation.scenario import ScenarioError
+from simulation.catalog import ScenarioError
 from simulation.sweep import Executor, LocalExecutor, Row, SweepSpec, iter_sweep, open_executor, parse_spec
 
 log = logging.getLogger(__name__)

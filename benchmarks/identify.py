@@ -20,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, resolve
 from simulation.identify.estimate import estimate
 from simulation.identify.excitation import ExcitationParams, generate
 from simulation.identify.experiment import input_direction, run_excitation
 from simulation.identify.modal_fit import fit_modes
 from simulation.identify.sampled import controller_response, plant_linear_model, plant_response
 from simulation.loop import Loop, Measurement
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 RATE = 10_000.0
 PLANT = {"omega_1": 3600.0, "zeta_1": 0.07, "omega_2": 9800.0, "zeta_2": 0.02, "gain_1": 0.8, "gain_2": 0.25}

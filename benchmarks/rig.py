@@ -21,9 +21,9 @@ import numpy as np
 
 from benchmarks.common import Row
 from simulation.analysis import linearize
+from simulation.catalog import ControllerChoice, PlantSpec, resolve
 from simulation.loop import Loop, Measurement
 from simulation.plants.base import FloatArray
-from simulation.scenario import ControllerChoice, PlantSpec, resolve
 from simulation.shapers import StaircaseShaper
 
 RATE = 10_000.0

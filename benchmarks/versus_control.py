@@ -35,8 +35,9 @@ import numpy as np
 
 from benchmarks.common import Row, best_of
 from benchmarks.reference import FloatArray, OscillatorLoop, continuous_reference, sampled_reference
+from simulation.catalog import ControllerChoice, PlantSpec, resolve
 from simulation.loop import Loop
-from simulation.scenario import ControllerChoice, PlantSpec, resolve, run_scenario
+from simulation.scenario import run_scenario
 
 SAMPLE_RATE = 10_000.0
 SETPOINT = 1e-3

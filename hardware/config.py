@@ -24,6 +24,7 @@ from hardware.interlocks import InputLimit, InterlockConfig, Interlocks, OutputL
 from hardware.io import InputChannel, Io, OutputChannel, SoftwareClock
 from hardware.simdaq import LinearSensor, SimulatedDaq, SimulatedInput, SimulatedOutput
 from hardware.station import Station
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, first_error, resolve
 from simulation.compiled import ControllerImage
 from simulation.controllers.base import ControllerDesign
 from simulation.instruments import (
@@ -42,7 +43,6 @@ from simulation.instruments import (
 )
 from simulation.params import Params, quantity
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 BUILTIN = ("thesis-solenoid", "thesis-piezo", "example-stage")
 
@@ -317,13 +317,8 @@ def parse_rig(text: str, source: str = "rig.toml") -> RigFile:
     try:
         rig = RigFile.model_validate(data)
     except ValidationError as e:
-        first = e.errors()[0]
-        msg = str(first["msg"]).removeprefix("Value error, ")
-        key = _key(tuple(first["loc"]), data)
-        if ": " in msg and msg.split(": ", 1)[0].replace(".", "").replace("_", "").isalnum():
-            inner, msg = msg.split(": ", 1)
-            key = f"{key}.{inner}" if key else inner
-        raise ConfigError(f"{source}: {key}: {msg}") from None
+        loc, msg = first_error(e)
+        raise ConfigError(f"{source}: {_key(loc, data)}: {msg}") from None
     try:
         plant, design = resolve(rig.plant, rig.controller)
         check_rate(design, rig.sample_rate)

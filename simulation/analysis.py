@@ -15,20 +15,20 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from simulation import filters, kernel
+from simulation.catalog import (
+    ControllerChoice,
+    PlantSpec,
+    ScenarioError,
+    check_rate,
+    resolve,
+    validate_request,
+)
 from simulation.compiled import discretize, kernel_vector, zoh
 from simulation.controllers.base import ControllerDesign, LinearModel
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
-from simulation.scenario import (
-    ControllerChoice,
-    PlantSpec,
-    ScenarioError,
-    ShaperImpulses,
-    check_rate,
-    resolve,
-    validate_request,
-)
+from simulation.scenario import ShaperImpulses
 from simulation.shapers import Impulses, design
 
 

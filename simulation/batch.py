@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from simulation.scenario import ScenarioError, run_scenario
+from simulation.catalog import ScenarioError
+from simulation.scenario import run_scenario
 
 __all__ = ["error_entry", "run_batch"]
 
@@ -45,7 +46,7 @@ def error_entry(field: str, message: str) -> dict[str, Any]:
 def _run_one(scenario: Any) -> dict[str, Any]:
     """Run one scenario, turning its failure into an error entry.
 
-    Invalid input (:class:`~simulation.scenario.ScenarioError`) names its field. Any other exception
+    Invalid input (:class:`~simulation.catalog.ScenarioError`) names its field. Any other exception
     is a defect, not bad input: it is logged with its traceback and reported against ``"scenario"``
     so that the rest of the batch still completes.
     """

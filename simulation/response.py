@@ -9,18 +9,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from simulation.catalog import resolve
 from simulation.loop import INTERNALS, Block, internal_units
 from simulation.plants.base import FloatArray
-from simulation.scenario import (
-    Prepared,
-    Scenario,
-    assemble,
-    is_stable,
-    metric_values,
-    prepare,
-    resolve,
-    run_block,
-)
+from simulation.scenario import Prepared, Scenario, assemble, is_stable, metric_values, prepare, run_block
 
 
 @dataclass(frozen=True)

@@ -10,44 +10,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from simulation import filters
-from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
+from simulation.catalog import (
+    ControllerChoice,
+    PlantSpec,
+    ScenarioError,
+    check_rate,
+    resolve,
+    validate_request,
+)
+from simulation.controllers import ControllerDesign
 from simulation.loop import Block, Loop, Measurement
 from simulation.metrics import Metrics, StepMetrics, step_metrics
 from simulation.params import Params, quantity
-from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import FloatArray, PlantModel
 
 MAX_SAMPLES = 50_000_000
-P = TypeVar("P", bound=Params)
-
-
-class ScenarioError(ValueError):
-    """Invalid scenario input; the message starts with the dotted path of the offending field."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.detail = message
-
-
-class PlantSpec(Params):
-    """Which plant, with which parameters (missing ones take the thesis's values)."""
-
-    model: str = quantity(..., "", "Plant model name")
-    params: dict[str, Any] = Field(default_factory=dict, description="Plant parameters")
-
-
-class ControllerChoice(Params):
-    """Which controller, with which parameters."""
-
-    name: str = quantity(..., "", "Controller name (see the catalog of the plant)")
-    params: dict[str, Any] = Field(default_factory=dict, description="Controller parameters")
 
 
 class SensorSpec(Params):
@@ -74,29 +56,6 @@ class Scenario(Params):
     include_traces: bool = quantity(True, "", "Return the traces (False: metrics only, for sweeps)")
 
 
-def _field_path(error: ValidationError, prefix: str = "") -> ScenarioError:
-    first = error.errors()[0]
-    path = ".".join(str(p) for p in first["loc"])
-    return ScenarioError(prefix + path if path else prefix.rstrip("."), first["msg"])
-
-
-def validate_request(model: type[P], data: Any, what: str) -> P:
-    """Validate a top-level JSON object (``what`` names it in the error when it is not an object)."""
-    if not isinstance(data, dict):
-        raise ScenarioError(what, "must be a JSON object")
-    request = validate_model(model, data, "")
-    assert isinstance(request, model)
-    return request
-
-
-def validate_model(model: type[Params], data: Any, prefix: str) -> Params:
-    """Validate ``data`` as ``model``; ScenarioError names the field, prefixed with ``prefix``."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as e:
-        raise _field_path(e, prefix) from None
-
-
 @dataclass(frozen=True)
 class Prepared:
     """A validated scenario with its plant and controller built."""
@@ -105,56 +64,6 @@ class Prepared:
     plant: PlantModel
     design: ControllerDesign
     sample_rate: float
-
-
-def resolve_plant(plant: PlantSpec) -> PlantModel:
-    """Validate and build a plant; ScenarioError names the bad field."""
-    if plant.model not in PLANTS:
-        raise ScenarioError("plant.model", f"unknown model {plant.model!r}; known: {', '.join(PLANTS)}")
-    plant_params = validate_model(PLANTS[plant.model][0], plant.params, "plant.params.")
-    try:
-        return build_plant(plant.model, plant_params)
-    except ValueError as e:
-        raise ScenarioError("plant.params", str(e)) from None
-
-
-def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
-    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
-    specs = CONTROLLERS[model.name]
-    if controller.name not in specs:
-        raise ScenarioError(
-            "controller.name",
-            f"unknown controller {controller.name!r} for {model.name}; known: {', '.join(specs)}",
-        )
-    ctrl_params = validate_model(specs[controller.name].params, controller.params, "controller.params.")
-    try:
-        return build_controller(model, controller.name, ctrl_params)
-    except ValueError as e:
-        raise _named(e, ctrl_params) from None
-
-
-def _named(error: ValueError, params: Params) -> ScenarioError:
-    """A design's refusal as a ScenarioError: one that names a parameter (``"k: ..."``,
-    ``"filters.0.frequency: ..."``) names ``controller.params.<it>``."""
-    inner, sep, rest = str(error).partition(": ")
-    if sep and inner.split(".")[0] in type(params).model_fields:
-        return ScenarioError(f"controller.params.{inner}", rest)
-    return ScenarioError("controller.params", str(error))
-
-
-def check_rate(design: ControllerDesign, sample_rate: float) -> None:
-    """Refuse filter stages that ``sample_rate`` (Hz) cannot run (at or above its Nyquist frequency):
-    ScenarioError naming ``controller.params.filters.<i>.<field>``."""
-    try:
-        filters.check_rate(design.filters, sample_rate)
-    except ValueError as e:
-        raise _named(e, design.params) from None
-
-
-def resolve(plant: PlantSpec, controller: ControllerChoice) -> tuple[PlantModel, ControllerDesign]:
-    """Validate and build a plant and a controller; ScenarioError names the bad field."""
-    model = resolve_plant(plant)
-    return model, resolve_controller(model, controller)
 
 
 def prepare(data: Any) -> Prepared:

@@ -18,9 +18,9 @@ from backend.records.export import trace_csv, trace_mat
 from backend.records.models import IdentificationRow
 from backend.records.store import Trace
 from backend.rigs.commands import CommandError
+from simulation.catalog import ControllerChoice
 from simulation.identify.answer import IdentifyResult, Prediction
 from simulation.identify.request import IdentificationSpec
-from simulation.scenario import ControllerChoice
 
 router = APIRouter(prefix="/api", tags=["identification"])
 

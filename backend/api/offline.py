@@ -12,18 +12,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from backend.api.deps import unprocessable
 from backend.auth import Operator, Reader
 from simulation.analysis import Linearization, linearize
-from simulation.controllers import CONTROLLERS
-from simulation.plants import PLANTS
-from simulation.scenario import ScenarioError, ScenarioResult, run_scenario
+from simulation.catalog import ScenarioError, describe
+from simulation.scenario import ScenarioResult, run_scenario
 
 router = APIRouter(prefix="/api", tags=["offline"])
-
-SHAPERS = {
-    "zv": "Zero vibration, two impulses per mode (3.17)-(3.20)",
-    "zvd": "Zero vibration and derivative: three impulses, robust to frequency error",
-    "ei": "Extra-insensitive: three impulses, residual vibration within 5 % over a wide band",
-}
-
 
 JsonSchema = dict[str, Any]
 """A JSON Schema document (of a parameter model: bounds, units, defaults): the forms' source."""
@@ -60,30 +52,10 @@ class Catalog(BaseModel):
     shapers: dict[str, str]
 
 
-def catalog() -> dict[str, Any]:
-    """Plants and their controllers with JSON Schemas (bounds, units, defaults) and the shaper kinds."""
-    plants = {}
-    for name, (model, _) in PLANTS.items():
-        plants[name] = {
-            "schema": model.model_json_schema(),
-            "defaults": model().model_dump(mode="json"),
-            "controllers": {
-                c.name: {
-                    "title": c.title,
-                    "equations": c.equations,
-                    "schema": c.params.model_json_schema(),
-                    "defaults": c.params().model_dump(mode="json"),
-                }
-                for c in CONTROLLERS[name].values()
-            },
-        }
-    return {"plants": plants, "shapers": SHAPERS}
-
-
 @router.get("/catalog", response_model=Catalog)
 def get_catalog(who: Reader) -> dict[str, Any]:
     """Everything that can be simulated or run, with parameter schemas for generated forms."""
-    return catalog()
+    return describe()
 
 
 async def _offline(work: Callable[[Any], dict[str, Any]], data: dict[str, Any]) -> dict[str, Any]:

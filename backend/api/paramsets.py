@@ -13,6 +13,7 @@ from pydantic import BaseModel, Field, ValidationError
 from backend.api.deps import RigDep, StoreDep, unprocessable
 from backend.auth import Operator, Reader
 from backend.records.models import ParamSetRow
+from simulation.catalog import field_error
 from simulation.controllers import CONTROLLERS
 from simulation.params import Params, quantity
 
@@ -70,9 +71,8 @@ def validated(rig: RigDep, body: ParamSetBody) -> dict[str, Any]:
     try:
         model = spec.params.model_validate(body.params)
     except ValidationError as e:
-        first = e.errors()[0]
-        field = ".".join(str(p) for p in ("params", *first["loc"]))
-        raise unprocessable(field, first["msg"]) from None
+        error = field_error(e, "params.")
+        raise unprocessable(error.field, error.detail) from None
     params: dict[str, Any] = model.model_dump(mode="json")
     return params
 

@@ -14,9 +14,9 @@ from backend.auth import Reader
 from backend.records.store import Store
 from backend.rigs.live import LiveRig
 from simulation.analysis import closed_loop, modes, shaped_modes
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.controllers import CONTROLLERS
 from simulation.params import Params, quantity
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.shapers import design, mode_from_step, residual_vibration, sensitivity
 
 router = APIRouter(prefix="/api/shapers", tags=["offline"])

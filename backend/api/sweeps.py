@@ -18,7 +18,7 @@ from backend.auth import Reader
 from backend.records.models import SweepRow
 from backend.rigs.commands import CommandError
 from backend.sweeps import SweepManager
-from simulation.scenario import ScenarioError
+from simulation.catalog import ScenarioError
 from simulation.sweep import SweepSpec, write_table
 
 router = APIRouter(prefix="/api", tags=["sweeps"])

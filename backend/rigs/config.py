@@ -24,8 +24,9 @@ from pydantic import Field, PrivateAttr, ValidationError, field_validator, model
 
 from hardware.config import BUILTIN, RigFile, load_rig
 from hardware.config import ConfigError as RigFileError
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, field_error, resolve
 from simulation.params import Params, quantity
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, SensorSpec, check_rate, resolve
+from simulation.scenario import SensorSpec
 
 
 class ConfigError(ValueError):
@@ -135,13 +136,8 @@ def _validated(model: type[LiveRigConfig], raw: dict[str, Any], label: str, sour
     try:
         return model.model_validate(raw)
     except ValidationError as e:
-        first = e.errors()[0]
-        parts = [f"rigs[{label}]", *(str(p) for p in first["loc"])]
-        msg = str(first["msg"]).removeprefix("Value error, ")
-        inner, _, rest = msg.partition(": ")
-        if rest and inner.replace("_", "").replace(".", "").isalnum():
-            parts, msg = [*parts, inner], rest
-        raise ConfigError(f"{source}: {'.'.join(parts)}: {msg}") from None
+        error = field_error(e, f"rigs[{label}].")
+        raise ConfigError(f"{source}: {error.field}: {error.detail}") from None
 
 
 def _hardware(raw: dict[str, Any], label: str, source: str, base: Path) -> HardwareRigConfig:

@@ -42,13 +42,13 @@ from backend.rigs.playback import Playback
 from backend.rigs.ring import SampleRing
 from backend.rigs.triggers import WINDOW_MAX, Fired, Trigger, TriggerConfig
 from simulation.analysis import closed_loop, stability
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.controllers import CONTROLLERS, ControllerDesign
 from simulation.envelope import check_envelope, error_envelope, measurement_noise, unit_envelope
 from simulation.identify.excitation import Limits, Signal, check
 from simulation.loop import INTERNALS as INTERNALS  # a simulated rig's channels after the controls
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")

@@ -28,13 +28,13 @@ from pydantic import ValidationError
 
 from backend.rigs.config import RigConfig
 from backend.rigs.rig import INTERNALS, CommandError, FloatArray, Rig, channel_block
+from simulation.catalog import field_error, resolve
 from simulation.controllers import ControllerDesign
 from simulation.identify.excitation import Limits
 from simulation.identify.experiment import input_direction, limits_of
 from simulation.loop import Loop, Measurement
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
-from simulation.scenario import resolve
 
 FAULTS = ("sensor_nan", "sensor_stuck", "converter_timeout")
 DISTURBANCE_SPAN = 1000.0
@@ -267,8 +267,8 @@ class SimulatedRig(Rig):
         try:
             params = model.model_validate({**self._plant_params.model_dump(), **changes})
         except ValidationError as e:
-            first = e.errors()[0]
-            raise CommandError(".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
+            error = field_error(e)
+            raise CommandError(error.field, error.detail) from None
         plant = build_plant(self.plant.name, params)
 
         check = self._sampled_check(self.design, plant)

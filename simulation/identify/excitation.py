@@ -21,9 +21,9 @@ import numpy as np
 import scipy.signal
 from pydantic import ValidationInfo, field_validator
 
+from simulation.catalog import ScenarioError
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray
-from simulation.scenario import ScenarioError
 
 Kind = Literal["chirp", "multisine", "prbs", "stepped_sine"]
 Injection = Literal["setpoint", "plant_input"]

@@ -15,6 +15,14 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 
+from simulation.catalog import (
+    ControllerChoice,
+    PlantSpec,
+    ScenarioError,
+    check_rate,
+    resolve,
+    validate_request,
+)
 from simulation.controllers import ControllerDesign
 from simulation.identify.answer import (
     Bode,
@@ -43,16 +51,7 @@ from simulation.identify.sampled import (
 from simulation.loop import Loop, Measurement
 from simulation.params import Params, quantity
 from simulation.plants.base import PlantModel
-from simulation.scenario import (
-    MAX_SAMPLES,
-    ControllerChoice,
-    PlantSpec,
-    ScenarioError,
-    SensorSpec,
-    check_rate,
-    resolve,
-    validate_request,
-)
+from simulation.scenario import MAX_SAMPLES, SensorSpec
 
 
 class FitRequest(Params):

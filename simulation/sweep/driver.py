@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator
 
-from simulation.scenario import Scenario, resolve
+from simulation.catalog import resolve
+from simulation.scenario import Scenario
 from simulation.sweep.design import design
 from simulation.sweep.engine import Row, plan_of
 from simulation.sweep.executors import Executor, open_executor

@@ -16,22 +16,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from simulation.controllers import ControllerDesign
-from simulation.plants.base import PlantModel
-from simulation.scenario import (
+from simulation.catalog import (
     ControllerChoice,
     PlantSpec,
-    Prepared,
-    Scenario,
     ScenarioError,
-    assemble,
-    is_stable,
-    metric_values,
     resolve_controller,
     resolve_plant,
-    run_block,
     validate_request,
 )
+from simulation.controllers import ControllerDesign
+from simulation.plants.base import PlantModel
+from simulation.scenario import Prepared, Scenario, assemble, is_stable, metric_values, run_block
 from simulation.sweep.spec import Scalar, SweepSpec
 
 __all__ = ["Plan", "Row", "Runner", "error_row", "plan_of", "run_chunk"]

@@ -2,7 +2,7 @@
 
 ``parse_spec(data)`` validates a sweep up front: the spec's own structure, the base scenario, every
 dotted path against the base's models (``controller.params.k_mp`` must be a parameter of the base's
-controller) and the metric names. Its errors are :class:`~simulation.scenario.ScenarioError` naming the
+controller) and the metric names. Its errors are :class:`~simulation.catalog.ScenarioError` naming the
 spec field (``grid.controller.params.kmp``). Values of a field are checked per scenario: one out of its
 field's range gives that scenario an error row, never a spec error.
 """
@@ -18,10 +18,11 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
+from simulation.catalog import ScenarioError, first_error, resolve, validate_model
 from simulation.controllers import CONTROLLERS
 from simulation.params import Params
 from simulation.plants import PLANTS
-from simulation.scenario import METRIC_UNITS, METRICS, Scenario, ScenarioError, resolve, validate_model
+from simulation.scenario import METRIC_UNITS, METRICS, Scenario
 
 __all__ = [
     "DEFAULT_METRICS",
@@ -186,9 +187,8 @@ def parse_spec(data: Any) -> SweepSpec:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as e:
-        first = e.errors()[0]
-        loc = [str(p) for p in first["loc"] if p != "values"]
-        raise ScenarioError(".".join(loc) or "sweep", first["msg"]) from None
+        loc, message = first_error(e)
+        raise ScenarioError(".".join(str(p) for p in loc if p != "values") or "sweep", message) from None
     base = validate_model(Scenario, spec.base, "base.")
     assert isinstance(base, Scenario)
     try:

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from hardware.link import protocol as p
 from simulation import kernel
+from simulation.catalog import ControllerChoice, PlantSpec, resolve
 from simulation.compiled import ControllerImage
-from simulation.scenario import ControllerChoice, PlantSpec, resolve
 
 
 def test_crc_is_ccitt_false() -> None:

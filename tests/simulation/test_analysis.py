@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from simulation.analysis import linearize
+from simulation.catalog import ScenarioError
 from simulation.controllers.solenoid import balance_model
 from simulation.plants.dual_solenoid import DualSolenoidParams
-from simulation.scenario import ScenarioError
 from simulation.shapers import zv
 
 

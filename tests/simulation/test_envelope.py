@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from simulation.analytic import error_bound, kmp_for_n
+from simulation.catalog import ControllerChoice, PlantSpec, resolve
 from simulation.controllers.base import ControllerDesign
 from simulation.envelope import (
     NOISE_SIGMAS,
@@ -21,7 +22,6 @@ from simulation.envelope import (
 )
 from simulation.loop import Loop
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, resolve
 
 PIEZO_RIG = {"zeta_2": 0.05, "gain_1": 0.7692, "gain_2": 0.2309}  # the built-in piezo-x rig's plant
 K_N2 = kmp_for_n(2, 0.03)  # (3.63), n = 2

@@ -12,6 +12,7 @@ import scipy.signal
 
 from simulation import kernel
 from simulation.analysis import closed_loop, stability
+from simulation.catalog import ScenarioError
 from simulation.compiled import ControllerImage
 from simulation.filters import FilterStage
 from simulation.identify.experiment import input_direction
@@ -20,7 +21,7 @@ from simulation.identify.predict import predict
 from simulation.identify.sampled import controller_response, plant_response
 from simulation.loop import Loop
 from simulation.multirate import Channel, MultiRateLoop
-from simulation.scenario import ScenarioError, prepare
+from simulation.scenario import prepare
 from tests.simulation.helpers import make
 
 RATE = 10_000.0

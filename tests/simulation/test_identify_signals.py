@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from simulation.catalog import ScenarioError
 from simulation.identify.estimate import psd
 from simulation.identify.excitation import ExcitationParams, Limits, check, generate
 from simulation.identify.experiment import limits_of, run_excitation
 from simulation.identify.margins import margins
 from simulation.loop import Loop, Measurement
-from simulation.scenario import ScenarioError
 from tests.simulation.helpers import make
 
 RATE = 1000.0

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from simulation import Response, run_scenario, simulate
-from simulation.scenario import Scenario, ScenarioError
+from simulation.catalog import ScenarioError
+from simulation.scenario import Scenario
 
 MRZV = {
     "plant": {"model": "friction_oscillator", "params": {"coulomb": 1.5}},

@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from simulation.scenario import ScenarioError, run_scenario
+from simulation.catalog import ScenarioError
+from simulation.scenario import run_scenario
 
 SOLENOID = {
     "plant": {"model": "dual_solenoid", "params": {}},

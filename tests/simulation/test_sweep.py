@@ -14,7 +14,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from simulation.scenario import METRIC_UNITS, METRICS, ScenarioError, run_scenario
+from simulation.catalog import ScenarioError
+from simulation.scenario import METRIC_UNITS, METRICS, run_scenario
 from simulation.sweep import LocalExecutor, SweepSpec, parse_spec, run_sweep, write_table
 from simulation.sweep.design import design
 from simulation.sweep.engine import plan_of, run_chunk
@@ -59,7 +60,7 @@ def pool() -> Iterator[LocalExecutor]:
         ),
         (
             {"base": base(), "random": {"n": 3, "vary": {"sensor.noise_std": {"uniform": [2e-9, 1e-9]}}}},
-            "random.vary.sensor.noise_std",
+            "random.vary.sensor.noise_std.uniform",
         ),
         ({"base": base(), "random": {"n": 0, "vary": {"duration": {"uniform": [0.1, 0.2]}}}}, "random.n"),
         (
