@@ -33,7 +33,7 @@ from pydantic import Field, model_validator
 
 from backend.records.recorder import rig_units
 from backend.records.store import Store
-from backend.rigs.commands import CommandError, acting_for
+from backend.rigs.commands import CommandError, acting_for, tripped
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
 from backend.rigs.rig import BlockData, Capture, design_for
@@ -456,8 +456,8 @@ class ExperimentManager:
     def start(self, rig: LiveRig, spec: ExperimentSpec, who: str) -> int:
         """Check the spec against the rig, switch the controller, start the thread; the new experiment's id.
 
-        Raises :class:`CommandError` naming the offending field (``setpoints.1``, ``controller.params.k``)
-        and :class:`ExperimentConflictError` if the rig already runs an experiment.
+        Raises :class:`CommandError` naming the offending field (``setpoints.1``, ``controller.params.k``),
+        ``trip`` while the rig is tripped, ``experiment`` while it runs one, ``rig`` when it is not running.
         """
         lo, hi = rig.config.travel
         initial = rig.setpoint if spec.initial_position is None else spec.initial_position
@@ -472,26 +472,28 @@ class ExperimentManager:
                 )
         _check_controllers(rig, spec)
         if not rig.running:
-            raise ExperimentConflictError(f"rig {rig.id!r} is not running")
-        if (
-            rig.trip is not None
-        ):  # an experiment arms a disarmed rig but never clears a latched trip or e-stop
-            raise ExperimentConflictError(
-                f"rig {rig.id!r} is tripped ({rig.trip.get('reason')}): clear it with an explicit arm first"
-            )
+            raise CommandError("rig", f"rig {rig.id!r} is not running", kind="unavailable")
+        trip = rig.trip
+        if trip is not None:  # an experiment arms a disarmed rig but never clears a latched trip or e-stop
+            raise tripped("an experiment", trip)
         with self._lock:
             busy = [r.id for r in self._runners.values() if r.rig is rig and r.alive]
             if busy:
-                raise ExperimentConflictError(f"rig {rig.id!r} is running experiment {busy[0]}")
+                raise CommandError(
+                    "experiment",
+                    f"rig {rig.id!r} is running experiment {busy[0]}",
+                    kind="conflict",
+                    details={"experiment": busy[0]},
+                )
             stored = {**spec.model_dump(mode="json"), "initial_position": initial}
             before = dict(rig.status()["controller"])
             experiment = self.store.create_experiment(rig.id, who, stored, len(plan(spec)))
             tag = f"{who} (experiment {experiment.id})"
             try:
                 rig.exclusive.hold(("experiment", experiment.id))
-            except CommandError as e:
+            except CommandError:
                 self.store.delete_experiment(experiment.id)
-                raise ExperimentConflictError(e.detail) from None
+                raise
             field, first = spec.groups[0]
             try:
                 with acting_for(("experiment", experiment.id)):

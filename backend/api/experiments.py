@@ -316,14 +316,13 @@ async def start_experiment(
     The rig is switched to ``controller`` and armed; then for each set point (m) and repeat: move to
     ``initial_position`` (m), wait ``settle_time`` (s), step, wait ``settle_time`` and for the step's capture,
     store the run. 422 names the refused field (``setpoints.1`` outside the travel, ``controller.params.k``,
-    ...), 409 if the rig already runs an experiment or is tripped.
+    ...), 409 naming ``experiment`` if the rig already runs one or ``trip`` if it is tripped, 503 naming
+    ``rig`` if its loop is not running.
     """
     try:
         experiment_id = await run_in_threadpool(lab.start, rig, spec, who)
     except CommandError as e:
         raise refused(e) from None
-    except ExperimentConflictError as e:
-        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from None
     response.headers["Location"] = f"/api/experiments/{experiment_id}"
     return JobCreated(id=experiment_id, status="running", links=_experiment_links(experiment_id))
 

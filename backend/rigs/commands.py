@@ -72,6 +72,18 @@ class CommandError(ValueError):
         return CommandError(field, self.detail, kind=self.kind, cause=self.cause, details=self.details)
 
 
+def tripped(what: str, trip: dict[str, Any]) -> CommandError:
+    """The refusal of ``what`` (e.g. ``"a set point"``) while ``trip`` is latched: a conflict (409)
+    naming ``trip`` and its cause."""
+    cause = str(trip.get("cause") or "trip")
+    return CommandError(
+        "trip",
+        f"{what} refused: the rig is tripped ({cause}: {trip['reason']}); re-arm it first",
+        kind="conflict",
+        cause=cause,
+    )
+
+
 def not_taken(command_id: int, status: str, message: str) -> CommandError:
     """The 409 of a command the loop did not carry out: ``status`` 'cancelled' or 'pending'."""
     return CommandError(

@@ -65,6 +65,7 @@ from backend.rigs.commands import (
     Ticket,
     not_taken,
     ticketed,
+    tripped,
 )
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.pacing import SWITCH_INTERVAL
@@ -521,12 +522,7 @@ class RigProcess:
             )
         latched = self._latched
         if latched is not None and method not in WHILE_TRIPPED:
-            raise CommandError(
-                "trip",
-                f"the rig is tripped ({latched['cause']}: {latched['reason']}): arm it explicitly first",
-                kind="conflict",
-                cause=latched["cause"],
-            )
+            raise tripped(method.replace("_", " "), latched)
 
     def _request(self, method: str, *args: Any, wait: bool = True, **kwargs: Any) -> Any:
         """Call ``method`` in the loop process and (``wait``) return its answer; from any thread but the

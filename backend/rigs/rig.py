@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket
+from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket, tripped
 from backend.rigs.commands import CommandError as CommandError  # where the rigs' callers import it
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.history import Direction, ParamHistory
@@ -743,13 +743,7 @@ class Rig:
     def _refuse_while_tripped(self, command: str) -> None:
         """Loop thread: a motion command is refused while a trip (or e-stop) is latched."""
         if self.trip is not None:
-            cause = str(self.trip.get("cause") or "trip")
-            raise CommandError(
-                "trip",
-                f"{command} refused: the rig is tripped ({cause}: {self.trip['reason']}); re-arm it first",
-                kind="conflict",
-                cause=cause,
-            )
+            raise tripped(command, self.trip)
 
     def _refuse_unstable(self, design: ControllerDesign, check: dict[str, Any] | None, force: bool) -> bool:
         """Refuse ``design`` when its loop is unstable at the rig's rate, unless ``force``; returns

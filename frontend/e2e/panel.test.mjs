@@ -570,12 +570,17 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     assert.deepEqual(rigs.map((r) => [r.id, r.armed, r.tripped]), rigs.map((r) => [r.id, false, true]));
     await waitFor(async () => /ESTOPPED/.test(await page.textContent('[data-chip="state"]')), { what: "ESTOPPED in the header" });
     assert.equal(await page.getAttribute("#estop", "class"), "estop latched");
+    await waitFor(async () => await page.isDisabled("#setpoint-go"), { what: "motion greyed out while tripped" });
+    for (const id of ["#jog-plus", "#trigger"]) assert.equal(await page.isDisabled(id), true, `${id} disabled while tripped`);
+    assert.match(await page.textContent("#motion-lock"), /Tripped \(estop: .*\): motion is locked until Re-arm/);
     await page.waitForTimeout(1500);
     assert.match(await page.textContent("#estop"), /ESTOPPED/, "still latched without a re-arm");
     await shot(page, "estopped");
     await page.click("#arm");
     await waitFor(async () => /ARMED/.test(await page.textContent('[data-chip="state"]')), { what: "re-armed" });
     assert.doesNotMatch(await page.textContent("#estop"), /ESTOPPED/);
+    await waitFor(async () => !(await page.isDisabled("#setpoint-go")), { what: "motion free again after the re-arm" });
+    assert.equal(await page.textContent("#motion-lock"), "");
     assert.equal((await api(page, "GET", "/api/rigs/piezo-x")).body.tripped, true, "re-arming one rig leaves the other stopped");
     for (const id of ["solenoid-x", "piezo-x"]) await api(page, "POST", `/api/rigs/${id}/disarm`);
     assert.deepEqual(errors, []);

@@ -369,6 +369,62 @@ def test_disturbances_have_physical_bounds(
     assert after["noise_std"] == before["noise_std"] and after["plant_params"] == before["plant_params"]
 
 
+@pytest.mark.parametrize(
+    ("method", "path", "body", "loc"),
+    [
+        ("PUT", "time_scale", {"time_scale": 0.5}, ["body", "time_scale"]),  # faster than real time
+        ("PUT", "time_scale", {"time_scale": 1001.0}, ["body", "time_scale"]),
+        ("POST", "faults", {"kind": "sensor_nan", "duration": 3601.0}, ["body", "duration"]),
+        ("POST", "faults", {"kind": "sensor_nan", "duration": -1.0}, ["body", "duration"]),
+        ("POST", "disturbances", {"noise_std": 1e-3}, ["body", "noise_std"]),  # beyond the 10 um span
+        ("POST", "disturbances", {"plant": {"omega_1": 1e300}}, ["body", "plant", "omega_1"]),
+    ],
+)
+def test_time_scale_faults_and_piezo_disturbances_have_physical_bounds(
+    server: RunningServer,
+    lab: StagelabClient,
+    method: str,
+    path: str,
+    body: dict[str, Any],
+    loc: list[str],
+) -> None:
+    before = lab.rig(PIEZO)
+    assert _error(_call(server, method, f"/api/rigs/{PIEZO}/{path}", body), 422)["loc"] == loc
+    after = lab.rig(PIEZO)
+    for key in ("noise_std", "plant_params", "time_scale", "faults"):
+        assert after[key] == before[key], key
+
+
+def test_undo_or_redo_that_would_switch_is_refused_while_tripped(
+    server: RunningServer, lab: StagelabClient
+) -> None:
+    lab.set_controller(PIEZO, "pi", {})
+    lab.arm(PIEZO)
+    lab.estop(PIEZO)
+    error = _error(_call(server, "POST", f"/api/rigs/{PIEZO}/controller/undo"), 409)  # back to mrzv
+    assert error["loc"] == ["body", "trip"] and error["ctx"] == {"cause": "estop"}
+    assert lab.rig(PIEZO)["controller"]["name"] == "pi"
+    lab.patch_params(PIEZO, {"kp": 0.2})  # a retune is still taken while tripped, and so is its undo
+    assert lab.undo_params(PIEZO)["new"]["name"] == "pi"
+
+
+def test_motion_commands_over_the_stream_are_refused_while_tripped(lab: StagelabClient) -> None:
+    lab.arm(PIEZO)
+    lab.estop(PIEZO)
+    before = lab.rig(PIEZO)
+    with lab.stream(PIEZO, decimation=100) as stream:
+        for command, args in (
+            ("setpoint", {"position": 2e-6}),
+            ("trigger", {}),
+            ("controller", {"name": "pi", "params": {}}),
+        ):
+            reply = stream.send_command(command, **args)
+            assert reply["ok"] is False and reply["error"]["field"] == "trip", (command, reply)
+            assert "tripped (estop: e-stop)" in reply["error"]["message"]
+    after = lab.rig(PIEZO)
+    assert after["setpoint"] == before["setpoint"] and after["controller"] == before["controller"]
+
+
 def test_a_refusal_by_the_rig_state_is_a_409_on_the_experiment_route_too(
     server: RunningServer, lab: StagelabClient
 ) -> None:

@@ -293,7 +293,9 @@ def test_cancel_keeps_the_completed_runs(server: Server) -> None:
         headers=AUTH,
         json={"controller": {"name": "mrzvb"}, "setpoints": [0.1e-3]},
     )
-    assert busy.status_code == 409 and f"experiment {experiment_id}" in busy.json()["detail"]
+    assert busy.status_code == 409, busy.text
+    refusal = busy.json()["detail"][0]
+    assert refusal["loc"] == ["body", "experiment"] and refusal["experiment"] == experiment_id
     assert server.client.post(f"/api/experiments/{experiment_id}/cancel").status_code == 401
     r = server.client.post(f"/api/experiments/{experiment_id}/cancel", headers=AUTH)
     assert r.status_code == 202 and r.json()["progress"]["cancelling"] is True
@@ -412,7 +414,10 @@ def test_a_trip_fails_the_experiment_and_keeps_its_runs(server: Server) -> None:
         headers=AUTH,
         json={"controller": {"name": "mrzvb"}, "setpoints": [0.1e-3]},
     )
-    assert again.status_code == 409 and "tripped (e-stop)" in again.json()["detail"]
+    assert again.status_code == 409, again.text  # refused like any motion while tripped: naming trip
+    refusal = again.json()["detail"][0]
+    assert refusal["loc"] == ["body", "trip"] and refusal["ctx"] == {"cause": "estop"}
+    assert "an experiment refused: the rig is tripped (estop: e-stop)" in refusal["msg"]
 
 
 @pytest.mark.parametrize("backend", ["sqlite", "postgresql"])

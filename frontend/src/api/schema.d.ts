@@ -591,7 +591,8 @@ export interface paths {
          *     The rig is switched to ``controller`` and armed; then for each set point (m) and repeat: move to
          *     ``initial_position`` (m), wait ``settle_time`` (s), step, wait ``settle_time`` and for the step's capture,
          *     store the run. 422 names the refused field (``setpoints.1`` outside the travel, ``controller.params.k``,
-         *     ...), 409 if the rig already runs an experiment or is tripped.
+         *     ...), 409 naming ``experiment`` if the rig already runs one or ``trip`` if it is tripped, 503 naming
+         *     ``rig`` if its loop is not running.
          */
         post: operations["start_experiment_api_rigs__rig_id__experiments_post"];
         delete?: never;

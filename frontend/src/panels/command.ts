@@ -2,7 +2,7 @@
 // confirmed "arm anyway"), a typed set point, preset buttons, a jog, a manual capture trigger; manual
 // motion is locked while a job (an experiment, an identification) holds the rig.
 import { ApiError } from "../api/client";
-import { act, holdText, type Context } from "../context";
+import { act, holdText, type Context, type Hold } from "../context";
 import { confirmed, h, labelled } from "../dom";
 import { parseNumber } from "../form/schema-form";
 import type { CaptureSummary, RigStatus } from "../api/types";
@@ -33,6 +33,9 @@ export class CommandPanel {
   private lock: HTMLElement;
   private refusal: HTMLElement;
   private latest: HTMLElement;
+  private trigger: HTMLButtonElement;
+  private hold: Hold | null = null;
+  private trip: RigStatus["trip"] = null;
 
   constructor(private ctx: Context) {
     this.out = h("div", { class: "status-line", role: "status", id: "command-status" });
@@ -40,6 +43,7 @@ export class CommandPanel {
     this.armButton = arm;
     const disarm = h("button", { type: "button", id: "disarm" }, "Disarm");
     const trigger = h("button", { type: "button", id: "trigger" }, "Trigger capture");
+    this.trigger = trigger;
     arm.addEventListener("click", () => void this.arm(false));
     disarm.addEventListener("click", () => this.simple("Disarm", "/api/rigs/{rig_id}/disarm"));
     trigger.addEventListener("click", () => this.simple("Trigger", "/api/rigs/{rig_id}/trigger"));
@@ -94,10 +98,8 @@ export class CommandPanel {
     ctx.on("status", (s) => this.show(s));
     ctx.on("role", () => this.showRole());
     ctx.on("hold", (hold) => {
-      this.motion.disabled = hold !== null;
-      trigger.disabled = hold !== null;
-      const job = hold && holdText(hold);
-      this.lock.textContent = job ? `${job.name} runs on this rig: manual motion is locked until it ends (cancel it under ${job.tab}, or E-STOP).` : "";
+      this.hold = hold;
+      this.showLock();
     });
     this.showRole();
   }
@@ -161,7 +163,21 @@ export class CommandPanel {
     this.fieldset.disabled = !this.ctx.isOperator;
   }
 
+  /** Motion (set point, jog, presets, trigger) is locked while a job holds the rig or while it is tripped, as the service refuses it then. */
+  private showLock(): void {
+    this.motion.disabled = this.hold !== null || this.trip !== null;
+    this.trigger.disabled = this.motion.disabled;
+    const job = this.hold && holdText(this.hold);
+    if (job) this.lock.textContent = `${job.name} runs on this rig: manual motion is locked until it ends (cancel it under ${job.tab}, or E-STOP).`;
+    else if (this.trip) this.lock.textContent = `Tripped (${this.trip.cause}: ${humanise(this.trip.reason)}): motion is locked until Re-arm, which never moves the stage.`;
+    else this.lock.textContent = "";
+  }
+
   private show(s: RigStatus): void {
+    if (s.trip?.cause !== this.trip?.cause || s.trip?.reason !== this.trip?.reason) {
+      this.trip = s.trip;
+      this.showLock();
+    }
     const unit = this.ctx.unit;
     const f = lengthFactor(unit);
     for (const e of this.unitLabels) e.textContent = `[${lengthLabel(unit)}]`;
