@@ -117,7 +117,7 @@ def _first_crossing(t: FloatArray, progress: FloatArray, level: float) -> float 
     return float(t[i - 1] + fraction * (t[i] - t[i - 1]))
 
 
-def _settling_time(t: FloatArray, deviation: FloatArray, tolerance: float) -> float | None:
+def last_band_entry(t: FloatArray, deviation: FloatArray, tolerance: float) -> float | None:
     """Interpolated time the deviation from the final value last enters ``+-tolerance``, or None."""
     outside = np.flatnonzero(np.abs(deviation) > tolerance)
     if outside.size == 0:
@@ -200,7 +200,7 @@ def step_metrics(
     in_window = times <= (times[-1] if rmse_window is None else rmse_window)
     return StepMetrics(
         overshoot_percent=overshoot,
-        settling_time=_settling_time(times, trace - final_value, band * size),
+        settling_time=last_band_entry(times, trace - final_value, band * size),
         steady_state_error=setpoint - final_value,
         rmse=rmse(trace[in_window], setpoint),
         peak_time=float(times[before][peak]) if overshoot > 0.0 else None,
