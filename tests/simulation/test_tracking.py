@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
 from simulation import trajectories as tr
 from simulation.controllers import CONTROLLERS, build_controller
+from simulation.controllers.piezo import PiParams
 from simulation.multirate import Channel, MultiRateLoop
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
@@ -57,7 +59,7 @@ def test_the_active_part_leaves_the_turnarounds_out() -> None:
 
 def test_bad_input_names_the_argument() -> None:
     r, y = synthetic()
-    cases = [
+    cases: list[tuple[dict[str, Any], str]] = [
         ({"band": 0.0}, "band"),
         ({"band": BAND, "active": np.zeros(T.size, dtype=bool)}, "active"),
         ({"band": BAND, "active": np.ones(3, dtype=bool)}, "active"),
@@ -78,7 +80,7 @@ def test_the_hybrid_stage_follows_a_small_raster_with_its_fine_stage() -> None:
     plant = build_plant("hybrid_xy", params)
     solenoid, piezo = build_plant("dual_solenoid", params.coarse_x), build_plant("piezo_cruciform", fine)
     coarse = build_controller(solenoid, "mrzvb", CONTROLLERS["dual_solenoid"]["mrzvb"].params())
-    pi_params = CONTROLLERS["piezo_cruciform"]["pi"].params()
+    pi_params = PiParams()
     pi = build_controller(piezo, "pi", pi_params)
     limits = tr.Limits(v_max=1e-3, a_max=0.1, j_max=100.0)
     spec = tr.RasterSpec(width=10e-6, height=2e-6, line_rate=20.0, lines=3, limits=limits)
