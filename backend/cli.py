@@ -61,9 +61,9 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _linearize(args: argparse.Namespace) -> int:
-    from simulation.analysis import linearize
+    from simulation.axis_analysis import linearize_request
 
-    return _json_verb(linearize, args.file)
+    return _json_verb(linearize_request, args.file)
 
 
 def _identify(args: argparse.Namespace) -> int:
@@ -232,7 +232,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     sim = verbs.add_parser("simulate", help="run a scenario (JSON) and print the result (JSON)")
     sim.add_argument("file", help="scenario file, or - for stdin")
     sim.set_defaults(func=_simulate)
-    lin = verbs.add_parser("linearize", help="linear analysis of plant + controller (JSON in, JSON out)")
+    lin = verbs.add_parser(
+        "linearize", help="linear analysis of plant + controller, hybrid_xy per axis (JSON in, JSON out)"
+    )
     lin.add_argument("file", help="request file, or - for stdin")
     lin.set_defaults(func=_linearize)
     ident = verbs.add_parser(

@@ -352,7 +352,12 @@ def linearize(data: Any) -> dict[str, Any]:
 
 def _linearize(req: LinearizeRequest) -> dict[str, Any]:
     plant, ctrl = resolve(req.plant, req.controller)
-    rate = req.sample_rate or plant.default_sample_rate
+    return linearization(plant, ctrl, req.sample_rate or plant.default_sample_rate, req.settling_band)
+
+
+def linearization(plant: PlantModel, ctrl: ControllerDesign, rate: float, band: float) -> dict[str, Any]:
+    """The :class:`Linearization` of ``plant`` closed by ``ctrl`` at ``rate`` (Hz), the shaped settling
+    time into ``band`` (fraction of the step); ScenarioError naming a filter stage the rate cannot run."""
     check_rate(ctrl, rate)
     loop = closed_loop(plant, ctrl, rate)
     poles = np.linalg.eigvals(loop.continuous.a)
@@ -364,7 +369,7 @@ def _linearize(req: LinearizeRequest) -> dict[str, Any]:
     dominant = found[0] if found else None
     shaping = shaped_modes(found)
     shaper = design([(m.omega_n, m.zeta) for m in shaping]) if shaping else None
-    settle = shaped_settling_time(loop.continuous, shaper, req.settling_band) if shaper and stable else None
+    settle = shaped_settling_time(loop.continuous, shaper, band) if shaper and stable else None
     return {
         "plant": plant.name,
         "controller": ctrl.name,
