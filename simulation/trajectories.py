@@ -25,6 +25,7 @@ from simulation.shapers import design, digitize, shape
 
 Segment = tuple[float, float]
 """A piece of a profile: its duration (s) and its constant jerk (unit/s^3)."""
+MAX_SAMPLES = 10_000_000  # samples of one trajectory (1000 s at 10 kHz)
 LIMIT_SLACK = 1e-9  # relative: a spiral's derivative may exceed its limit by this much (rounding)
 
 
@@ -109,9 +110,13 @@ def _check_rate(sample_rate: float) -> None:
         raise ValueError("sample_rate: must be a positive number of Hz")
 
 
-def _samples(duration: float, sample_rate: float) -> FloatArray:
-    """Sample times (s) from 0 to the first sample at or after ``duration``."""
-    return np.arange(math.ceil(duration * sample_rate) + 1) / sample_rate
+def _samples(duration: float, sample_rate: float, field: str) -> int:
+    """Samples from t = 0 to the first at or after ``duration`` (s); ValueError naming ``field`` (what
+    sets the duration) beyond :data:`MAX_SAMPLES`."""
+    count = math.ceil(duration * sample_rate) + 1
+    if count > MAX_SAMPLES:
+        raise ValueError(f"{field}: {duration:.4g} s at {sample_rate:.4g} Hz exceeds {MAX_SAMPLES} samples")
+    return count
 
 
 def ramp(change: float, a_max: float, j_max: float) -> Segment:
@@ -195,7 +200,7 @@ def move(spec: MoveSpec, sample_rate: float) -> Trajectory:
     if spec.shaping is not None:
         shaper = design([(spec.shaping.omega_n, spec.shaping.zeta)], spec.shaping.kind)
         delays, amplitudes = digitize(shaper, sample_rate)
-    arrived = _samples(duration, sample_rate).size - 1 + int(delays[-1])  # every delayed copy has arrived
+    arrived = _samples(duration, sample_rate, "limits") - 1 + int(delays[-1])  # every delayed copy is in
     t = np.arange(arrived + 1) / sample_rate
     s = evaluate(scurve_segments(t_j, t_a, t_v, path.j_max), t)[0]
     fraction = np.clip(s / length, 0.0, 1.0)
@@ -276,7 +281,7 @@ def raster(spec: RasterSpec, sample_rate: float) -> Trajectory:
     final = -1.0 if spec.lines % 2 == 1 else 1.0  # the last line ran +x if there is an odd number
     x_segments += [(t_j, final * lim.j_max), (t_a, 0.0), (t_j, -final * lim.j_max)]
     duration = sum(d for d, _ in x_segments)
-    t = _samples(duration, sample_rate)
+    t = np.arange(_samples(duration, sample_rate, "lines")) / sample_rate
     x0, y0 = spec.origin
     setpoints = np.column_stack([evaluate(x_segments, t, x0 - run_up)[0], evaluate(y_segments, t, y0)[0]])
     edges = np.concatenate(([0.0], np.cumsum([d for d, _ in x_segments])))
@@ -321,8 +326,11 @@ def spiral(spec: SpiralSpec, sample_rate: float) -> Trajectory:
     # the warp's own limits: its tangential acceleration and jerk at most half of each axis's limits
     warp = Limits(v_max=1.0, a_max=lim.a_max / (2.0 * speed), j_max=lim.j_max / (2.0 * speed))
     t_j, t_a, t_v = scurve(nominal, warp)
+    field = "angular_velocity" if spec.mode == "cav" else "linear_velocity"
+    if t_v <= 0.0:
+        raise ValueError(f"{field}: not reached: the ramps to it and back take longer than the spiral")
     duration = 4.0 * t_j + 2.0 * t_a + t_v
-    t = _samples(duration, sample_rate)
+    t = np.arange(_samples(duration, sample_rate, field)) / sample_rate
     tau, dtau, ddtau, dddtau = evaluate(scurve_segments(t_j, t_a, t_v, warp.j_max), t)
     tau = np.clip(tau, 0.0, nominal)
     tau[t >= duration] = nominal
@@ -345,7 +353,6 @@ def spiral(spec: SpiralSpec, sample_rate: float) -> Trajectory:
     dz = b * rot * w1 * f
     u = w2 * f + 1j * w1 * w1 * (f + 1.0)  # ddz = b rot u
     dddz = b * rot * (1j * w1 * u + w3 * f + 1j * w1 * w2 + 2j * w1 * w2 * (f + 1.0) - w1**3)
-    field = "angular_velocity" if spec.mode == "cav" else "linear_velocity"
     for name, value, limit in (
         ("speed", dz, lim.v_max),
         ("acceleration", b * rot * u, lim.a_max),

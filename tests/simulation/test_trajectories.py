@@ -96,6 +96,9 @@ def test_a_move_refuses_a_zero_travel_and_bad_fields() -> None:
         tr.move(tr.MoveSpec(start=(1e-3, 1e-3), end=(1e-3, 1e-3)), RATE)
     with pytest.raises(ValueError, match=r"^sample_rate:"):
         tr.move(tr.MoveSpec(end=(1e-3, 0.0)), 0.0)
+    crawl = tr.Limits(v_max=1e-9, a_max=1.0, j_max=1000.0)  # 1 mm at 1 nm/s: 11.6 days of samples
+    with pytest.raises(ValueError, match=r"^limits: .* exceeds 10000000 samples"):
+        tr.move(tr.MoveSpec(end=(1e-3, 0.0), limits=crawl), RATE)
     for data, field in (
         ({"end": (1e-3, 0.0), "limits": {"a_max": -1.0}}, ("limits", "a_max")),
         ({"end": (1e-3,)}, ("end",)),
@@ -184,6 +187,10 @@ def test_a_spiral_too_fast_for_the_limits_names_its_speed() -> None:
     fast = tr.SpiralSpec(radius=20e-6, pitch=1e-6, angular_velocity=2 * math.pi * 60, limits=LIMITS)
     with pytest.raises(ValueError, match=r"^angular_velocity: the spiral needs an axis acceleration"):
         tr.spiral(fast, RATE)
+    gentle = tr.Limits(v_max=1.0, a_max=0.01, j_max=1.0)  # too gentle to reach 1000 rad/s in 1 um
+    brief = tr.SpiralSpec(radius=1e-6, pitch=0.1e-6, angular_velocity=1000.0, limits=gentle)
+    with pytest.raises(ValueError, match=r"^angular_velocity: not reached"):
+        tr.spiral(brief, RATE)
     with pytest.raises(ValidationError) as e:
         tr.SpiralSpec.model_validate({"radius": 1e-5, "pitch": 1e-6, "mode": "clv"})
     assert "linear_velocity: required" in str(e.value)
