@@ -16,11 +16,7 @@ import numpy as np
 from pydantic import Field
 
 from simulation.analysis import Linearization, Result, linearization, linearize
-from simulation.params import Params, quantity
-from simulation.plants import hybrid_xy as hx
-from simulation.plants import piezo_cruciform as pz
-from simulation.plants.base import FloatArray, PlantModel
-from simulation.scenario import (
+from simulation.catalog import (
     ControllerChoice,
     PlantSpec,
     ScenarioError,
@@ -28,6 +24,10 @@ from simulation.scenario import (
     resolve_plant,
     validate_request,
 )
+from simulation.params import Params, quantity
+from simulation.plants import hybrid_xy as hx
+from simulation.plants import piezo_cruciform as pz
+from simulation.plants.base import FloatArray, PlantModel
 
 AXES: tuple[tuple[str, str, str, int], ...] = (
     ("coarse_x", "dual_solenoid", "coarse", 0),

@@ -9,9 +9,9 @@ import pytest
 
 from simulation.analysis import linearize, plant_jacobian
 from simulation.axis_analysis import AxesLinearization, axis_plant, linearize_request
+from simulation.catalog import ScenarioError
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
-from simulation.scenario import ScenarioError
 
 RIG_PIEZO = {"zeta_2": 0.05, "gain_1": 0.7692, "gain_2": 0.2309}  # the piezo-x rig's (5.4)
 HEAVY_Y = {"mass": 0.05}  # kg: a y plunger heavier than the default 0.015 kg
