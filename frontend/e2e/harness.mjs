@@ -52,7 +52,8 @@ async function getJson(url) {
 }
 
 /** Start `stagelab serve` (``env``: more of its settings, e.g. STAGELAB_CONFIG); resolves when /api/health
- * says every rig's loop runs. */
+ * says the service is ready: every rig's loop runs paced and answers (a command sent before that, while a
+ * loop still compiles its kernel, may wait past its deadline and be cancelled). */
 export async function startBackend({ port, dataDir, env: extra = {} }) {
   const env = {
     ...process.env,
@@ -71,7 +72,7 @@ export async function startBackend({ port, dataDir, env: extra = {} }) {
     async () => {
       if (proc.exitCode !== null) throw new Error(`stagelab serve exited with ${proc.exitCode}: ${log.slice(-2000)}`);
       const h = await getJson(`${url}/api/health`);
-      return Object.values(h.rigs).every((r) => r.running);
+      return h.ready;
     },
     { timeout: 120_000, interval: 250, what: "the backend's /api/health" },
   );

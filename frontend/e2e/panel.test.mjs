@@ -317,6 +317,13 @@ describe("front panel in headless Chromium", { timeout: 900_000 }, () => {
     await page.fill("#experiment-repeats", "2");
     await page.fill("#experiment-settle", "0.2");
     await page.fill("#experiment-initial", "-0.65");
+    await page.fill("#experiment-setpoints", "0.3, 2");  // beyond the 1.5 mm end stop: refused in the panel's units
+    await page.click("#experiment-run");
+    await waitFor(async () => /set points/.test(await page.textContent("#experiment-errors")), { what: "the refusal of the set point" });
+    const refusal = await page.textContent("#experiment-errors");
+    assert.match(refusal, /2 mm is outside the travel \[-1\.5 mm, 1\.5 mm\]/, refusal);
+    assert.doesNotMatch(refusal, /\de-\d|\d m\b/, `no bare metres in ${refusal}`);
+    await page.fill("#experiment-setpoints", "0.3, 0.6");
     await page.click("#experiment-run");
     // while it runs, the rig's manual motion is greyed out here and refused by the service
     await waitFor(async () => /runs on this rig/.test(await page.textContent("#motion-lock")) || Promise.reject(new Error(await page.textContent("#experiment-status"))), { what: "the motion lock" });

@@ -9,7 +9,7 @@ import { act, setHold, type Context } from "../context";
 import { h, labelled } from "../dom";
 import { parseNumber, SchemaForm } from "../form/schema-form";
 import { Chart, PALETTE } from "../scope/chart";
-import { finerUnit, fmt, humanise, lengthFactor, lengthLabel } from "../units";
+import { finerUnit, fmt, fmtLength, humanise, lengthFactor, lengthLabel } from "../units";
 import { ReplayView } from "./replay";
 import { SpectrumView } from "./spectrum";
 
@@ -255,7 +255,8 @@ export class ExperimentPanel {
     const sp = this.setpoints.value.split(/[,\s]+/).filter(Boolean).map((t) => parseNumber(t));
     if (!sp.length || sp.some((v) => v === null)) errs.push("set points: give numbers separated by commas");
     const s = this.ctx.status;
-    if (s && sp.every((v) => v !== null) && sp.some((v) => (v as number) / f < s.travel[0] || (v as number) / f > s.travel[1])) errs.push("set points: outside the travel");
+    const outside = s && sp.every((v) => v !== null) ? sp.map((v) => (v as number) / f).find((v) => v < s.travel[0] || v > s.travel[1]) : undefined;
+    if (s && outside !== undefined) errs.push(`set points: ${fmtLength(outside)} is outside the travel [${fmtLength(s.travel[0])}, ${fmtLength(s.travel[1])}]`);
     const repeats = parseNumber(this.repeats.value);
     if (repeats === null || !Number.isInteger(repeats) || repeats < 1 || repeats > 100) errs.push("repeats: a whole number from 1 to 100");
     const settle = parseNumber(this.settle.value);
