@@ -20,14 +20,15 @@ import logging
 import math
 import threading
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Annotated, Any
 
 import anyio.to_thread
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from fastapi import APIRouter, Depends, HTTPException, WebSocket, status
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.websockets import WebSocketDisconnect
 
+from backend.api.deps import SettingsDep, app_state
 from backend.auth import Reader, is_operator, receive_capped, refuse_websocket, websocket_refusal
 from backend.frames import FORMAT, HEADER_SIZE, VERSION, encode_frame
 from backend.guard import too_deep
@@ -326,21 +327,22 @@ async def _receive_loop(
         client.outbox.put_message(await _handle(text, client, rig, settings.max_json_depth))
 
 
+StreamDep = Annotated[StreamHub, Depends(app_state("stream", StreamHub))]
+TokenDep = Annotated[str, Depends(app_state("token", str))]
+
+
 @router.websocket("/api/rigs/{rig_id}/stream")
-async def stream(ws: WebSocket, rig_id: str) -> None:
+async def stream(ws: WebSocket, rig_id: str, settings: SettingsDep, hub: StreamDep, token: TokenDep) -> None:
     """Live samples of one rig: ``hello``, then SLF1 frames and ``event``/``reply`` messages (docs/stream.md).
 
     Query: ``decimation`` (integer >= 1) or ``max_rate`` (Hz). The operator token comes in the
     ``Authorization: Bearer`` header or the ``stagelab_token`` cookie, never in the URL.
     """
-    app = ws.app
-    settings: Settings = app.state.settings
-    hub: StreamHub = app.state.stream
     refusal = websocket_refusal(ws, settings)
     if refusal is not None:
         await refuse_websocket(ws, *refusal)
         return
-    operator = is_operator(app.state.token, ws.headers, ws.cookies)
+    operator = is_operator(token, ws.headers, ws.cookies)
     rig: LiveRig | None = hub.rigs.rigs.get(rig_id)
     if rig is None:
         await refuse_websocket(ws, 404, "rig_id", f"no rig {rig_id!r}")
@@ -424,9 +426,8 @@ class StreamClients(BaseModel):
 
 
 @router.get("/api/rigs/{rig_id}/stream", response_model=StreamClients)
-def stream_clients(rig_id: str, request: Request, who: Reader) -> dict[str, Any]:
+def stream_clients(rig_id: str, hub: StreamDep, who: Reader) -> dict[str, Any]:
     """Who watches a rig: each stream client's decimation, queue, frames sent and dropped (no addresses)."""
-    hub: StreamHub = request.app.state.stream
     if rig_id not in hub.rigs.rigs:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no rig {rig_id!r}")
     return {

@@ -5,8 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
 
-from fastapi import Depends, HTTPException, Path, Request, status
+from fastapi import Depends, HTTPException, Path, status
 from pydantic import BaseModel
+from starlette.requests import HTTPConnection
 
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
@@ -17,12 +18,12 @@ from backend.settings import Settings
 T = TypeVar("T")
 
 
-def app_state(name: str, kind: type[T]) -> Callable[[Request], T]:
+def app_state(name: str, kind: type[T]) -> Callable[[HTTPConnection], T]:
     """A dependency giving the service part the app built at its start as ``app.state.<name>`` (a
-    ``kind``): the one place the routes read ``app.state``."""
+    ``kind``), to HTTP and WebSocket routes alike: the one place the routes read ``app.state``."""
 
-    def part(request: Request) -> T:
-        value: T = getattr(request.app.state, name)
+    def part(connection: HTTPConnection) -> T:
+        value: T = getattr(connection.app.state, name)
         return value
 
     part.__name__ = f"get_{name}"

@@ -28,9 +28,9 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.typing import Subprotocol
 
+from backend.api.deps import SettingsDep
 from backend.auth import Reader, receive_capped, refuse_websocket, websocket_refusal
 from backend.scene import HOST, PROXY_HEADER, StageScene
-from backend.settings import Settings
 
 router = APIRouter(tags=["scene"])
 PATH = "/scene/"
@@ -139,9 +139,8 @@ async def _from_browser(ws: WebSocket, limit: int) -> tuple[int, str] | None:
 
 
 @router.websocket("/scene")
-async def scene_socket(ws: WebSocket) -> None:
+async def scene_socket(ws: WebSocket, settings: SettingsDep) -> None:
     """viser's WebSocket, proxied one way (viser to the browser) under the backend's access rules."""
-    settings: Settings = ws.app.state.settings
     refusal = websocket_refusal(ws, settings)
     if refusal is not None:
         await refuse_websocket(ws, *refusal)
