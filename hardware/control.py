@@ -33,7 +33,7 @@ class DiscreteController:
         self.low = np.ascontiguousarray(low, dtype=np.float64)
         self.high = np.ascontiguousarray(high, dtype=np.float64)
         self._cp = np.ascontiguousarray(image.cp, dtype=np.float64).copy()
-        self._cs = np.zeros(kernel.state_size(image.stages))
+        self._cs = np.zeros(kernel.state_size(image.kind, image.stages))
         self._u = np.zeros(self.low.shape[0])
         self._xm = np.zeros(image.order)
         self._shaper = StaircaseShaper(Impulses(image.times, image.amplitudes), self.sample_rate, 0.0)

@@ -93,7 +93,7 @@ def controller_form(
     cp = kernel_vector(design, dt)
     if not filtered:
         cp = cp[: kernel.FILTER_SLOTS.get(design.kind, cp.shape[0])]
-    ns = kernel.state_size(kernel.stages(design.kind, cp))
+    ns = kernel.state_size(design.kind, kernel.stages(design.kind, cp))
     lo, hi = np.full(plant.n_inputs, -np.inf), np.full(plant.n_inputs, np.inf)
 
     def law(v: FloatArray, cs: FloatArray) -> tuple[FloatArray, FloatArray]:

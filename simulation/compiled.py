@@ -139,7 +139,7 @@ class ControllerImage:
     ) -> FloatArray:
         """A fresh controller state (integrators 0) whose filters are at rest under the controller's
         output at ``setpoint``, ``y`` and ``ym`` (m), so that its first output does not jump."""
-        cs = np.zeros(kernel.state_size(self.stages))
+        cs = np.zeros(kernel.state_size(self.kind, self.stages))
         self.settle(cs, setpoint, y, ym, low, high)
         return cs
 

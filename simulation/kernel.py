@@ -25,7 +25,7 @@ from simulation.plants.base import FloatArray
 
 IntArray = npt.NDArray[np.int64]
 
-CTRL_LINEAR, CTRL_BALANCE, CTRL_ONOFF, CTRL_HOLD = 0, 1, 2, 3
+CTRL_LINEAR, CTRL_BALANCE, CTRL_ONOFF, CTRL_HOLD, CTRL_RETRY = 0, 1, 2, 3, 4
 # LINEAR: u = g_ff r - g_fb y + k_mp (y_m - y) + k_i I_e + k_mi I_m,
 # with I_e = sum Ts (r - y) and I_m = sum Ts (y_m - y)
 G_FF, G_FB, K_MP, K_I, K_MI, TS = range(6)
@@ -34,7 +34,11 @@ BAL, K, K_MO, B_KMP = range(4)
 # ON-OFF (4.25)/(4.26), dead band |k_e (r - y)| <= a: u2 = u0 above the band, u1 = u0 below
 A, K_E, U0 = range(3)
 # HOLD: u = cp (the safe outputs of a disarmed or tripped rig)
-LINEAR_SIZE, BALANCE_SIZE = 6, 4
+# RETRY: BALANCE (its first four slots) plus retry pulses for a stage stuck outside a band: once the reading
+# y has stayed within BAND / 2 of one value for WAIT samples while |r - y| > BAND (m), k e gets +-PULSE (V,
+# towards r) for ON samples
+R_BAND, R_PULSE, R_ON, R_WAIT = range(4, 8)
+LINEAR_SIZE, BALANCE_SIZE, RETRY_SIZE = 6, 4, 8
 # LINEAR and BALANCE vectors may carry filter stages after their slots (simulation.filters): the number
 # of stages, then b0, b1, b2, a1, a2 of each biquad; they filter u (LINEAR) or k e (BALANCE) before
 # the clamp. A vector of the kind's size carries none.
@@ -46,6 +50,11 @@ FILTER_DIRECTION = {CTRL_LINEAR: (1.0,), CTRL_BALANCE: (-1.0, 1.0)}
 CS_IE, CS_IM, CS_RAW, CS_FILTERED, CS_FILTER = range(5)
 INTERNALS = CS_FILTER
 """The state slots ``run`` records per sample (``internals``): I_e, I_m, output before and after filters."""
+# RETRY's state after CS_FILTER (it has no filter stages): samples the reading has stayed within BAND / 2 of
+# the reading it rests at (m), that reading, pulse samples left (signed: the pulse's direction) and the
+# pulses fired so far
+RS_QUIET, RS_LAST, RS_LEFT, RS_COUNT = range(CS_FILTER, CS_FILTER + 4)
+RETRY_STATE = 4
 
 
 def stages(kind: int, cp: FloatArray) -> int:
@@ -54,9 +63,9 @@ def stages(kind: int, cp: FloatArray) -> int:
     return 0 if slot is None or cp.shape[0] <= slot else int(cp[slot])
 
 
-def state_size(stages: int) -> int:
-    """Length of the controller state with ``stages`` filter stages."""
-    return CS_FILTER + 2 * stages
+def state_size(kind: int, stages: int) -> int:
+    """Length of the state of a controller of ``kind`` with ``stages`` filter stages."""
+    return CS_FILTER + 2 * stages + (RETRY_STATE if kind == CTRL_RETRY else 0)
 
 
 def linear_vector(
@@ -73,6 +82,17 @@ def balance_vector(bal: float, k: float, k_mo: float, k_mp: float = 0.0) -> Floa
     """The BALANCE kernel vector of (4.50)-(4.53) (k_mp = 0: the balance control (4.27)/(4.28))."""
     cp = np.zeros(BALANCE_SIZE)
     cp[BAL], cp[K], cp[K_MO], cp[B_KMP] = bal, k, k_mo, k_mp
+    return cp
+
+
+def retry_vector(
+    bal: float, k: float, k_mo: float, k_mp: float, band: float, pulse: float, on: int, wait: int
+) -> FloatArray:
+    """The RETRY kernel vector: the BALANCE law (4.50)-(4.53) with retry pulses of ``pulse`` V for ``on``
+    samples once the reading has rested ``wait`` samples more than ``band`` m from the set point."""
+    cp = np.zeros(RETRY_SIZE)
+    cp[:BALANCE_SIZE] = balance_vector(bal, k, k_mo, k_mp)
+    cp[R_BAND], cp[R_PULSE], cp[R_ON], cp[R_WAIT] = band, pulse, on, wait
     return cp
 
 
@@ -360,6 +380,7 @@ def _specialize(
         every: IntArray,
         n0: int,
         measure: IntArray,
+        feed: FloatArray,
         quant: FloatArray,
         noise: FloatArray,
         first: IntArray,
@@ -382,8 +403,9 @@ def _specialize(
 
         Channel ``k`` (kernel ``kinds[k]``, vector ``cps[k]``, state ``css[k]``) samples output row
         ``measure[k]`` of ``rows`` every ``every[k]`` base samples (where ``(n0 + n) % every[k] == 0``, ``n0``
-        the block's first sample since the start), plus ``noise[n, k]`` if given (samples x channels),
-        quantised to ``quant[k]`` (0: none), with
+        the block's first sample since the start), minus ``feed[k] @ u`` (channels x inputs: the inputs in
+        force, e.g. another channel's, fed into this one's reading), plus ``noise[n, k]`` if given
+        (samples x channels), quantised to ``quant[k]`` (0: none), with
         set point ``r[n, k]`` and writes plant inputs ``first[k] ... first[k] + count[k] - 1``, held
         (zero-order) until its next sample. ``u`` holds the inputs in force and is updated in place.
         Channel ``k``'s reference model (order ``orders[k]``, 0: none) has state ``xms[k]`` and output
@@ -413,6 +435,9 @@ def _specialize(
                 ym_out[n, ch] = ym
                 if (n0 + n) % every[ch] == 0:
                     y = out[n, measure[ch]]
+                    for j in range(n_in):
+                        if feed[ch, j] != 0.0:
+                            y -= feed[ch, j] * u[j]
                     if noise.shape[0] > 0:
                         y += noise[n, ch]
                     if quant[ch] > 0.0:
@@ -475,8 +500,9 @@ def controller_step(
     """One controller sample: writes the clamped outputs to ``u`` and updates the state ``cs`` (of
     :func:`state_size`, at least ``CS_FILTER`` long).
 
-    The filter stages act on the output before the clamp; integrators stop integrating while the
-    filtered output is clamped (no wind-up)."""
+    The filter stages act on the output before the clamp; an integrator stops while the output before
+    or after the filters is beyond a clamp and its error pushes it further (no wind-up), and integrates
+    again as soon as its error turns back."""
     if ckind == CTRL_LINEAR:
         ie = cs[CS_IE] + cp[TS] * (r - y)
         im = cs[CS_IM] + cp[TS] * (ym - y)
@@ -484,13 +510,39 @@ def controller_step(
         v = filtered(cp, LINEAR_SIZE, cs, raw)
         cs[CS_RAW], cs[CS_FILTERED] = raw, v
         u[0] = min(max(v, lo[0]), hi[0])
-        if u[0] == v:
+        # an integrator pushing further into a clamp (of the output before or after the filters) holds
+        up, down = max(v, raw) > hi[0], min(v, raw) < lo[0]
+        push_e, push_m = cp[K_I] * (r - y), cp[K_MI] * (ym - y)
+        if not ((up and push_e > 0.0) or (down and push_e < 0.0)):
             cs[CS_IE] = ie
+        if not ((up and push_m > 0.0) or (down and push_m < 0.0)):
             cs[CS_IM] = im
     elif ckind == CTRL_BALANCE:
         e = cp[K_MO] * (r - cp[B_KMP] * (y - ym)) - y
         raw = cp[K] * e
         v = filtered(cp, BALANCE_SIZE, cs, raw)
+        cs[CS_RAW], cs[CS_FILTERED] = raw, v
+        u[0] = min(max(cp[BAL] - v, lo[0]), hi[0])
+        u[1] = min(max(cp[BAL] + v, lo[1]), hi[1])
+    elif ckind == CTRL_RETRY:
+        e = cp[K_MO] * (r - cp[B_KMP] * (y - ym)) - y
+        raw = cp[K] * e
+        if cs[RS_LEFT] == 0.0:
+            if abs(y - cs[RS_LAST]) <= 0.5 * cp[R_BAND]:
+                cs[RS_QUIET] += 1.0
+            else:
+                cs[RS_QUIET], cs[RS_LAST] = 0.0, y
+            if cs[RS_QUIET] >= cp[R_WAIT] and abs(r - y) > cp[R_BAND]:
+                cs[RS_LEFT] = cp[R_ON] if r > y else -cp[R_ON]
+                cs[RS_COUNT] += 1.0
+                cs[RS_QUIET], cs[RS_LAST] = 0.0, y
+        v = raw
+        if cs[RS_LEFT] > 0.0:
+            v += cp[R_PULSE]
+            cs[RS_LEFT] -= 1.0
+        elif cs[RS_LEFT] < 0.0:
+            v -= cp[R_PULSE]
+            cs[RS_LEFT] += 1.0
         cs[CS_RAW], cs[CS_FILTERED] = raw, v
         u[0] = min(max(cp[BAL] - v, lo[0]), hi[0])
         u[1] = min(max(cp[BAL] + v, lo[1]), hi[1])

@@ -13,33 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from simulation import kernel
+from simulation.channels import Channel
 from simulation.compiled import ControllerImage
-from simulation.controllers.base import ControllerDesign
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.shapers import StaircaseShaper
-
-
-@dataclass(frozen=True)
-class Channel:
-    """One controller of a multi-rate loop: it measures output ``measure`` (a name of the plant's
-    ``outputs``) every ``every`` base samples and drives as many plant inputs as its kernel has outputs
-    (balance and on-off two, linear one), from plant input ``first_input`` on."""
-
-    design: ControllerDesign
-    measure: str
-    first_input: int
-    every: int = 1
-    resolution: float = 0.0
-    """Quantisation step of the channel's sensor reading (m, 0: none)."""
-    noise_std: float = 0.0
-    """White noise on the channel's sensor reading (m rms), seeded by the loop's ``seed``."""
-
-    @property
-    def n_inputs(self) -> int:
-        """The plant inputs the channel drives."""
-        if self.design.kind == kernel.CTRL_HOLD:
-            return int(self.design.cp.shape[0])
-        return 1 if self.design.kind == kernel.CTRL_LINEAR else 2
 
 
 @dataclass(frozen=True)
@@ -82,6 +59,11 @@ class MultiRateLoop:
                 raise ValueError(f"channels.{k}.noise_std: must be a finite rms >= 0 m")
             if ch.first_input < 0 or ch.first_input + ch.n_inputs > plant.n_inputs:
                 raise ValueError(f"channels.{k}.first_input: inputs beyond the plant's {plant.n_inputs}")
+            for j, (index, gain) in enumerate(ch.feed):
+                if not (0 <= index < plant.n_inputs and np.isfinite(gain)):
+                    raise ValueError(
+                        f"channels.{k}.feed.{j}: needs one of the {plant.n_inputs} inputs, a finite gain"
+                    )
             owned[ch.first_input : ch.first_input + ch.n_inputs] += 1
         if np.any(owned > 1):
             raise ValueError("channels: two channels drive the same plant input")
@@ -98,40 +80,52 @@ class MultiRateLoop:
         self._cps = np.zeros((len(channels), width))
         for k, image in enumerate(images):
             self._cps[k, : image.cp.shape[0]] = image.cp
-        self._css = np.zeros((len(channels), kernel.state_size(max((im.stages for im in images), default=0))))
+        width = max((kernel.state_size(im.kind, im.stages) for im in images), default=kernel.state_size(0, 0))
+        self._css = np.zeros((len(channels), width))
         self._kinds = np.array([image.kind for image in images], dtype=np.int64)
         self._every = np.array([ch.every for ch in channels], dtype=np.int64)
         self._measure = np.array([names.index(ch.measure) for ch in channels], dtype=np.int64)
+        self._feed = np.zeros((len(channels), plant.n_inputs))
+        for k, ch in enumerate(channels):
+            for index, gain in ch.feed:
+                self._feed[k, index] += gain
         self._quant = np.array([ch.resolution for ch in channels], dtype=float)
         self._noise_std = np.array([ch.noise_std for ch in channels], dtype=float)
         self._rng = np.random.default_rng(seed)
         self._first = np.array([ch.first_input for ch in channels], dtype=np.int64)
         self._count = np.array([ch.n_inputs for ch in channels], dtype=np.int64)
         self.x = np.array(x0, dtype=float)
-        y0 = self._rows @ self.x  # each shaper and reference model starts at its channel's measured output
+        self._u = np.zeros(plant.n_inputs) if u0 is None else np.array(u0, dtype=float)
+        # each shaper and reference model starts at its channel's reading
+        y0 = self._rows @ self.x
+        reading = y0[self._measure] - self._feed @ self._u
         order = max((image.order for image in images), default=0)
         self._orders = np.array([image.order for image in images], dtype=np.int64)
         self._ams = np.zeros((len(channels), order, order))
         self._bms = np.zeros((len(channels), order))
         self._cms = np.zeros((len(channels), order))
         self._xms = np.zeros((len(channels), order))
-        for k, (image, m) in enumerate(zip(images, self._measure, strict=True)):
+        for k, (image, y) in enumerate(zip(images, reading, strict=True)):
             o = image.order
             self._ams[k, :o, :o], self._bms[k, :o], self._cms[k, :o] = image.ad, image.bd, image.cm
-            self._xms[k, :o] = image.rest_state(float(y0[m]))
+            self._xms[k, :o] = image.rest_state(float(y))
             ym = float(image.cm @ self._xms[k, :o]) if o else 0.0
             f, count = channels[k].first_input, channels[k].n_inputs
             lo, hi = plant.input_low[f : f + count], plant.input_high[f : f + count]
-            start = image.start_state(float(y0[m]), float(y0[m]), ym, lo, hi)
+            start = image.start_state(float(y), float(y), ym, lo, hi)
             self._css[k, : start.shape[0]] = start
         self._shapers = [
-            StaircaseShaper(ch.design.shaper, self.sample_rate, float(y0[m]))
-            for ch, m in zip(channels, self._measure, strict=True)
+            StaircaseShaper(ch.design.shaper, self.sample_rate, float(y))
+            for ch, y in zip(channels, reading, strict=True)
         ]
         self._aux = kernel.friction_state(plant.kind)
-        self._u = np.zeros(plant.n_inputs) if u0 is None else np.array(u0, dtype=float)
         self.samples = 0
         self.tripped = False
+
+    def controller_state(self, k: int) -> FloatArray:
+        """A copy of channel ``k``'s controller state (the kernel's ``CS_*`` and ``RS_*`` slots)."""
+        state: FloatArray = self._css[k].copy()
+        return state
 
     def run(self, setpoints: FloatArray, noise: FloatArray | None = None) -> MultiRateBlock:
         """Run one block: ``setpoints`` (samples x channels, m) are each channel's raw set points, shaped by
@@ -172,6 +166,7 @@ class MultiRateLoop:
                 self._every,
                 self.samples,
                 self._measure,
+                self._feed,
                 self._quant,
                 noise,
                 self._first,

@@ -63,7 +63,7 @@ def test_the_kernel_runs_the_cascade_as_scipy_filters_its_sections() -> None:
     n = 1 << 14
     x = np.zeros(n)
     x[0] = 1.0
-    cs, u = np.zeros(kernel.state_size(image.stages)), np.zeros(1)
+    cs, u = np.zeros(kernel.state_size(image.kind, image.stages)), np.zeros(1)
     lo, hi = np.full(1, -np.inf), np.full(1, np.inf)
     h = np.empty(n)
     for i in range(n):

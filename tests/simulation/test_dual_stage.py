@@ -1,0 +1,125 @@
+"""Dual-stage control of the hybrid XY stage (issue 13): the kernel's retry pulses, a channel's reading
+fed another channel's drive, the fine integrator's anti-windup, the two registered designs, the
+measured claim and the Monte Carlo over friction."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from simulation import kernel
+from simulation.channels import Channel
+from simulation.controllers import CONTROLLERS, build_controller, build_dual_stage
+from simulation.controllers.base import ControllerDesign
+from simulation.controllers.piezo import PiParams
+from simulation.loop import HOLD_PARAMS
+from simulation.multirate import MultiRateLoop
+from simulation.plants import build_plant
+from simulation.plants import hybrid_xy as hx
+
+PARAMS = hx.HybridXYParams()
+PLANT = build_plant("hybrid_xy", PARAMS)
+STROKE = hx.fine_range(PARAMS)[0]
+REST = np.array([4.0, 4.0, 4.0, 4.0, 0.0, 0.0])  # coils at the balance level, piezo drives 0
+
+
+def step(cp: np.ndarray, cs: np.ndarray, r: float, y: float) -> np.ndarray:
+    """One sample of ``cp``'s kernel law with the coils' 0-10 V clamps."""
+    u = np.zeros(2)
+    kind = kernel.CTRL_RETRY if cp.shape[0] == kernel.RETRY_SIZE else kernel.CTRL_BALANCE
+    kernel.controller_step(kind, cp, cs, r, y, 0.0, np.zeros(2), np.full(2, 10.0), u)
+    return u
+
+
+def test_a_stage_resting_outside_the_band_gets_retry_pulses_towards_its_set_point() -> None:
+    bal, k, k_mo = 4.0, 7500.0, 0.8615
+    cp = kernel.retry_vector(bal, k, k_mo, 0.0, band=8e-6, pulse=2.0, on=3, wait=5)
+    balance = kernel.balance_vector(bal, k, k_mo)
+    cs, cs_b = np.zeros(kernel.state_size(kernel.CTRL_RETRY, 0)), np.zeros(kernel.state_size(1, 0))
+    r, y = 1e-3, 1e-3 - 30e-6  # resting 30 um short
+    diffs = []
+    for _ in range(20):
+        u, u_b = step(cp, cs, r, y), step(balance, cs_b, r, y)
+        diffs.append((u[1] - u[0]) - (u_b[1] - u_b[0]))
+    # rested 5 samples (the first reading starts the count), then +2 V on k e for 3 samples, again after
+    # 5 more samples at rest
+    pulses = np.flatnonzero(np.isclose(diffs, 4.0))
+    assert list(pulses) == [5, 6, 7, 12, 13, 14, 19] and np.allclose(np.delete(diffs, pulses), 0.0)
+    assert cs[kernel.RS_COUNT] == 3
+    # past the set point the pulse pushes back; within the band, or moving, no pulse at all
+    cs = np.zeros_like(cs)
+    assert min((lambda u: u[1] - u[0])(step(cp, cs, r, r + 30e-6)) for _ in range(8)) < -3.9
+    cs = np.zeros_like(cs)
+    for y_k in [r - 7e-6] * 20 + list(r - 30e-6 + 5e-6 * np.arange(20)):  # inside; then sliding past
+        assert np.array_equal(step(cp, cs, r, y_k), step(balance, cs_b, r, y_k))
+    assert cs[kernel.RS_COUNT] == 0
+
+
+def test_a_channel_reads_its_output_minus_the_drives_fed_to_it() -> None:
+    hold = ControllerDesign("hold", kernel.CTRL_HOLD, np.array([5e-6]), HOLD_PARAMS)
+    echo = ControllerDesign("echo", kernel.CTRL_LINEAR, kernel.linear_vector(0.0, -1.0), HOLD_PARAMS)
+    gain = 1.5
+    channels = [Channel(hold, "fine_x", 4), Channel(echo, "position_x", 5, feed=((4, gain),))]
+    block = MultiRateLoop(PLANT, channels, 10_000, hx.rest_xy(PARAMS, (0.0, 0.0), REST), REST).run(
+        np.zeros((300, 2))
+    )
+    # the echo channel writes its reading to u_y: the target's x minus gain times the held x drive
+    expected = block.outputs["position_x"] - gain * 5e-6
+    assert np.allclose(block.control[:, 5], expected, rtol=0.0, atol=1e-20)
+    assert np.ptp(block.outputs["position_x"]) > 5e-6
+    with pytest.raises(ValueError, match=r"^channels\.1\.feed\.0"):
+        MultiRateLoop(PLANT, [channels[0], Channel(echo, "position_x", 5, feed=((6, 1.0),))], 10_000, REST)
+
+
+def test_the_fine_integrator_unwinds_as_soon_as_its_error_turns() -> None:
+    # pure integral action: the P term cannot pull it out of the rails, only the integrator's unwinding
+    fine = build_controller(build_plant("piezo_cruciform", PARAMS.fine_x), "pi", PiParams(kp=0.0, ki=150.0))
+    loop = MultiRateLoop(
+        PLANT, [Channel(fine, "position_x", 4)], 10_000, hx.rest_xy(PARAMS, (0, 0), REST), REST
+    )
+    r = np.concatenate([np.full(500, 2 * STROKE), np.full(1500, 5e-6)])  # beyond the stroke, then inside
+    block = loop.run(np.column_stack([r]))
+    fine_x = block.outputs["fine_x"]
+    assert fine_x[499] == pytest.approx(STROKE, rel=1e-3)  # at the rails
+    assert fine_x[-1] == pytest.approx(5e-6, abs=1e-9)  # back on the set point, not latched at the rail
+    # it held its integrator at the rails: it leaves them within a few samples of the set point's change
+    assert np.all(block.control[510:520, 4] < PARAMS.drive_limit)
+
+
+@pytest.mark.parametrize("name", ["mrzvb_pi", "split"])
+def test_the_designs_are_registered_data_and_refused_by_the_single_rate_builder(name: str) -> None:
+    spec = CONTROLLERS["hybrid_xy"][name]
+    design = build_dual_stage(PLANT, name, spec.params())
+    coarse, fine = design.channels[0], design.channels[1]
+    assert [ch.measure[-1] for ch in design.channels] == ["x", "x", "y", "y"]
+    assert coarse.design.kind == kernel.CTRL_RETRY and coarse.every == 10  # 1 kHz on the 10 kHz base
+    assert fine.design.kind == kernel.CTRL_LINEAR and fine.every == 1 and fine.resolution == 1e-9
+    assert (coarse.measure, bool(coarse.feed)) == (
+        ("position_x", True) if name == "split" else ("coarse_x", False)
+    )
+    with pytest.raises(ValueError, match=r"^controller: .* dual-stage"):
+        build_controller(PLANT, name, spec.params())
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"coarse_rate": 3000.0}, "coarse_rate"),
+        ({"coarse_rate": 100.0}, "coarse_rate"),
+        ({"retry_pulse": 11.0}, "retry_pulse"),
+        ({"retry_band": 0.0}, "retry_band"),
+        ({"fine": {"ki": -1.0}}, "fine.ki"),
+        ({"coarse": {"k": -5.0}}, "coarse.k"),
+    ],
+)
+def test_parameter_errors_name_the_field(values: dict[str, Any], field: str) -> None:
+    for name in ("mrzvb_pi", "split"):
+        with pytest.raises(ValidationError) as info:
+            CONTROLLERS["hybrid_xy"][name].params(**values)
+        named = {".".join(str(p) for p in e["loc"]) for e in info.value.errors()}
+        assert field in named or any(
+            e["msg"].startswith(f"Value error, {field}:") for e in info.value.errors()
+        )
