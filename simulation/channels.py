@@ -4,9 +4,12 @@ the plant inputs it drives."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from simulation import kernel
-from simulation.controllers.base import ControllerDesign
+
+if TYPE_CHECKING:  # the controllers build channels: importing them here would be a cycle
+    from simulation.controllers.base import ControllerDesign
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from simulation.channels import Channel
 from simulation.controllers import CONTROLLERS, build_controller, build_dual_stage
 from simulation.controllers.base import ControllerDesign
 from simulation.controllers.piezo import PiParams
+from simulation.hybrid_moves import MoveResult, alone, friction_monte_carlo, move, tally
 from simulation.loop import HOLD_PARAMS
 from simulation.multirate import MultiRateLoop
 from simulation.plants import build_plant
@@ -123,3 +124,80 @@ def test_parameter_errors_name_the_field(values: dict[str, Any], field: str) -> 
         assert field in named or any(
             e["msg"].startswith(f"Value error, {field}:") for e in info.value.errors()
         )
+
+
+MOVES = {"x step": (1e-3, 0.0), "diagonal": (1e-3, 0.5e-3)}
+DURATION = 0.2  # s of stage time per move
+
+
+@pytest.fixture(scope="module")
+def moves() -> dict[tuple[str, str, str], MoveResult]:
+    """Every move under both designs, and under each design's coarse and fine stage alone."""
+    out = {}
+    for name in ("mrzvb_pi", "split"):
+        design = build_dual_stage(PLANT, name, CONTROLLERS["hybrid_xy"][name].params())
+        for stage, variant in (
+            ("both", design),
+            ("coarse", alone(design, "coarse")),
+            ("fine", alone(design, "fine")),
+        ):
+            for label, target in MOVES.items():
+                out[name, stage, label] = move(PLANT, variant, target, DURATION)
+    return out
+
+
+@pytest.mark.parametrize("name", ["mrzvb_pi", "split"])
+@pytest.mark.parametrize("label", list(MOVES))
+def test_both_stages_end_within_5_nm_settle_into_10_nm_in_100_ms_and_keep_the_fine_range(
+    moves: dict[tuple[str, str, str], MoveResult], name: str, label: str
+) -> None:
+    result = moves[name, "both", label]
+    assert not result.block.tripped
+    for axis in range(2):
+        assert abs(result.final_error[axis]) <= 5e-9
+        settled = result.settling_time[axis]
+        assert settled is not None and settled < 0.1
+        assert abs(result.fine_share[axis]) <= 0.8
+    # the coarse stage rested outside the band and was retried on the axis that moved 1 mm
+    assert result.retries[0] >= 1
+    out = result.block.outputs
+    assert np.allclose(out["position_x"], out["coarse_x"] + out["fine_x"], rtol=0.0, atol=1e-18)
+
+
+@pytest.mark.parametrize("name", ["mrzvb_pi", "split"])
+@pytest.mark.parametrize("label", list(MOVES))
+def test_the_solenoid_alone_is_micrometre_class_and_the_piezo_alone_range_limited(
+    moves: dict[tuple[str, str, str], MoveResult], name: str, label: str
+) -> None:
+    target = MOVES[label]
+    coarse, fine = moves[name, "coarse", label], moves[name, "fine", label]
+    moved = [axis for axis in range(2) if target[axis] != 0.0]
+    for axis in moved:
+        # the retried solenoid ends within a few micrometres, never within the 10 nm band
+        assert 0.5e-6 < abs(coarse.final_error[axis]) < 10e-6 and coarse.settling_time[axis] is None
+        assert np.all(coarse.block.control[:, 4 + axis] == 0.0)  # the piezo undriven
+        # the piezo alone stops at its stroke: the rest of the move is missing
+        assert fine.final_error[axis] == pytest.approx(-(target[axis] - STROKE), rel=1e-3)
+
+
+def test_a_monte_carlo_over_friction_counts_how_often_each_case_occurs() -> None:
+    spec = CONTROLLERS["hybrid_xy"]["mrzvb_pi"]
+    draws = friction_monte_carlo(PARAMS, "mrzvb_pi", spec.params(), draws=200, seed=13, duration=0.2)
+    counts = tally(draws)
+    assert sum(counts.values()) == 200
+    residuals = np.array([d.stuck_residual for d in draws])
+    fc, fs = np.array([d.coulomb for d in draws]), np.array([d.static for d in draws])
+    assert fc.min() >= 0.5 and fc.max() <= 1.6 and np.all(fc <= fs) and np.all(fs <= fc + 0.8)
+    # without retries, friction leaves the coarse stage short of the target by more than the fine stroke
+    # in most draws
+    assert np.mean(np.abs(residuals) > STROKE) > 0.5
+    # the fine stage alone holds exactly the draws whose coarse stage rests within 80 % of its range
+    for d in draws:
+        if abs(d.stuck_residual) > 0.8 * STROKE:
+            assert not d.fine_alone_holds
+    # the retries recover at least 95 % of them
+    assert counts["not recovered"] <= 10
+    assert (
+        counts["stuck outside, recovered by retries"]
+        >= 0.95 * sum(not d.fine_alone_holds for d in draws) - 1e-9
+    )

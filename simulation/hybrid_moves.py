@@ -1,0 +1,160 @@
+"""Moves of the hybrid XY stage under a dual-stage controller, and what they achieve: where the target
+ends, when it settles into a band, how much of its range the fine stage holds, how often the coarse loop
+retried (issue 13, items 1 and 7)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simulation import kernel
+from simulation.channels import Channel
+from simulation.controllers import build_dual_stage
+from simulation.controllers.dual_stage import BASE_RATE, DualStageDesign, DualStageParams
+from simulation.metrics import _settling_time
+from simulation.multirate import MultiRateBlock, MultiRateLoop
+from simulation.plants import build_plant
+from simulation.plants import hybrid_xy as hx
+from simulation.plants.base import FloatArray, PlantModel
+
+AXES = ("x", "y")
+
+
+def start(
+    plant: PlantModel, design: DualStageDesign, at: tuple[float, float] = (0.0, 0.0), seed: int = 0
+) -> MultiRateLoop:
+    """The loop at rest with both coarse stages at ``at`` (m) and the design's rest inputs held."""
+    params = plant.params
+    assert isinstance(params, hx.HybridXYParams)
+    u0 = np.array(design.rest_inputs)
+    x0 = hx.rest_xy(params, at, u0)
+    return MultiRateLoop(plant, design.channels, BASE_RATE, x0, u0, seed)
+
+
+def axis_of(channel: Channel) -> int:
+    """The axis (0: x, 1: y) of the output a channel reads."""
+    return AXES.index(channel.measure[-1])
+
+
+def setpoints(design: DualStageDesign, target: tuple[float, float], samples: int) -> FloatArray:
+    """Each channel's set point (samples x channels, m): the target's on the axis it reads."""
+    return np.tile([target[axis_of(ch)] for ch in design.channels], (samples, 1))
+
+
+def alone(design: DualStageDesign, stage: str) -> DualStageDesign:
+    """The design's ``"coarse"`` (retrying balance) or ``"fine"`` channels only: the other stage is held
+    (coils at the start's balance level, piezo drives at 0)."""
+    coarse = stage == "coarse"
+    channels = tuple(ch for ch in design.channels if (ch.design.kind == kernel.CTRL_RETRY) == coarse)
+    return DualStageDesign(f"{design.name} ({stage} alone)", design.params, channels, design.rest_inputs)
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """One move, per axis (x, y): the final error (m), the time the target last enters the band (s, None:
+    never), the fine stage's final displacement as a fraction of its range, the coarse loop's retries."""
+
+    block: MultiRateBlock
+    final_error: tuple[float, float]
+    settling_time: tuple[float | None, float | None]
+    fine_share: tuple[float, float]
+    retries: tuple[int, int]
+
+
+def move(
+    plant: PlantModel,
+    design: DualStageDesign,
+    target: tuple[float, float],
+    duration: float,
+    at: tuple[float, float] = (0.0, 0.0),
+    band: float = 10e-9,
+    seed: int = 0,
+) -> MoveResult:
+    """Step the target from ``at`` to ``target`` (m) at t = 0 and run ``duration`` s; settling into
+    ``+-band`` (m) of the target."""
+    params = plant.params
+    assert isinstance(params, hx.HybridXYParams)
+    loop = start(plant, design, at, seed)
+    samples = round(duration * BASE_RATE)
+    block = loop.run(setpoints(design, target, samples))
+    stroke = hx.fine_range(params)
+    errors, settle, share, retries = [], [], [], []
+    for i, axis in enumerate(AXES):
+        error = block.outputs[f"position_{axis}"] - target[i]
+        errors.append(float(error[-1]))
+        settle.append(_settling_time(block.t, error, band))
+        share.append(float(block.outputs[f"fine_{axis}"][-1] / stroke[i]))
+        coarse = [
+            k
+            for k, ch in enumerate(design.channels)
+            if ch.design.kind == kernel.CTRL_RETRY and axis_of(ch) == i
+        ]
+        retries.append(sum(int(loop.controller_state(k)[kernel.RS_COUNT]) for k in coarse))
+    return MoveResult(
+        block, (errors[0], errors[1]), (settle[0], settle[1]), (share[0], share[1]), (retries[0], retries[1])
+    )
+
+
+@dataclass(frozen=True)
+class FrictionDraw:
+    """One friction draw of the Monte Carlo: the x solenoid's F_c and F_s (m/s^2); where its coarse stage
+    first comes to rest without retries (m from the target) and whether the fine stage alone then holds
+    the target within its 80 %; with the retries, the retries fired and whether the target ends within
+    ``+-5 nm`` with the fine stage inside 80 % of its range."""
+
+    coulomb: float
+    static: float
+    stuck_residual: float
+    fine_alone_holds: bool
+    retries: int
+    recovered: bool
+
+
+REST_SHARE = 0.8  # the fine stage's share of its range allowed at rest (issue 13's claim)
+END_BAND = 5e-9  # m: where the target must end (issue 13's claim)
+
+
+def _holds(result: MoveResult) -> bool:
+    return abs(result.final_error[0]) <= END_BAND and abs(result.fine_share[0]) <= REST_SHARE
+
+
+def friction_monte_carlo(
+    params: hx.HybridXYParams,
+    controller: str,
+    controller_params: DualStageParams,
+    draws: int,
+    seed: int,
+    coulomb: tuple[float, float] = (0.5, 1.6),
+    extra_static: tuple[float, float] = (0.0, 0.8),
+    step: float = 1e-3,
+    duration: float = 0.2,
+) -> list[FrictionDraw]:
+    """A 1 mm step on x (``step``, m) under dual-stage ``controller`` for ``draws`` seeded friction draws of
+    the x solenoid: F_c uniform in ``coulomb``, F_s = F_c + uniform ``extra_static`` (m/s^2). Each draw runs
+    twice: without retry pulses (``retry_pulse`` 0) and with ``controller_params``'s."""
+    rng = np.random.default_rng(seed)
+    no_retry = controller_params.model_copy(update={"retry_pulse": 0.0})
+    out = []
+    for _ in range(draws):
+        fc = float(rng.uniform(*coulomb))
+        fs = fc + float(rng.uniform(*extra_static))
+        solenoid = params.coarse_x.model_copy(update={"coulomb": fc, "static": fs})
+        plant = build_plant("hybrid_xy", params.model_copy(update={"coarse_x": solenoid}))
+        alone = move(plant, build_dual_stage(plant, controller, no_retry), (step, 0.0), duration)
+        retried = move(plant, build_dual_stage(plant, controller, controller_params), (step, 0.0), duration)
+        residual = step - float(alone.block.outputs["coarse_x"][-1])
+        out.append(FrictionDraw(fc, fs, residual, _holds(alone), retried.retries[0], _holds(retried)))
+    return out
+
+
+CASES = ("fine takes the residual", "stuck outside, recovered by retries", "not recovered")
+
+
+def tally(draws: list[FrictionDraw]) -> dict[str, int]:
+    """How many draws fall in each of ``CASES``: the fine stage alone holds the target where the coarse
+    first rests; it does not, and the retries recover it; neither."""
+    counts = dict.fromkeys(CASES, 0)
+    for d in draws:
+        counts[CASES[0] if d.fine_alone_holds else CASES[1] if d.recovered else CASES[2]] += 1
+    return counts
