@@ -11,9 +11,10 @@ import numpy as np
 from simulation import kernel
 from simulation.channels import Channel
 from simulation.controllers import build_dual_stage
-from simulation.controllers.dual_stage import BASE_RATE, DualStageDesign, DualStageParams
+from simulation.controllers.dual_stage import BASE_RATE, DualStageDesign
 from simulation.metrics import _settling_time
 from simulation.multirate import MultiRateBlock, MultiRateLoop
+from simulation.params import Params
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
 from simulation.plants.base import FloatArray, PlantModel
@@ -122,7 +123,7 @@ def _holds(result: MoveResult) -> bool:
 def friction_monte_carlo(
     params: hx.HybridXYParams,
     controller: str,
-    controller_params: DualStageParams,
+    controller_params: Params,
     draws: int,
     seed: int,
     coulomb: tuple[float, float] = (0.5, 1.6),

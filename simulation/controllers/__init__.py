@@ -28,9 +28,10 @@ for _plant in PLANTS:  # every plant has a table
 
 def build_controller(plant: PlantModel, name: str, params: Params) -> ControllerDesign:
     """Build controller ``name`` of ``plant`` from its validated parameters (ValueError naming
-    ``filters`` for filter stages on a kernel without a continuous output, a relay)."""
+    ``filters`` for filter stages on a kernel without a continuous output, a relay, and ``controller``
+    for a dual-stage one)."""
     design = CONTROLLERS[plant.name][name].build(params, plant)
-    if isinstance(design, DualStageDesign):
+    if not isinstance(design, ControllerDesign):
         raise ValueError(
             f"controller: {name} is dual-stage: it runs on the multi-rate loop (build_dual_stage)"
         )

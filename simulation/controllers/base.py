@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import model_validator
@@ -13,9 +13,6 @@ from simulation.filters import FilterFields, FilterStage
 from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.shapers import IDENTITY, Impulses, design
-
-if TYPE_CHECKING:
-    from simulation.controllers.dual_stage import DualStageDesign
 
 
 @dataclass(frozen=True)
@@ -65,7 +62,9 @@ class ControllerSpec:
     title: str
     equations: str
     params: type[Params]
-    build: Callable[[Any, PlantModel], ControllerDesign | DualStageDesign]
+    build: Callable[[Any, PlantModel], Any]
+    """The builder: a ``ControllerDesign``, or for a dual-stage controller of the hybrid stage a
+    ``simulation.controllers.dual_stage.DualStageDesign`` (``build_controller`` refuses those)."""
 
 
 class Mode(Params):
