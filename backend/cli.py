@@ -39,7 +39,7 @@ def _read_input(source: str) -> tuple[bool, Any]:
 
 
 def _json_verb(run: Callable[[Any], dict[str, Any]], source: str) -> int:
-    from simulation.scenario import ScenarioError
+    from simulation.catalog import ScenarioError
 
     ok, data = _read_input(source)
     if not ok:
@@ -61,9 +61,9 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _linearize(args: argparse.Namespace) -> int:
-    from simulation.analysis import linearize
+    from simulation.axis_analysis import linearize_request
 
-    return _json_verb(linearize, args.file)
+    return _json_verb(linearize_request, args.file)
 
 
 def _identify(args: argparse.Namespace) -> int:
@@ -92,7 +92,7 @@ class _Progress:
 
 def _sweep(args: argparse.Namespace) -> int:
     from backend.settings import Settings
-    from simulation.scenario import ScenarioError
+    from simulation.catalog import ScenarioError
     from simulation.sweep import FORMATS, dump_row, iter_sweep, open_executor, parse_spec, write_table
 
     out = Path(args.out) if args.out else None
@@ -232,7 +232,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     sim = verbs.add_parser("simulate", help="run a scenario (JSON) and print the result (JSON)")
     sim.add_argument("file", help="scenario file, or - for stdin")
     sim.set_defaults(func=_simulate)
-    lin = verbs.add_parser("linearize", help="linear analysis of plant + controller (JSON in, JSON out)")
+    lin = verbs.add_parser(
+        "linearize", help="linear analysis of plant + controller, hybrid_xy per axis (JSON in, JSON out)"
+    )
     lin.add_argument("file", help="request file, or - for stdin")
     lin.set_defaults(func=_linearize)
     ident = verbs.add_parser(

@@ -52,14 +52,14 @@ def section(ctx: Context) -> Section:
                         move_label,
                         *(_error(e) for e in r.final_error),
                         *(_settle(s) for s in r.settling_time),
-                        *(f"{100 * abs(s):.0f}" for s in r.fine_share),
+                        *(f"{100 * abs(s):.0f}" for s in r.fine_at_rest),
                         f"{r.retries[0]} / {r.retries[1]}",
                     ]
                 )
     headers = [
         "controller",
         "move",
-        "end error x",
+        "end error x (set point - position)",
         "end error y",
         "settled ±10 nm x (ms)",
         "y (ms)",

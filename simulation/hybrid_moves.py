@@ -12,12 +12,12 @@ from simulation import kernel
 from simulation.channels import Channel
 from simulation.controllers import build_dual_stage
 from simulation.controllers.dual_stage import BASE_RATE, DualStageDesign
-from simulation.metrics import _settling_time
 from simulation.multirate import MultiRateBlock, MultiRateLoop
 from simulation.params import Params
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
 from simulation.plants.base import FloatArray, PlantModel
+from simulation.tracking import TrackingMetrics, tracking_metrics
 
 AXES = ("x", "y")
 
@@ -53,14 +53,24 @@ def alone(design: DualStageDesign, stage: str) -> DualStageDesign:
 
 @dataclass(frozen=True)
 class MoveResult:
-    """One move, per axis (x, y): the final error (m), the time the target last enters the band (s, None:
-    never), the fine stage's final displacement as a fraction of its range, the coarse loop's retries."""
+    """One move: its block, its tracking (per axis: settling into the band from t = 0, final error = set
+    point - position, ``simulation.tracking``), and per axis (x, y) the fine stage's displacement at the
+    end as a fraction of its range and the coarse loop's retries."""
 
     block: MultiRateBlock
-    final_error: tuple[float, float]
-    settling_time: tuple[float | None, float | None]
-    fine_share: tuple[float, float]
+    tracking: TrackingMetrics
+    fine_at_rest: tuple[float, float]
     retries: tuple[int, int]
+
+    @property
+    def final_error(self) -> tuple[float, float]:
+        """Set point minus the target's position at the end, per axis (m)."""
+        return self.tracking.x.final_error, self.tracking.y.final_error
+
+    @property
+    def settling_time(self) -> tuple[float | None, float | None]:
+        """When the target last enters the band, per axis (s; None: never)."""
+        return self.tracking.x.settling_time, self.tracking.y.settling_time
 
 
 def move(
@@ -80,21 +90,21 @@ def move(
     samples = round(duration * BASE_RATE)
     block = loop.run(setpoints(design, target, samples))
     stroke = hx.fine_range(params)
-    errors, settle, share, retries = [], [], [], []
-    for i, axis in enumerate(AXES):
-        error = block.outputs[f"position_{axis}"] - target[i]
-        errors.append(float(error[-1]))
-        settle.append(_settling_time(block.t, error, band))
-        share.append(float(block.outputs[f"fine_{axis}"][-1] / stroke[i]))
-        coarse = [
-            k
+    positions = np.column_stack([block.outputs[f"position_{axis}"] for axis in AXES])
+    fine = np.column_stack([block.outputs[f"fine_{axis}"] for axis in AXES])
+    tracking = tracking_metrics(
+        block.t, np.broadcast_to(target, positions.shape), positions, band=band, fine=fine
+    )
+    retries = [
+        sum(
+            int(loop.controller_state(k)[kernel.RS_COUNT])
             for k, ch in enumerate(design.channels)
             if ch.design.kind == kernel.CTRL_RETRY and axis_of(ch) == i
-        ]
-        retries.append(sum(int(loop.controller_state(k)[kernel.RS_COUNT]) for k in coarse))
-    return MoveResult(
-        block, (errors[0], errors[1]), (settle[0], settle[1]), (share[0], share[1]), (retries[0], retries[1])
-    )
+        )
+        for i in range(2)
+    ]
+    at_rest = fine[-1] / np.array(stroke)
+    return MoveResult(block, tracking, (float(at_rest[0]), float(at_rest[1])), (retries[0], retries[1]))
 
 
 @dataclass(frozen=True)
@@ -117,7 +127,7 @@ END_BAND = 5e-9  # m: where the target must end (issue 13's claim)
 
 
 def _holds(result: MoveResult) -> bool:
-    return abs(result.final_error[0]) <= END_BAND and abs(result.fine_share[0]) <= REST_SHARE
+    return abs(result.final_error[0]) <= END_BAND and abs(result.fine_at_rest[0]) <= REST_SHARE
 
 
 def friction_monte_carlo(

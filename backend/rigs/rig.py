@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket
+from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket, tripped
 from backend.rigs.commands import CommandError as CommandError  # where the rigs' callers import it
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.history import Direction, ParamHistory
@@ -42,13 +42,13 @@ from backend.rigs.playback import Playback
 from backend.rigs.ring import SampleRing
 from backend.rigs.triggers import WINDOW_MAX, Fired, Trigger, TriggerConfig
 from simulation.analysis import closed_loop, stability
+from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 from simulation.controllers import CONTROLLERS, ControllerDesign
 from simulation.envelope import check_envelope, error_envelope, measurement_noise, unit_envelope
 from simulation.identify.excitation import Limits, Signal, check
 from simulation.loop import INTERNALS as INTERNALS  # a simulated rig's channels after the controls
 from simulation.metrics import step_metrics
 from simulation.plants.base import PlantModel
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 FloatArray = NDArray[np.float64]
 CHANNELS = ("position", "command", "model_position", "error")
@@ -743,13 +743,7 @@ class Rig:
     def _refuse_while_tripped(self, command: str) -> None:
         """Loop thread: a motion command is refused while a trip (or e-stop) is latched."""
         if self.trip is not None:
-            cause = str(self.trip.get("cause") or "trip")
-            raise CommandError(
-                "trip",
-                f"{command} refused: the rig is tripped ({cause}: {self.trip['reason']}); re-arm it first",
-                kind="conflict",
-                cause=cause,
-            )
+            raise tripped(command, self.trip)
 
     def _refuse_unstable(self, design: ControllerDesign, check: dict[str, Any] | None, force: bool) -> bool:
         """Refuse ``design`` when its loop is unstable at the rig's rate, unless ``force``; returns

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from pydantic import model_validator
+from pydantic import field_validator
 
 from simulation import kernel
 from simulation.channels import Channel
@@ -63,12 +63,13 @@ class DualStageParams(Params):
     retry_on: float = quantity(2e-3, "s", "Length of a retry pulse", gt=0.0, le=0.1)
     retry_wait: float = quantity(5e-3, "s", "Rest of the coarse reading before a retry", gt=0.0, le=1.0)
 
-    @model_validator(mode="after")
-    def _whole_divisor(self) -> DualStageParams:
-        every = BASE_RATE / self.coarse_rate
+    @field_validator("coarse_rate")
+    @classmethod
+    def _whole_divisor(cls, rate: float) -> float:
+        every = BASE_RATE / rate
         if abs(every - round(every)) > 1e-9 * every:
-            raise ValueError(f"coarse_rate: must divide {BASE_RATE:g} Hz by a whole number")
-        return self
+            raise ValueError(f"must divide {BASE_RATE:g} Hz by a whole number")
+        return rate
 
     @property
     def every(self) -> int:

@@ -157,7 +157,7 @@ def test_both_stages_end_within_5_nm_settle_into_10_nm_in_100_ms_and_keep_the_fi
         assert abs(result.final_error[axis]) <= 5e-9
         settled = result.settling_time[axis]
         assert settled is not None and settled < 0.1
-        assert abs(result.fine_share[axis]) <= 0.8
+        assert abs(result.fine_at_rest[axis]) <= 0.8
     # the coarse stage rested outside the band and was retried on the axis that moved 1 mm
     assert result.retries[0] >= 1
     out = result.block.outputs
@@ -177,7 +177,7 @@ def test_the_solenoid_alone_is_micrometre_class_and_the_piezo_alone_range_limite
         assert 0.5e-6 < abs(coarse.final_error[axis]) < 10e-6 and coarse.settling_time[axis] is None
         assert np.all(coarse.block.control[:, 4 + axis] == 0.0)  # the piezo undriven
         # the piezo alone stops at its stroke: the rest of the move is missing
-        assert fine.final_error[axis] == pytest.approx(-(target[axis] - STROKE), rel=1e-3)
+        assert fine.final_error[axis] == pytest.approx(target[axis] - STROKE, rel=1e-3)
 
 
 def test_a_monte_carlo_over_friction_counts_how_often_each_case_occurs() -> None:
