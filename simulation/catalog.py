@@ -112,6 +112,9 @@ def resolve_controller(model: PlantModel, controller: ControllerChoice) -> Contr
     try:
         return build_controller(model, controller.name, ctrl_params)
     except ValueError as e:
+        inner, _, rest = str(e).partition(": ")
+        if inner == "controller":  # a dual-stage controller: the single-rate loop cannot run it
+            raise ScenarioError("controller.name", rest) from None
         raise _named(e, ctrl_params) from None
 
 

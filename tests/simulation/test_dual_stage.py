@@ -20,6 +20,7 @@ from simulation.loop import HOLD_PARAMS
 from simulation.multirate import MultiRateLoop
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
+from simulation.scenario import ScenarioError, prepare
 
 PARAMS = hx.HybridXYParams()
 PLANT = build_plant("hybrid_xy", PARAMS)
@@ -103,6 +104,16 @@ def test_the_designs_are_registered_data_and_refused_by_the_single_rate_builder(
     )
     with pytest.raises(ValueError, match=r"^controller: .* dual-stage"):
         build_controller(PLANT, name, spec.params())
+    # a single-rate scenario asking for one is refused naming the controller, not a parameter
+    scenario = {
+        "plant": {"model": "hybrid_xy"},
+        "controller": {"name": name},
+        "setpoint": 1e-3,
+        "duration": 0.1,
+    }
+    with pytest.raises(ScenarioError) as info:
+        prepare(scenario)
+    assert info.value.field == "controller.name" and "multi-rate" in info.value.detail
 
 
 @pytest.mark.parametrize(
