@@ -14,7 +14,7 @@ from simulation import kernel
 from simulation.channels import Channel
 from simulation.controllers import CONTROLLERS, build_controller, build_dual_stage
 from simulation.controllers.base import ControllerDesign
-from simulation.controllers.piezo import PiParams
+from simulation.controllers.dual_stage import fine_pi
 from simulation.hybrid_moves import MoveResult, alone, friction_monte_carlo, move, tally
 from simulation.loop import HOLD_PARAMS
 from simulation.multirate import MultiRateLoop
@@ -77,18 +77,19 @@ def test_a_channel_reads_its_output_minus_the_drives_fed_to_it() -> None:
 
 
 def test_the_fine_integrator_unwinds_as_soon_as_its_error_turns() -> None:
-    # pure integral action: the P term cannot pull it out of the rails, only the integrator's unwinding
-    fine = build_controller(build_plant("piezo_cruciform", PARAMS.fine_x), "pi", PiParams(kp=0.0, ki=150.0))
-    loop = MultiRateLoop(
-        PLANT, [Channel(fine, "position_x", 4)], 10_000, hx.rest_xy(PARAMS, (0, 0), REST), REST
-    )
+    # the default fine law: pure integral action under a 150 Hz low-pass, whose lag let the old rule (hold
+    # only while the filtered output is clamped) wind the integrator far past the rails and latch there
+    fine = build_controller(build_plant("piezo_cruciform", PARAMS.fine_x), "pi", fine_pi())
+    x0 = hx.rest_xy(PARAMS, (0, 0), REST)
+    loop = MultiRateLoop(PLANT, [Channel(fine, "position_x", 4)], 10_000, x0, REST)
     r = np.concatenate([np.full(500, 2 * STROKE), np.full(1500, 5e-6)])  # beyond the stroke, then inside
     block = loop.run(np.column_stack([r]))
     fine_x = block.outputs["fine_x"]
     assert fine_x[499] == pytest.approx(STROKE, rel=1e-3)  # at the rails
     assert fine_x[-1] == pytest.approx(5e-6, abs=1e-9)  # back on the set point, not latched at the rail
-    # it held its integrator at the rails: it leaves them within a few samples of the set point's change
-    assert np.all(block.control[510:520, 4] < PARAMS.drive_limit)
+    # it held its integrator at the rails: it leaves them within a few ms of the set point's change
+    leaves = int(np.flatnonzero(block.control[500:, 4] < PARAMS.drive_limit)[0])
+    assert leaves < 50
 
 
 @pytest.mark.parametrize("name", ["mrzvb_pi", "split"])
