@@ -20,6 +20,8 @@ from simulation.plants.base import FloatArray, PlantModel
 from simulation.tracking import TrackingMetrics, tracking_metrics
 
 AXES = ("x", "y")
+REST_SHARE = 0.8  # the fine stage's share of its range allowed at rest (issue 13's claim)
+END_BAND = 5e-9  # m: where the target must end (issue 13's claim)
 
 
 def start(
@@ -122,10 +124,6 @@ class FrictionDraw:
     recovered: bool
 
 
-REST_SHARE = 0.8  # the fine stage's share of its range allowed at rest (issue 13's claim)
-END_BAND = 5e-9  # m: where the target must end (issue 13's claim)
-
-
 def _holds(result: MoveResult) -> bool:
     return abs(result.final_error[0]) <= END_BAND and abs(result.fine_at_rest[0]) <= REST_SHARE
 
@@ -152,10 +150,10 @@ def friction_monte_carlo(
         fs = fc + float(rng.uniform(*extra_static))
         solenoid = params.coarse_x.model_copy(update={"coulomb": fc, "static": fs})
         plant = build_plant("hybrid_xy", params.model_copy(update={"coarse_x": solenoid}))
-        alone = move(plant, build_dual_stage(plant, controller, no_retry), (step, 0.0), duration)
+        plain = move(plant, build_dual_stage(plant, controller, no_retry), (step, 0.0), duration)
         retried = move(plant, build_dual_stage(plant, controller, controller_params), (step, 0.0), duration)
-        residual = step - float(alone.block.outputs["coarse_x"][-1])
-        out.append(FrictionDraw(fc, fs, residual, _holds(alone), retried.retries[0], _holds(retried)))
+        residual = step - float(plain.block.outputs["coarse_x"][-1])
+        out.append(FrictionDraw(fc, fs, residual, _holds(plain), retried.retries[0], _holds(retried)))
     return out
 
 

@@ -10,9 +10,9 @@ a fine piezo loop on the multi-rate kernel, the coarse re-centring the fine stag
   re-centres it: the fine keeps the high-frequency part, the coarse the low.
 
 Both coarse loops fire retry pulses when their stage rests outside a band (the RETRY kernel), and the
-fine integrator stops integrating while its drive is at the amplifier's rails (anti-windup): when the fine
-stage saturates the coarse loop takes over and the fine re-centres. A design is pure data (its channels),
-so a live rig can switch or retune it between blocks.
+fine integrator holds while its error pushes its drive further into the amplifier's rails (anti-windup):
+when the fine stage saturates the coarse loop takes over and the fine re-centres. A design is pure data
+(its channels), so a live rig can switch or retune it between blocks.
 """
 
 from __future__ import annotations

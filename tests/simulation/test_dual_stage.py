@@ -200,10 +200,10 @@ def test_a_monte_carlo_over_friction_counts_how_often_each_case_occurs() -> None
     residuals = np.array([d.stuck_residual for d in draws])
     fc, fs = np.array([d.coulomb for d in draws]), np.array([d.static for d in draws])
     assert fc.min() >= 0.5 and fc.max() <= 1.6 and np.all(fc <= fs) and np.all(fs <= fc + 0.8)
-    # without retries, friction leaves the coarse stage short of the target by more than the fine stroke
-    # in most draws
+    # without retries, friction leaves the coarse stage farther from the target than the fine stroke in
+    # most draws
     assert np.mean(np.abs(residuals) > STROKE) > 0.5
-    # the fine stage alone holds exactly the draws whose coarse stage rests within 80 % of its range
+    # the fine stage alone never holds a draw whose coarse stage rests beyond 80 % of its range
     for d in draws:
         if abs(d.stuck_residual) > 0.8 * STROKE:
             assert not d.fine_alone_holds
