@@ -100,9 +100,16 @@ def test_the_designs_are_registered_data_and_refused_by_the_single_rate_builder(
     assert [ch.measure[-1] for ch in design.channels] == ["x", "x", "y", "y"]
     assert coarse.design.kind == kernel.CTRL_RETRY and coarse.every == 10  # 1 kHz on the 10 kHz base
     assert fine.design.kind == kernel.CTRL_LINEAR and fine.every == 1 and fine.resolution == 1e-9
-    assert (coarse.measure, bool(coarse.feed)) == (
-        ("position_x", True) if name == "split" else ("coarse_x", False)
-    )
+    assert coarse.measure == ("position_x" if name == "split" else "coarse_x")
+    if name == "split":  # the fine share: each drive through (5.4)'s open-loop DC gain, 1.959, y's via kappa
+        (x_drive, gain), (y_drive, cross) = coarse.feed
+        assert (x_drive, y_drive) == (4, 5) and gain == pytest.approx(1.959, rel=1e-3)
+        assert cross == pytest.approx(PARAMS.cross_coupling * gain, rel=1e-12)
+    else:
+        assert coarse.feed == () and coarse.resolution == 6e-6
+    # 2 ms pulses after 5 ms at rest, counted in 1 kHz coarse samples; the balance slots are (7.3)'s
+    cp = coarse.design.cp
+    assert (cp[kernel.R_ON], cp[kernel.R_WAIT], cp[kernel.BAL], cp[kernel.K]) == (2, 5, 4.0, 7500.0)
     with pytest.raises(ValueError, match=r"^controller: .* dual-stage"):
         build_controller(PLANT, name, spec.params())
     # a single-rate scenario asking for one is refused naming the controller, not a parameter
