@@ -63,7 +63,7 @@ def section(ctx: Context) -> Section:
         "end error y",
         "settled ±10 nm x (ms)",
         "y (ms)",
-        "fine share x (%)",
+        "fine at rest x (% of range)",
         "y (%)",
         "coarse retries x / y",
     ]
@@ -128,8 +128,8 @@ def section(ctx: Context) -> Section:
         'control").\n\n'
         + table(headers, rows)
         + f"\n\nSlowest dual-stage settling into ±10 nm: {slowest * 1e3:.1f} ms (goal {GOAL * 1e3:.0f} ms). "
-        "'fine share' is the fine stage's displacement at the end as a share of its range (the claim "
-        "keeps it within 80 %).\n\n"
+        "'fine at rest' is the fine stage's displacement at the end as a share of its range (the "
+        "claim keeps it within 80 %).\n\n"
         + image
         + f"\n\n**Friction Monte Carlo** ({draws} seeded draws, 1 mm step on x, {DURATION * 1e3:.0f} ms): "
         "the x solenoid's F_c uniform in 0.5-1.6 m/s² and F_s = F_c + uniform 0-0.8 m/s². Each draw runs "
