@@ -62,7 +62,9 @@ class ControllerSpec:
     title: str
     equations: str
     params: type[Params]
-    build: Callable[[Any, PlantModel], ControllerDesign]
+    build: Callable[[Any, PlantModel], Any]
+    """The builder: a ``ControllerDesign``, or for a dual-stage controller of the hybrid stage a
+    ``simulation.controllers.dual_stage.DualStageDesign`` (``build_controller`` refuses those)."""
 
 
 class Mode(Params):
