@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 from pydantic import Field, ValidationError
 
 from simulation import filters
-from simulation.controllers import CONTROLLERS, ControllerDesign, build_controller
+from simulation.controllers import CONTROLLERS, ControllerDesign, LoopMismatchError, build_controller
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
@@ -111,10 +111,9 @@ def resolve_controller(model: PlantModel, controller: ControllerChoice) -> Contr
     ctrl_params = validate_model(specs[controller.name].params, controller.params, "controller.params.")
     try:
         return build_controller(model, controller.name, ctrl_params)
+    except LoopMismatchError as e:
+        raise ScenarioError("controller.name", str(e)) from None
     except ValueError as e:
-        inner, _, rest = str(e).partition(": ")
-        if inner == "controller":  # a dual-stage controller: the single-rate loop cannot run it
-            raise ScenarioError("controller.name", rest) from None
         raise _named(e, ctrl_params) from None
 
 

@@ -12,6 +12,7 @@ __all__ = [
     "ControllerDesign",
     "ControllerSpec",
     "DualStageDesign",
+    "LoopMismatchError",
     "build_controller",
     "build_dual_stage",
 ]
@@ -26,15 +27,17 @@ for _plant in PLANTS:  # every plant has a table
     CONTROLLERS.setdefault(_plant, {})
 
 
+class LoopMismatchError(ValueError):
+    """A controller built for the other loop: a dual-stage one for the single-rate loop, or the reverse."""
+
+
 def build_controller(plant: PlantModel, name: str, params: Params) -> ControllerDesign:
     """Build controller ``name`` of ``plant`` from its validated parameters (ValueError naming
-    ``filters`` for filter stages on a kernel without a continuous output, a relay, and ``controller``
-    for a dual-stage one)."""
+    ``filters`` for filter stages on a kernel without a continuous output, a relay;
+    :class:`LoopMismatchError` for a dual-stage one)."""
     design = CONTROLLERS[plant.name][name].build(params, plant)
     if not isinstance(design, ControllerDesign):
-        raise ValueError(
-            f"controller: {name} is dual-stage: it runs on the multi-rate loop (build_dual_stage)"
-        )
+        raise LoopMismatchError(f"{name} is dual-stage: it runs on the multi-rate loop (build_dual_stage)")
     if design.filters and design.kind not in kernel.FILTER_SLOTS:
         raise ValueError(f"filters: {name} is a relay (on-off): it has no continuous output to filter")
     return design
@@ -44,5 +47,5 @@ def build_dual_stage(plant: PlantModel, name: str, params: Params) -> DualStageD
     """Build dual-stage controller ``name`` of ``plant`` (``hybrid_xy``) from its validated parameters."""
     design = CONTROLLERS[plant.name][name].build(params, plant)
     if not isinstance(design, DualStageDesign):
-        raise ValueError(f"controller: {name} is single-stage: it runs on the single-rate loop")
+        raise LoopMismatchError(f"{name} is single-stage: it runs on the single-rate loop")
     return design

@@ -11,8 +11,9 @@ import pytest
 from pydantic import ValidationError
 
 from simulation import kernel
+from simulation.catalog import ScenarioError
 from simulation.channels import Channel
-from simulation.controllers import CONTROLLERS, build_controller, build_dual_stage
+from simulation.controllers import CONTROLLERS, LoopMismatchError, build_controller, build_dual_stage
 from simulation.controllers.base import ControllerDesign
 from simulation.controllers.dual_stage import fine_pi
 from simulation.hybrid_moves import MoveResult, alone, friction_monte_carlo, move, tally
@@ -20,7 +21,7 @@ from simulation.loop import HOLD_PARAMS
 from simulation.multirate import MultiRateLoop
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
-from simulation.scenario import ScenarioError, prepare
+from simulation.scenario import prepare
 
 PARAMS = hx.HybridXYParams()
 PLANT = build_plant("hybrid_xy", PARAMS)
@@ -110,7 +111,7 @@ def test_the_designs_are_registered_data_and_refused_by_the_single_rate_builder(
     # 2 ms pulses after 5 ms at rest, counted in 1 kHz coarse samples; the balance slots are (7.3)'s
     cp = coarse.design.cp
     assert (cp[kernel.R_ON], cp[kernel.R_WAIT], cp[kernel.BAL], cp[kernel.K]) == (2, 5, 4.0, 7500.0)
-    with pytest.raises(ValueError, match=r"^controller: .* dual-stage"):
+    with pytest.raises(LoopMismatchError, match=r"dual-stage"):
         build_controller(PLANT, name, spec.params())
     # a single-rate scenario asking for one is refused naming the controller, not a parameter
     scenario = {
