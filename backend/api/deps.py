@@ -11,7 +11,7 @@ from pydantic import BaseModel
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
-from backend.rigs.manager import RigManager
+from backend.rigs.manager import RigManager, UnknownRigError
 from backend.settings import Settings
 
 T = TypeVar("T")
@@ -34,9 +34,17 @@ RigsDep = Annotated[RigManager, Depends(app_state("rigs", RigManager))]
 StoreDep = Annotated[Store, Depends(app_state("store", Store))]
 
 
+def rig_named(rigs: RigManager, rig_id: str) -> LiveRig:
+    """The rig ``rig_id``, or a 404 naming it."""
+    try:
+        return rigs.get(rig_id)
+    except UnknownRigError as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from None
+
+
 def get_rig(rig_id: str, rigs: RigsDep) -> LiveRig:
     """The rig named in the path, or 404."""
-    return rigs.get(rig_id)
+    return rig_named(rigs, rig_id)
 
 
 RigDep = Annotated[LiveRig, Depends(get_rig)]

@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 from fastapi import APIRouter, status
 
-from backend.api.deps import RigsDep, StoreDep, unprocessable
+from backend.api.deps import RigsDep, StoreDep, rig_named, unprocessable
 from backend.auth import Reader
 from backend.records.store import Store
 from backend.rigs.live import LiveRig
@@ -197,7 +197,7 @@ def design_shaper(request: ShaperRequest, rigs: RigsDep, store: StoreDep, who: R
             found = model_modes(request)
         elif request.source == "capture":
             assert request.rig is not None and request.capture is not None
-            found = [capture_mode(rigs.get(request.rig), request.capture)]
+            found = [capture_mode(rig_named(rigs, request.rig), request.capture)]
         elif request.source == "identification":
             assert request.identification is not None
             found = identified_modes(store, request.identification)

@@ -7,12 +7,21 @@ import gc
 import threading
 import time
 
-from fastapi import HTTPException, status
-
 from backend.rigs.build import build_rig
 from backend.rigs.config import LiveRigConfig
 from backend.rigs.live import LiveRig
 from backend.rigs.process import RigProcess
+
+
+class UnknownRigError(KeyError):
+    """No rig of the id asked for (the web layer answers it with a 404)."""
+
+    def __init__(self, rig_id: str) -> None:
+        super().__init__(rig_id)
+        self.rig_id = rig_id
+
+    def __str__(self) -> str:
+        return f"no rig {self.rig_id!r}"
 
 
 class RigManager:
@@ -63,8 +72,8 @@ class RigManager:
             rig.stop()
 
     def get(self, rig_id: str) -> LiveRig:
-        """The rig ``rig_id`` or a 404."""
+        """The rig ``rig_id``; :class:`UnknownRigError` if there is none."""
         try:
             return self.rigs[rig_id]
         except KeyError:
-            raise HTTPException(status.HTTP_404_NOT_FOUND, f"no rig {rig_id!r}") from None
+            raise UnknownRigError(rig_id) from None
