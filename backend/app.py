@@ -17,6 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from backend import messages, stream
 from backend.api import (
+    audit,
+    captures,
     estop,
     experiments,
     identifications,
@@ -24,6 +26,7 @@ from backend.api import (
     paramsets,
     replays,
     rigs,
+    runs,
     scene,
     session,
     shapers,
@@ -187,6 +190,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(offline.router)
     app.include_router(shapers.router)
     app.include_router(experiments.router)
+    app.include_router(runs.router)
+    app.include_router(captures.router)
+    app.include_router(audit.router)
     app.include_router(identifications.router)
     app.include_router(recordings_api.router)
     app.include_router(sweeps.router)

@@ -34,12 +34,17 @@ RigsDep = Annotated[RigManager, Depends(app_state("rigs", RigManager))]
 StoreDep = Annotated[Store, Depends(app_state("store", Store))]
 
 
+def not_found(what: str) -> HTTPException:
+    """A 404 whose detail says ``what`` is missing (``no run 12``)."""
+    return HTTPException(status.HTTP_404_NOT_FOUND, what)
+
+
 def rig_named(rigs: RigManager, rig_id: str) -> LiveRig:
     """The rig ``rig_id``, or a 404 naming it."""
     try:
         return rigs.get(rig_id)
     except UnknownRigError as e:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from None
+        raise not_found(str(e)) from None
 
 
 def get_rig(rig_id: str, rigs: RigsDep) -> LiveRig:

@@ -1,8 +1,7 @@
-"""Records routes: experiments on live rigs, their runs and summary tables, stored captures, the audit log.
+"""Experiment routes: start a step-response experiment on a live rig, follow and cancel it, and download
+its summary table (CSV) and all its data (zip). Its runs are served by :mod:`backend.api.runs`.
 
-Units are SI throughout: positions and errors in m, times in s, overshoot in % of the step, sample rates
-in Hz. CSV exports have a header row with units (``t [s],position [m],...``); .mat exports are MATLAB 5
-files (``scipy.io.loadmat``) with ``t``, one variable per channel, ``sample_rate``, ``units``, ``metadata``.
+Units are SI throughout: positions and errors in m, times in s, overshoot in % of the step.
 """
 
 from __future__ import annotations
@@ -14,7 +13,9 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import JobCreated, RecordId, RigDep, StoreDep, app_state, refused
+from backend.api.deps import JobCreated, RecordId, RigDep, StoreDep, app_state, not_found, refused
+from backend.api.downloads import CSV, ZIP, download
+from backend.api.runs import RunOut, run_out, run_trace
 from backend.auth import Operator, Reader
 from backend.experiments import (
     ExperimentConflictError,
@@ -23,92 +24,17 @@ from backend.experiments import (
     plan,
     summary_table,
 )
-from backend.records.export import experiment_zip, table_csv, trace_csv, trace_mat, trace_parquet
-from backend.records.models import AuditRow, CaptureRow, ExperimentRow, RunRow
-from backend.records.store import Store, Trace
+from backend.records.export import experiment_zip, table_csv
+from backend.records.models import ExperimentRow, RunRow
 from backend.rigs.rig import CommandError
-from simulation.metrics import Metrics
 
-router = APIRouter(prefix="/api", tags=["records"])
-
-CSV = "text/csv; charset=utf-8"
-MAT = "application/x-matlab-data"
-ZIP = "application/zip"
-PARQUET = "application/vnd.apache.parquet"
+router = APIRouter(prefix="/api", tags=["records", "experiments"])
 
 
 ExperimentsDep = Annotated[ExperimentManager, Depends(app_state("experiments", ExperimentManager))]
 
 
 # ---- response models -------------------------------------------------------------------------------
-
-
-class AuditOut(BaseModel):
-    """One accepted rig command."""
-
-    id: int
-    rig: str
-    who: str = Field(
-        description="Who sent it (operator@host, with the experiment for an experiment's commands)"
-    )
-    command: str = Field(
-        description="setpoint, controller, parameters, arm, disarm, estop, trigger, fault, ..."
-    )
-    old: Any = Field(description="Value before the command (m for set points)")
-    new: Any = Field(description="Value after the command")
-    sample: int = Field(description="Rig sample index at which it took effect")
-    rig_time: float = Field(description="Rig time of that sample, s")
-    wall_time: datetime = Field(description="UTC time it was published")
-    forced: bool = Field(description="Sent with force: a refusal (unstable at the rig's rate) overridden")
-
-
-class CaptureOut(BaseModel):
-    """A stored capture (a full-rate window around a step), without its samples."""
-
-    id: int
-    rig: str
-    rig_capture: int = Field(description="The rig's own capture id (restarts with the service)")
-    trigger_sample: int = Field(description="Sample index of the step (t = 0)")
-    start_sample: int = Field(description="Sample index of the first stored sample")
-    sample_rate: float = Field(description="Hz")
-    samples: int
-    channels: list[str]
-    units: list[str] = Field(description="Unit of each channel")
-    setpoint: float = Field(description="m")
-    initial: float = Field(description="Set point before the step, m")
-    metrics: Metrics
-    controller: dict[str, Any]
-    wall_time: datetime
-    source: str = Field(description="step (a set point or manual trigger) or trigger (a channel trigger)")
-    trigger_config: dict[str, Any] | None = Field(
-        description="The channel trigger that fired it (null: a step)"
-    )
-    links: dict[str, str]
-
-
-class RunOut(BaseModel):
-    """One run of an experiment: a step from the initial position to a set point."""
-
-    id: int
-    experiment_id: int
-    index: int = Field(description="Position in the experiment, from 0")
-    setpoint: float = Field(description="m")
-    repeat: int = Field(description="Repeat at this set point, from 0")
-    initial_position: float = Field(description="Commanded start of the step, m")
-    measured_initial: float | None = Field(None, description="Measured position at the step, m")
-    status: str = Field(description="running, completed or interrupted")
-    started: datetime
-    finished: datetime | None
-    metrics: Metrics | None = Field(None, description="Measured with the experiment's settling band")
-    controller: dict[str, Any] | None
-    rig_capture: int | None
-    trigger_sample: int | None
-    start_sample: int | None
-    sample_rate: float | None = Field(None, description="Hz")
-    samples: int | None
-    channels: list[str] | None
-    units: list[str] | None
-    links: dict[str, str]
 
 
 class SummaryOut(BaseModel):
@@ -211,103 +137,7 @@ def _experiment(row: ExperimentRow, lab: ExperimentManager) -> dict[str, Any]:
     }
 
 
-def _run(row: RunRow) -> dict[str, Any]:
-    links = {"self": f"/api/runs/{row.id}", "experiment": f"/api/experiments/{row.experiment_id}"}
-    if row.status == "completed":
-        links |= {"csv": f"/api/runs/{row.id}/data.csv", "mat": f"/api/runs/{row.id}/data.mat"}
-    return {
-        "id": row.id,
-        "experiment_id": row.experiment_id,
-        "index": row.index,
-        "setpoint": row.setpoint,
-        "repeat": row.repeat,
-        "initial_position": row.initial_position,
-        "measured_initial": row.measured_initial,
-        "status": row.status,
-        "started": row.started,
-        "finished": row.finished,
-        "metrics": row.metrics,
-        "controller": row.controller,
-        "rig_capture": row.rig_capture,
-        "trigger_sample": row.trigger_sample,
-        "start_sample": row.start_sample,
-        "sample_rate": row.sample_rate,
-        "samples": row.samples,
-        "channels": row.channels,
-        "units": row.units,
-        "links": links,
-    }
-
-
-def _capture(row: CaptureRow) -> dict[str, Any]:
-    return {
-        "id": row.id,
-        "rig": row.rig,
-        "rig_capture": row.rig_capture,
-        "trigger_sample": row.trigger_sample,
-        "start_sample": row.start_sample,
-        "sample_rate": row.sample_rate,
-        "samples": row.samples,
-        "channels": row.channels,
-        "units": row.units,
-        "setpoint": row.setpoint,
-        "initial": row.initial,
-        "metrics": row.metrics,
-        "controller": row.controller,
-        "wall_time": row.wall_time,
-        "source": row.source,
-        "trigger_config": row.trigger_config,
-        "links": {
-            "self": f"/api/captures/{row.id}",
-            "csv": f"/api/captures/{row.id}/data.csv",
-            "mat": f"/api/captures/{row.id}/data.mat",
-            "parquet": f"/api/captures/{row.id}/data.parquet",
-        },
-    }
-
-
-def _audit(row: AuditRow) -> dict[str, Any]:
-    return {
-        "id": row.id,
-        "rig": row.rig,
-        "who": row.who,
-        "command": row.command,
-        "old": row.old_value,
-        "new": row.new_value,
-        "sample": row.sample,
-        "rig_time": row.rig_time,
-        "wall_time": row.wall_time,
-        "forced": row.forced,
-    }
-
-
-def not_found(what: str) -> HTTPException:
-    return HTTPException(status.HTTP_404_NOT_FOUND, what)
-
-
-def download(content: str | bytes, media_type: str, filename: str) -> Response:
-    return Response(
-        content, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'}
-    )
-
-
-def _trace(trace: Trace | None, what: str) -> Trace:
-    if trace is None:
-        raise not_found(what)
-    return trace
-
-
-def _run_trace(store: Store, run_id: int) -> Trace:
-    row = store.run(run_id)
-    if row is None:
-        raise not_found(f"no run {run_id}")
-    return _trace(store.run_trace(run_id), f"run {run_id} holds no samples (status {row.status})")
-
-
-# ---- experiments -----------------------------------------------------------------------------------
-
-
-@router.post("/rigs/{rig_id}/experiments", status_code=status.HTTP_202_ACCEPTED, tags=["experiments"])
+@router.post("/rigs/{rig_id}/experiments", status_code=status.HTTP_202_ACCEPTED)
 async def start_experiment(
     rig: RigDep, spec: ExperimentSpec, lab: ExperimentsDep, response: Response, who: Operator
 ) -> JobCreated:
@@ -327,7 +157,7 @@ async def start_experiment(
     return JobCreated(id=experiment_id, status="running", links=_experiment_links(experiment_id))
 
 
-@router.get("/experiments", tags=["experiments"])
+@router.get("/experiments")
 def list_experiments(
     store: StoreDep,
     lab: ExperimentsDep,
@@ -339,7 +169,7 @@ def list_experiments(
     return [ExperimentOut.model_validate(_experiment(row, lab)) for row in store.experiments(rig, limit)]
 
 
-@router.get("/experiments/{experiment_id}", tags=["experiments"])
+@router.get("/experiments/{experiment_id}")
 def get_experiment(
     experiment_id: RecordId, store: StoreDep, lab: ExperimentsDep, who: Reader
 ) -> ExperimentDetail:
@@ -353,13 +183,11 @@ def get_experiment(
 def _detail(row: ExperimentRow, runs: list[RunRow], lab: ExperimentManager) -> ExperimentDetail:
     table = summary_table(runs, ExperimentSpec.model_validate(row.spec))
     return ExperimentDetail.model_validate(
-        {**_experiment(row, lab), "runs": [_run(r) for r in runs], "table": table}
+        {**_experiment(row, lab), "runs": [run_out(r) for r in runs], "table": table}
     )
 
 
-@router.post(
-    "/experiments/{experiment_id}/cancel", status_code=status.HTTP_202_ACCEPTED, tags=["experiments"]
-)
+@router.post("/experiments/{experiment_id}/cancel", status_code=status.HTTP_202_ACCEPTED)
 def cancel_experiment(
     experiment_id: RecordId, store: StoreDep, lab: ExperimentsDep, who: Operator
 ) -> ExperimentOut:
@@ -378,7 +206,6 @@ def cancel_experiment(
 
 @router.get(
     "/experiments/{experiment_id}/table.csv",
-    tags=["experiments"],
     response_class=Response,
     responses={200: {"content": {CSV: {}}}},
 )
@@ -394,7 +221,6 @@ def experiment_table_csv(experiment_id: RecordId, store: StoreDep, who: Reader) 
 
 @router.get(
     "/experiments/{experiment_id}/data.zip",
-    tags=["experiments"],
     response_class=Response,
     responses={200: {"content": {ZIP: {}}}},
 )
@@ -409,118 +235,10 @@ def experiment_data(experiment_id: RecordId, store: StoreDep, lab: ExperimentsDe
     spec = ExperimentSpec.model_validate(row.spec)
     labels = {p.index: spec.labels[p.group] for p in plan(spec)}
     traces = [
-        (f"{r.index:03d}-{labels[r.index]}", _run_trace(store, r.id)) for r in runs if r.status == "completed"
+        (f"{r.index:03d}-{labels[r.index]}", run_trace(store, r.id)) for r in runs if r.status == "completed"
     ]
     detail = _detail(row, runs, lab)
     content = experiment_zip(
         detail.model_dump(mode="json"), table_csv([t.model_dump() for t in detail.table]), traces
     )
     return download(content, ZIP, f"experiment-{experiment_id}.zip")
-
-
-# ---- runs ------------------------------------------------------------------------------------------
-
-
-@router.get("/runs/{run_id}", tags=["experiments"])
-def get_run(run_id: RecordId, store: StoreDep, who: Reader) -> RunOut:
-    """A run's metadata and metrics (samples: ``data.csv`` or ``data.mat``)."""
-    row = store.run(run_id)
-    if row is None:
-        raise not_found(f"no run {run_id}")
-    return RunOut.model_validate(_run(row))
-
-
-@router.get(
-    "/runs/{run_id}/data.csv",
-    tags=["experiments"],
-    response_class=Response,
-    responses={200: {"content": {CSV: {}}}},
-)
-def run_csv(run_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """A completed run's samples as CSV (``t [s]`` from the step, then every channel with its unit)."""
-    return download(trace_csv(_run_trace(store, run_id)), CSV, f"run-{run_id}.csv")
-
-
-@router.get(
-    "/runs/{run_id}/data.mat",
-    tags=["experiments"],
-    response_class=Response,
-    responses={200: {"content": {MAT: {}}}},
-)
-def run_mat(run_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """A completed run's samples as a MATLAB .mat file."""
-    return download(trace_mat(_run_trace(store, run_id)), MAT, f"run-{run_id}.mat")
-
-
-# ---- captures --------------------------------------------------------------------------------------
-
-
-@router.get("/captures", tags=["records"])
-def list_captures(
-    store: StoreDep, who: Reader, rig: str | None = None, limit: Annotated[int, Query(ge=1, le=1000)] = 100
-) -> list[CaptureOut]:
-    """Stored captures (every step any rig announced), newest first, without samples."""
-    return [CaptureOut.model_validate(_capture(row)) for row in store.captures(rig, limit)]
-
-
-@router.get("/captures/{capture_id}", tags=["records"])
-def get_stored_capture(capture_id: RecordId, store: StoreDep, who: Reader) -> CaptureOut:
-    """One stored capture's metadata and metrics."""
-    row = store.capture(capture_id)
-    if row is None:
-        raise not_found(f"no stored capture {capture_id}")
-    return CaptureOut.model_validate(_capture(row))
-
-
-@router.get(
-    "/captures/{capture_id}/data.csv",
-    tags=["records"],
-    response_class=Response,
-    responses={200: {"content": {CSV: {}}}},
-)
-def capture_csv(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """A stored capture's samples as CSV."""
-    trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
-    return download(trace_csv(trace), CSV, f"capture-{capture_id}.csv")
-
-
-@router.get(
-    "/captures/{capture_id}/data.mat",
-    tags=["records"],
-    response_class=Response,
-    responses={200: {"content": {MAT: {}}}},
-)
-def capture_mat(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """A stored capture's samples as a MATLAB .mat file."""
-    trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
-    return download(trace_mat(trace), MAT, f"capture-{capture_id}.mat")
-
-
-@router.get(
-    "/captures/{capture_id}/data.parquet",
-    tags=["records"],
-    response_class=Response,
-    responses={200: {"content": {PARQUET: {}}}},
-)
-def capture_parquet(capture_id: RecordId, store: StoreDep, who: Reader) -> Response:
-    """A stored capture's samples as Parquet (units in the fields' metadata, the capture's metadata in
-    ``stagelab.trace``)."""
-    trace = _trace(store.capture_trace(capture_id), f"no stored capture {capture_id}")
-    return download(trace_parquet(trace), PARQUET, f"capture-{capture_id}.parquet")
-
-
-# ---- audit -----------------------------------------------------------------------------------------
-
-
-@router.get("/audit", tags=["records"])
-def audit_log(
-    store: StoreDep,
-    who: Reader,
-    rig: str | None = None,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    before: Annotated[
-        int | None, Query(ge=1, le=2**63 - 1, description="Only entries with a smaller id (paging)")
-    ] = None,
-) -> list[AuditOut]:
-    """The audit log, newest first: each accepted command with who, old/new values, sample and UTC time."""
-    return [AuditOut.model_validate(_audit(row)) for row in store.audit(rig, limit, before)]

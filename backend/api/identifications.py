@@ -10,8 +10,8 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import JobCreated, RecordId, RigDep, RigsDep, StoreDep, app_state, refused
-from backend.api.experiments import CSV, MAT, download, not_found
+from backend.api.deps import JobCreated, RecordId, RigDep, RigsDep, StoreDep, app_state, not_found, refused
+from backend.api.downloads import CSV, MAT, download
 from backend.auth import Operator, Reader
 from backend.identifications import IdentificationManager, prediction
 from backend.records.export import trace_csv, trace_mat

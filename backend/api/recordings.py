@@ -14,8 +14,8 @@ from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from starlette.background import BackgroundTask
 
-from backend.api.deps import RecordId, RigDep, StoreDep, app_state, refused
-from backend.api.experiments import CSV, MAT, PARQUET, download, not_found
+from backend.api.deps import RecordId, RigDep, StoreDep, app_state, not_found, refused
+from backend.api.downloads import CSV, MAT, PARQUET, download
 from backend.auth import Operator, Reader
 from backend.records.export import trace_mat
 from backend.records.models import RecordingRow

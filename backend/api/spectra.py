@@ -10,8 +10,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query
 from pydantic import BaseModel, Field
 
-from backend.api.deps import RecordId, StoreDep
-from backend.api.experiments import not_found
+from backend.api.deps import RecordId, StoreDep, not_found
 from backend.auth import Reader
 from backend.records.store import Store, Trace
 from simulation.identify.estimate import psd

@@ -12,8 +12,8 @@ from fastapi import APIRouter, Body, Depends, HTTPException, Query, Response, st
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
-from backend.api.deps import JobCreated, RecordId, StoreDep, app_state, refused, unprocessable
-from backend.api.experiments import CSV, download, not_found
+from backend.api.deps import JobCreated, RecordId, StoreDep, app_state, not_found, refused, unprocessable
+from backend.api.downloads import CSV, download
 from backend.auth import Reader
 from backend.records.models import SweepRow
 from backend.rigs.commands import CommandError
