@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from hardware.config import build_station, load_rig, simulated_io
+from hardware.build import build_station, simulated_io
 from hardware.link.emulator import stop_process
 from hardware.link.host import TargetLink
 from hardware.link.transport import Transport, open_stream
+from hardware.rigfile import load_rig
 
 
 def _row(

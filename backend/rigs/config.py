@@ -22,8 +22,8 @@ from typing import Any, Literal
 
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from hardware.config import BUILTIN, RigFile, load_rig
-from hardware.config import ConfigError as RigFileError
+from hardware.rigfile import BUILTIN, RigFile, load_rig
+from hardware.rigfile import ConfigError as RigFileError
 from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, field_error, resolve
 from simulation.params import Params, quantity
 from simulation.scenario import SensorSpec

@@ -8,7 +8,7 @@ from typing import Any
 
 from backend.rigs.config import HardwareRigConfig
 from backend.rigs.rig import CommandError, Rig
-from hardware.config import channel_map, resolve_rig
+from hardware.build import channel_map, resolve_rig
 from hardware.interlocks import ArmRefusedError, Trip
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from backend.rigs.config import HardwareRigConfig
 from backend.rigs.hardware_rig import HardwareRig
 from backend.rigs.rig import FloatArray, channel_block
-from hardware.config import build_controller, build_station
+from hardware.build import build_controller, build_station
 from hardware.control import DiscreteController
 from hardware.interlocks import ArmRefusedError, Cause
 from hardware.io import IoError, VirtualClock

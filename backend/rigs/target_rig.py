@@ -20,9 +20,10 @@ import numpy as np
 from backend.rigs.config import HardwareRigConfig
 from backend.rigs.hardware_rig import HardwareRig
 from backend.rigs.rig import CommandError, FloatArray, channel_block, finite
+from hardware.build import build_link
 from hardware.interlocks import ArmRefusedError, Cause, Trip
 from hardware.link import protocol as p
-from hardware.link.host import LinkError, Record, RefusedError, TargetLink
+from hardware.link.host import LinkError, Record, RefusedError
 from simulation.compiled import ControllerImage
 from simulation.controllers import ControllerDesign
 
@@ -36,7 +37,7 @@ class TargetRig(HardwareRig):
         target = config.rig.io.target
         super().__init__(config, config.rig.sample_rate / target.decimation)
         self.decimation = target.decimation
-        self.link = TargetLink.from_rig(config.rig)
+        self.link = build_link(config.rig)
         self.link.on_record = self._on_record
         self.link.on_trip = lambda trip: self._latch(trip, self.samples)
         self._received: collections.deque[tuple[int, Record]] = collections.deque()

@@ -32,10 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hardware.config import ConfigError, RigFile, build_station, load_rig, simulated_io
+from hardware.build import build_station, simulated_io
 from hardware.interlocks import ArmRefusedError, Cause, Trip
 from hardware.link import protocol as p
 from hardware.link.transport import FdStream, LinkClosedError, SocketStream, Transport, set_raw
+from hardware.rigfile import ConfigError, RigFile, load_rig
 from hardware.station import Sample
 from simulation.compiled import ControllerImage
 

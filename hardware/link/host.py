@@ -22,7 +22,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -33,9 +32,6 @@ from hardware.link import protocol as p
 from hardware.link.transport import LinkClosedError, Transport, open_stream
 from simulation.compiled import ControllerImage
 from simulation.controllers.base import ControllerDesign
-
-if TYPE_CHECKING:
-    from hardware.config import RigFile
 
 
 class LinkError(IoError):
@@ -163,23 +159,6 @@ class TargetLink:
         self._threads: list[threading.Thread] = []
         self._closed_reason: str | None = None
         self._last_record: Record | None = None
-
-    # ---- construction ----------------------------------------------------------------------------
-
-    @classmethod
-    def from_rig(cls, rig: RigFile, address: str | None = None) -> TargetLink:
-        """The link a rig file describes (``io.target``, or ``address``); connects when started."""
-        from hardware.config import input_channels, output_channels
-
-        t = rig.io.target
-        return cls(
-            telemetry_timeout=t.telemetry_timeout,
-            heartbeat=t.heartbeat,
-            inputs=input_channels(rig),
-            outputs=output_channels(rig),
-            address=address or t.address,
-            baudrate=t.baudrate,
-        )
 
     @property
     def transport(self) -> Transport:

@@ -27,10 +27,10 @@ from backend.rigs.config import ConfigError, HardwareRigConfig, RigConfig, load_
 from backend.rigs.rig import BlockData, CommandError
 from backend.rigs.station_rig import StationRig
 from backend.rigs.target_rig import TargetRig
-from hardware.config import load_rig
 from hardware.link import protocol as p
 from hardware.link.emulator import stop_process
 from hardware.link.host import Record
+from hardware.rigfile import load_rig
 from hardware.simdaq import SimulatedDaq
 from tests.backend.conftest import RunningServer
 from tests.hardware.fake_nidaqmx import FakeNidaqmx

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from hardware.config import RigFile, build_station, load_rig, simulated_io
+from hardware.build import build_station, simulated_io
+from hardware.rigfile import RigFile, load_rig
 from hardware.simdaq import SimulatedDaq
 from hardware.station import Sample, Station
 

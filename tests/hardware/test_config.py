@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from hardware.config import BUILTIN, ConfigError, build_io, build_station, load_rig, parse_rig
+from hardware.build import build_io, build_station
 from hardware.nidaq import NiDaqmx
+from hardware.rigfile import BUILTIN, ConfigError, load_rig, parse_rig
 from hardware.simdaq import SimulatedDaq
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hardware.config import build_station, load_rig, simulated_io
+from hardware.build import build_station, simulated_io
 from hardware.interlocks import (
     ArmRefusedError,
     Cause,
@@ -26,6 +26,7 @@ from hardware.interlocks import (
     OutputLimit,
 )
 from hardware.io import IoError, VirtualClock
+from hardware.rigfile import load_rig
 from hardware.simdaq import SimulatedDaq
 from simulation.compiled import ControllerImage
 from simulation.instruments import FotonicSensor

@@ -19,12 +19,13 @@ from dataclasses import dataclass
 
 import pytest
 
-from hardware.config import load_rig, resolve_rig
+from hardware.build import build_link, resolve_rig
 from hardware.interlocks import ArmRefusedError, Cause
 from hardware.link import protocol as p
 from hardware.link.emulator import stop_process
 from hardware.link.host import LinkError, Record, RefusedError, TargetLink
 from hardware.link.transport import Transport, open_stream
+from hardware.rigfile import load_rig
 
 READY_TIMEOUT = 300.0  # s: a fresh process compiles the simulation kernels before it is ready
 WAIT = 60.0
@@ -351,7 +352,7 @@ def test_the_emulator_killed_mid_run_leaves_the_host_tripped_not_hung(targets: t
 
 def test_a_link_from_the_rig_file_is_an_io_at_the_telemetry_rate(targets: tuple[Target, Target]) -> None:
     a, _ = targets
-    link = TargetLink.from_rig(load_rig("thesis-piezo"), a.tcp)
+    link = build_link(load_rig("thesis-piezo"), a.tcp)
     link.start()
     try:
         assert link.sample_rate == 1000.0  # 10 kHz / decimation 10

@@ -9,9 +9,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from hardware.config import build_station, load_rig
+from hardware.build import build_station
 from hardware.io import InputChannel, IoError, OutputChannel, SoftwareClock
 from hardware.nidaq import NiDaqmx
+from hardware.rigfile import load_rig
 
 from .fake_nidaqmx import AcquisitionType, FakeNidaqmx
 

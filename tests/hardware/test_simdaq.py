@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hardware.config import RigFile, build_station, load_rig, resolve_rig, simulated_io
+from hardware.build import build_station, resolve_rig, simulated_io
 from hardware.io import SoftwareClock
+from hardware.rigfile import RigFile, load_rig
 from simulation.loop import Loop
 
 from .helpers import armed, station

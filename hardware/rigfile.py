@@ -1,5 +1,6 @@
-"""Rig configuration: one TOML file per rig chooses the I/O, channels, calibrations, limits and the
-default controller; :func:`build_station` turns it into a running :class:`~hardware.station.Station`.
+"""The rig file: one TOML file per rig chooses the I/O, channels, calibrations, limits and the default
+controller; :func:`parse_rig` and :func:`load_rig` validate it into a :class:`RigFile`, which
+:mod:`hardware.build` turns into I/O, a controller and a running :class:`~hardware.station.Station`.
 
 The thesis's two setups are the built-in files ``thesis-solenoid`` (NI PCI-6024E at 500 Hz) and
 ``thesis-piezo`` (the C6416 DSP at 10 kHz behind the target link); ``example-stage`` is a user's own
@@ -9,40 +10,16 @@ stage on simulated I/O. A bad file raises :class:`ConfigError` whose message nam
 
 from __future__ import annotations
 
-import math
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
-from hardware.calibration import Calibration, ChannelMap, DriveCal, FotonicCal, LinearCal
-from hardware.control import DiscreteController
-from hardware.interlocks import InputLimit, InterlockConfig, Interlocks, OutputLimit
-from hardware.io import InputChannel, Io, OutputChannel, SoftwareClock
-from hardware.simdaq import LinearSensor, SimulatedDaq, SimulatedInput, SimulatedOutput
-from hardware.station import Station
 from simulation.catalog import ControllerChoice, PlantSpec, ScenarioError, check_rate, first_error, resolve
-from simulation.compiled import ControllerImage
-from simulation.controllers.base import ControllerDesign
-from simulation.instruments import (
-    AMPLIFIER_PRESETS,
-    Amplifier,
-    AmplifierParams,
-    CapacitanceParams,
-    CapacitanceSensor,
-    Converter,
-    ConverterParams,
-    FotonicParams,
-    FotonicSensor,
-    Instrument,
-    MeasurementNoise,
-    NoiseParams,
-)
+from simulation.instruments import AMPLIFIER_PRESETS, AmplifierParams, FotonicParams
 from simulation.params import Params, quantity
-from simulation.plants.base import PlantModel
 
 BUILTIN = ("thesis-solenoid", "thesis-piezo", "example-stage")
 
@@ -343,178 +320,3 @@ def load_rig(name_or_path: str | Path) -> RigFile:
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
     return parse_rig(text, str(path))
-
-
-# ---- building --------------------------------------------------------------------------------------
-
-
-def input_channels(rig: RigFile) -> tuple[InputChannel, ...]:
-    """The rig's analog inputs."""
-    return tuple(InputChannel(c.name, c.physical, *c.range) for c in rig.inputs)
-
-
-def output_channels(rig: RigFile) -> tuple[OutputChannel, ...]:
-    """The rig's analog outputs."""
-    return tuple(OutputChannel(c.name, c.physical, *c.range, safe=c.safe) for c in rig.outputs)
-
-
-def _calibration(c: InputConfig) -> Calibration:
-    s = c.sensor
-    if isinstance(s, FotonicSensorConfig):
-        return FotonicCal(s.params())
-    if isinstance(s, CapacitanceSensorConfig):
-        return LinearCal(scale=s.sensitivity)
-    return LinearCal(scale=s.scale, offset=s.offset)
-
-
-def channel_map(rig: RigFile) -> ChannelMap:
-    """Channels and calibrations of the rig."""
-    return ChannelMap(
-        input_channels(rig),
-        tuple(_calibration(c) for c in rig.inputs),
-        output_channels(rig),
-        tuple(DriveCal(c.scale, c.amplifier.params()) for c in rig.outputs),
-        rig.position_index,
-    )
-
-
-def interlock_config(rig: RigFile) -> InterlockConfig:
-    """The rig's interlocks."""
-    il = rig.interlocks
-    outs = [c.name for c in rig.outputs]
-    return InterlockConfig(
-        sample_rate=rig.sample_rate,
-        outputs=tuple(
-            OutputLimit(
-                *(c.clamp or c.range),
-                slew=math.inf if c.slew is None else c.slew,
-                safe=c.safe,
-                duty_rated=None if c.duty is None else c.duty.rated,
-                duty_tau=1.0 if c.duty is None else c.duty.tau,
-                duty_limit=1.0 if c.duty is None else c.duty.limit,
-            )
-            for c in rig.outputs
-        ),
-        inputs=tuple(
-            InputLimit(*(c.valid or c.range), stuck_tolerance=c.stuck_tolerance) for c in rig.inputs
-        ),
-        output_names=tuple(outs),
-        input_names=tuple(c.name for c in rig.inputs),
-        position_input=rig.position_index,
-        travel=il.travel,
-        exclusive=tuple((outs.index(a), outs.index(b)) for a, b in il.exclusive),
-        exclusive_above=math.inf if il.exclusive_above is None else il.exclusive_above,
-        stuck_samples=il.stuck_samples,
-        stuck_motion=il.stuck_motion,
-        loop_margin=math.inf if il.loop_margin is None else il.loop_margin,
-    )
-
-
-def resolve_rig(
-    rig: RigFile, controller: ControllerChoice | None = None
-) -> tuple[PlantModel, ControllerDesign]:
-    """The rig's simulated plant and its (default or given) controller design."""
-    try:
-        return resolve(rig.plant, controller or rig.controller)
-    except ScenarioError as e:
-        raise ConfigError(f"{rig.id}: {e.field}: {e.detail}") from None
-
-
-def output_bounds(rig: RigFile, plant: PlantModel) -> tuple[np.ndarray, np.ndarray]:
-    """Controller output bounds in plant units: the plant's input limits within the clamps."""
-    lo, hi = [], []
-    for k, c in enumerate(rig.outputs):
-        a, b = sorted(v * c.scale for v in (c.clamp or c.range))
-        lo.append(max(a, float(plant.input_low[k])))
-        hi.append(min(b, float(plant.input_high[k])))
-    return np.array(lo), np.array(hi)
-
-
-def build_controller(rig: RigFile, design: ControllerDesign, plant: PlantModel) -> DiscreteController:
-    """``design`` compiled at the rig's rate with the rig's output bounds."""
-    lo, hi = output_bounds(rig, plant)
-    return DiscreteController(ControllerImage.from_design(design, rig.sample_rate), rig.sample_rate, lo, hi)
-
-
-def _sensor(c: InputConfig, rate: float) -> Instrument:
-    s = c.sensor
-    if isinstance(s, FotonicSensorConfig):
-        return FotonicSensor(s.params())
-    if isinstance(s, CapacitanceSensorConfig):
-        if s.bandwidth == 0:
-            return LinearSensor(s.sensitivity, s.resolution)
-        params = CapacitanceParams(sensitivity=s.sensitivity, resolution=s.resolution, bandwidth=s.bandwidth)
-        return CapacitanceSensor(params, sample_rate=rate)
-    return LinearSensor(s.scale, 0.0, s.offset)
-
-
-def simulated_io(rig: RigFile, *, realtime: bool | None = None) -> SimulatedDaq:
-    """The rig's plant behind a SimulatedDaq at the rig's rate."""
-    plant, _ = resolve_rig(rig)
-    sim = rig.io.simulated
-    pace = sim.realtime if realtime is None else realtime
-    rate = rig.sample_rate
-    inputs = [
-        SimulatedInput(
-            ch,
-            _sensor(c, rate),
-            MeasurementNoise(NoiseParams(std=c.noise, seed=c.seed)),
-            Converter(ConverterParams(bits=c.bits, full_scale=max(abs(c.range[0]), abs(c.range[1])))),
-        )
-        for ch, c in zip(input_channels(rig), rig.inputs, strict=True)
-    ]
-    outputs = []
-    for ch, c in zip(output_channels(rig), rig.outputs, strict=True):
-        amp = c.amplifier.params()
-        outputs.append(
-            SimulatedOutput(
-                ch,
-                Converter(ConverterParams(bits=c.bits, full_scale=max(abs(c.range[0]), abs(c.range[1])))),
-                Amplifier(amp, sample_rate=rate),
-                c.scale / amp.gain,
-            )
-        )
-    clock = SoftwareClock(rate) if pace else None
-    return SimulatedDaq(plant, rate, inputs, outputs, rig.initial_position, sim.latency, clock)
-
-
-def build_io(rig: RigFile, kind: str | None = None) -> Io:
-    """The rig's I/O (``kind`` overrides the file's ``io.kind``)."""
-    which = kind or rig.io.kind
-    if which == "simulated":
-        return simulated_io(rig)
-    if which == "nidaqmx":
-        from hardware.nidaq import NiDaqmx
-
-        return NiDaqmx(
-            rig.io.device,
-            input_channels(rig),
-            output_channels(rig),
-            rig.sample_rate,
-            rig.io.timing,
-            rig.io.timeout,
-        )
-    if which == "target":
-        from hardware.link.host import TargetLink
-
-        return TargetLink.from_rig(rig)
-    raise ConfigError(f"{rig.id}: io.kind: unknown I/O {which!r}")
-
-
-def build_station(rig: RigFile, io: Io | None = None, *, kind: str | None = None) -> Station:
-    """A Station for the rig on ``io`` (default: :func:`build_io`), disarmed, not started."""
-    if io is None and (kind or rig.io.kind) == "target":
-        raise ConfigError(
-            f"{rig.id}: io.kind: a target runs its own loop; drive it with hardware.link.host.TargetLink"
-        )
-    plant, design = resolve_rig(rig)
-    chosen = io if io is not None else build_io(rig, kind)
-    return Station(
-        chosen,
-        channel_map(rig),
-        Interlocks(interlock_config(rig)),
-        build_controller(rig, design, plant),
-        setpoint=rig.initial_position,
-        block=rig.block,
-        stall_timeout=rig.interlocks.stall_timeout,
-    )
