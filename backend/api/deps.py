@@ -12,7 +12,7 @@ from starlette.requests import HTTPConnection
 from backend.records.store import Store
 from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
-from backend.rigs.manager import RigManager
+from backend.rigs.manager import RigManager, UnknownRigError
 from backend.settings import Settings
 
 T = TypeVar("T")
@@ -35,9 +35,22 @@ RigsDep = Annotated[RigManager, Depends(app_state("rigs", RigManager))]
 StoreDep = Annotated[Store, Depends(app_state("store", Store))]
 
 
+def not_found(what: str) -> HTTPException:
+    """A 404 whose detail says ``what`` is missing (``no run 12``)."""
+    return HTTPException(status.HTTP_404_NOT_FOUND, what)
+
+
+def rig_named(rigs: RigManager, rig_id: str) -> LiveRig:
+    """The rig ``rig_id``, or a 404 naming it."""
+    try:
+        return rigs.get(rig_id)
+    except UnknownRigError as e:
+        raise not_found(str(e)) from None
+
+
 def get_rig(rig_id: str, rigs: RigsDep) -> LiveRig:
     """The rig named in the path, or 404."""
-    return rigs.get(rig_id)
+    return rig_named(rigs, rig_id)
 
 
 RigDep = Annotated[LiveRig, Depends(get_rig)]
