@@ -170,7 +170,9 @@ class DaskExecutor:
                     n_workers=workers or os.cpu_count() or 1,
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=None,
+                    # the scheduler always serves HTTP (/health, /metrics): on a free loopback port, never
+                    # the dashboard's 8787, which another cluster (or a notebook's) may hold
+                    dashboard_address="127.0.0.1:0",
                 )
             self.client: Any = dd.Client(self._cluster)
         else:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import socket
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -108,3 +110,23 @@ def test_local_worker_killed_mid_sweep_loses_nothing(spec: SweepSpec, expected: 
     with LocalExecutor(2) as local:
         assert run_sweep(spec, local, chunk=1, progress=kill_one) == expected
     assert killed
+
+
+def test_a_dask_cluster_never_needs_the_dashboard_port() -> None:
+    """The local cluster's scheduler serves HTTP on a free loopback port: with 8787 held (another cluster, a
+    notebook's dashboard) it starts without the port-change warning (an error under pytest)."""
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:
+        pass  # held by someone else already: the same situation
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with DaskExecutor(workers=1) as executor:
+                port = executor.client.scheduler_info()["services"]["dashboard"]
+        assert port != 8787
+        assert not [w for w in caught if "already in use" in str(w.message)]
+    finally:
+        holder.close()
