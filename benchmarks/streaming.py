@@ -290,6 +290,14 @@ def under_polling(server: Server, seconds: float, clients: int = 16) -> dict[str
     return {**server.status()["loop"], "answered": counts[200], "limited": counts[429]}
 
 
+def at_rest(server: Server, seconds: float) -> dict[str, Any]:
+    """The piezo rig's loop statistics over ``seconds`` with no client: the baseline of
+    :func:`under_polling`, measured beside it."""
+    server.reset_loop_stats()
+    time.sleep(seconds)
+    return dict(server.status()["loop"])
+
+
 def idle_cpu(server: Server, seconds: float) -> float:
     """The server's CPU share of one core with no client."""
     cpu0, wall0 = server.cpu_seconds(), time.monotonic()
@@ -437,6 +445,7 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
             _row("stream_stalled_rss", "server memory growth with a stalled client", growth / 1e6, "MB", 20)
         )
         busy = under_requests(server, seconds)
+        rest = at_rest(server, seconds)
         polled = under_polling(server, seconds)
         delays = retune_delays(server)
         period = server.status()["pacing"]["block_period"]
@@ -468,6 +477,14 @@ def run(quick: bool = False, seconds: float | None = None) -> list[Row]:
             polled["lateness_p99"] * 1e3,
             "ms",
             0.3,
+        ),
+        _row(
+            "polling_lateness_p99_vs_rest",
+            f"that p99 / the p99 of the {seconds:g} s at rest just before it "
+            f"({rest['lateness_p99'] * 1e3:.3f} ms)",
+            polled["lateness_p99"] / max(rest["lateness_p99"], 1e-9),
+            "x",
+            2.0,
         ),
         _row(
             "requests_lateness_max_vs_thread",
