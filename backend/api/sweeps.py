@@ -65,9 +65,10 @@ class RowError(BaseModel):
     message: str
 
 
-SweepTableRow = dict[str, float | int | str | bool | RowError | None]
-"""One scenario's row: each varied field by its dotted name, ``stable``, each metric by name (SI units,
-null where undefined) and ``error`` (null, or a :class:`RowError`)."""
+SweepTableRow = dict[str, float | int | str | bool | list[Any] | RowError | None]
+"""One scenario's row: each varied field by its dotted name (a whole list-valued field as its list),
+``stable``, each metric by name (SI units, null where undefined) and ``error`` (null, or a
+:class:`RowError`)."""
 
 
 def _links(sweep_id: int) -> dict[str, str]:

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.special import ndtri
 
-from simulation.sweep.spec import Distribution, RandomDesign, Scalar, SweepSpec
+from simulation.sweep.spec import Distribution, RandomDesign, SweepSpec, Value
 
 __all__ = ["design", "draws"]
 
@@ -45,7 +45,7 @@ def draws(random: RandomDesign) -> list[tuple[float, ...]]:
     return [tuple(float(c[i]) for c in columns) for i in range(random.n)]
 
 
-def design(spec: SweepSpec) -> list[tuple[Scalar, ...]]:
+def design(spec: SweepSpec) -> list[tuple[Value, ...]]:
     """The values of ``spec.paths`` for every scenario, in the sweep's order."""
     grid = list(itertools.product(*(axis.points() for axis in spec.grid.values())))
     if spec.random is None:

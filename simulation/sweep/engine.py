@@ -27,7 +27,7 @@ from simulation.catalog import (
 from simulation.controllers import ControllerDesign
 from simulation.plants.base import PlantModel
 from simulation.scenario import Prepared, Scenario, assemble, is_stable, metric_values, run_block
-from simulation.sweep.spec import Scalar, SweepSpec
+from simulation.sweep.spec import SweepSpec, Value, with_value
 
 __all__ = ["Plan", "Row", "Runner", "error_row", "plan_of", "run_chunk"]
 
@@ -50,20 +50,12 @@ class Plan:
 
 def plan_of(spec: SweepSpec) -> Plan:
     """The plan of a validated spec."""
-    base = {**spec.base, "include_traces": False}
+    base = {**spec.explicit_base(), "include_traces": False}
     paths, metrics = spec.paths, tuple(spec.metrics)
     return Plan(base, paths, metrics, json.dumps([base, paths, metrics], sort_keys=True))
 
 
-def _with(data: dict[str, Any], path: Sequence[str], value: Any) -> dict[str, Any]:
-    """A copy of ``data`` with ``value`` at ``path`` (only the dicts along the path are copied)."""
-    out = dict(data)
-    head, *rest = path
-    out[head] = _with(out.get(head) or {}, rest, value) if rest else value
-    return out
-
-
-def error_row(plan: Plan, values: Sequence[Scalar], field: str, message: str) -> Row:
+def error_row(plan: Plan, values: Sequence[Value], field: str, message: str) -> Row:
     """The row of a scenario that could not run: ``stable`` and the metrics null."""
     return {
         **dict(zip(plan.paths, values, strict=True)),
@@ -89,20 +81,20 @@ class Runner:
             )
         )
 
-    def scenario(self, values: Sequence[Scalar]) -> Scenario:
+    def scenario(self, values: Sequence[Value]) -> Scenario:
         """The scenario of one row: only the changed parameter sets are re-validated (by resolve)."""
         if not self._params_only:
             data = self.plan.base
             for path, value in zip(self.plan.paths, values, strict=True):
-                data = _with(data, path.split("."), value)
+                data = with_value(data, path.split("."), value)
             return validate_request(Scenario, data, "scenario")
         plant, controller = dict(self.base.plant.params), dict(self.base.controller.params)
         for path, value in zip(self.plan.paths, values, strict=True):
             section, _, rest = path.split(".", 2)
             if section == "plant":
-                plant = _with(plant, rest.split("."), value)
+                plant = with_value(plant, rest.split("."), value)
             else:
-                controller = _with(controller, rest.split("."), value)
+                controller = with_value(controller, rest.split("."), value)
         return self.base.model_copy(
             update={
                 "plant": PlantSpec.model_construct(model=self.base.plant.model, params=plant),
@@ -137,7 +129,7 @@ class Runner:
         )
         return assemble(scenario, plant, design)
 
-    def row(self, values: Sequence[Scalar]) -> Row:
+    def row(self, values: Sequence[Value]) -> Row:
         """Simulate one scenario; its row, or its error row (a defect is logged and blamed on
         ``"scenario"``)."""
         try:
@@ -168,7 +160,7 @@ def runner(plan: Plan) -> Runner:
     return _runners[plan.key]
 
 
-def run_chunk(plan: Plan, values: Sequence[Sequence[Scalar]]) -> list[Row]:
+def run_chunk(plan: Plan, values: Sequence[Sequence[Value]]) -> list[Row]:
     """The rows of consecutive scenarios of a plan (the task every executor runs)."""
     r = runner(plan)
     return [r.row(v) for v in values]

@@ -22,11 +22,11 @@ from typing import Any, Protocol
 import psutil
 
 from simulation.sweep.engine import Plan, Row, run_chunk
-from simulation.sweep.spec import Scalar
+from simulation.sweep.spec import Value
 
 __all__ = ["DaskExecutor", "Executor", "LocalExecutor", "open_executor"]
 
-Chunk = Sequence[Sequence[Scalar]]
+Chunk = Sequence[Sequence[Value]]
 MAX_POOL_RESTARTS = 3
 """A sweep gives up (BrokenProcessPool) after its local pool broke this many times in a row."""
 PARENT_POLL = 0.5

@@ -5,6 +5,11 @@ dotted path against the base's models (``controller.params.k_mp`` must be a para
 controller) and the metric names. Its errors are :class:`~simulation.catalog.ScenarioError` naming the
 spec field (``grid.controller.params.kmp``). Values of a field are checked per scenario: one out of its
 field's range gives that scenario an error row, never a spec error.
+
+A list-valued field is varied whole (each grid value a JSON list: ``controller.params.filters``) or by
+element, its index a path segment (``controller.params.filters.0.frequency``,
+``controller.params.impulse_times.1``): the index must exist in the base's list (its default when the
+base leaves it out).
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ import contextlib
 import math
 import types
 import typing
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -31,7 +38,10 @@ __all__ = [
     "Distribution",
     "RandomDesign",
     "SweepSpec",
+    "Target",
     "parse_spec",
+    "target",
+    "with_value",
 ]
 
 MAX_SCENARIOS = 10_000_000
@@ -39,12 +49,16 @@ DEFAULT_METRICS = ("overshoot_percent", "settling_time", "steady_state_error", "
 _NOT_VARIED = {"include_traces": "a sweep keeps metrics only", "max_trace_points": "a sweep keeps no traces"}
 
 Scalar = float | int | str | bool
+Value = Scalar | list[Any]
+"""A varied field's value: a number, name or flag, or a whole list (a list-valued field's)."""
 
 
 class Axis(Params):
     """One grid axis: explicit values (a JSON list), or ``linspace``/``logspace`` ``[start, stop, n]``."""
 
-    values: list[Scalar] | None = Field(None, min_length=1, description="Explicit values")
+    values: list[Value] | None = Field(
+        None, min_length=1, description="Explicit values (JSON lists for a list-valued field)"
+    )
     linspace: tuple[float, float, int] | None = Field(None, description="n values from start to stop")
     logspace: tuple[float, float, int] | None = Field(
         None, description="n values from start to stop (both > 0), evenly spaced in log"
@@ -67,7 +81,7 @@ class Axis(Params):
             raise ValueError("logspace start and stop must be > 0")
         return self
 
-    def points(self) -> list[Scalar]:
+    def points(self) -> list[Value]:
         """The axis's values, in order."""
         if self.values is not None:
             return list(self.values)
@@ -142,8 +156,40 @@ class SweepSpec(Params):
             base = Scenario.model_validate(self.base)
             for path in self.paths:
                 with contextlib.suppress(ValueError, KeyError):
-                    fields[path] = check_path(base, path)
+                    fields[path] = target(base, path).unit
         return {**fields, **{name: METRIC_UNITS.get(name, "") for name in self.metrics}}
+
+    def explicit_base(self) -> dict[str, Any]:
+        """The base scenario with each list that a path indexes written out (its default, where the base
+        leaves it out), so that every row can set the element in it."""
+        base, out = Scenario.model_validate(self.base), self.base
+        for path in self.paths:
+            found = target(base, path)
+            if found.list_field is not None and not _given(out, found.list_field.split(".")):
+                out = with_value(out, found.list_field.split("."), found.list_value)
+        return out
+
+
+def with_value(data: Any, path: Sequence[str], value: Any) -> Any:
+    """A copy of ``data`` (dicts and lists) with ``value`` at ``path`` (keys and list indices; only the
+    containers along the path are copied, a missing dict is made)."""
+    head, *rest = path
+    if isinstance(data, list):
+        items, i = list(data), int(head)
+        items[i] = with_value(items[i], rest, value) if rest else value
+        return items
+    out = dict(data)
+    out[head] = with_value(out.get(head) or {}, rest, value) if rest else value
+    return out
+
+
+def _given(data: Any, path: Sequence[str]) -> bool:
+    """Whether the dicts of ``data`` hold ``path`` (dict keys only)."""
+    for name in path:
+        if not isinstance(data, dict) or data.get(name) is None:
+            return False
+        data = data[name]
+    return True
 
 
 def _params_model(annotation: Any) -> type[Params] | None:
@@ -155,29 +201,70 @@ def _params_model(annotation: Any) -> type[Params] | None:
     return None
 
 
-def check_path(base: Scenario, path: str) -> str:
-    """The SI unit of the leaf field of ``base`` that ``path`` names ("" when it has none: a name, a
-    flag); ValueError unless a sweep may vary it."""
-    model: type[Params] = Scenario
+def _items(annotation: Any) -> Any:
+    """The element annotation of a list field (also inside ``list[X] | None``), or None."""
+    candidates = typing.get_args(annotation) if isinstance(annotation, types.UnionType) else (annotation,)
+    for c in candidates:
+        if typing.get_origin(c) is list:
+            return typing.get_args(c)[0] if typing.get_args(c) else Any
+    return None
+
+
+@dataclass(frozen=True)
+class Target:
+    """What a dotted path names in a base scenario: the field's SI unit ("" for a name, a flag or a list
+    of groups), whether its value is a whole list, and the outermost list whose element it names (its
+    dotted path and the base's value of it as JSON; None outside lists)."""
+
+    unit: str
+    is_list: bool
+    list_field: str | None = None
+    list_value: Any = None
+
+
+def target(base: Scenario, path: str) -> Target:
+    """What ``path`` names in ``base`` (validated); ValueError unless a sweep may vary it."""
     parts = path.split(".")
+    annotation: Any = Scenario
+    value: Any = base
+    unit, list_field, list_value = "", None, None
     for depth, name in enumerate(parts):
-        where = ".".join(parts[:depth]) or "the scenario"
+        here = ".".join(parts[:depth]) or "the scenario"
+        items = _items(annotation)
+        if items is not None:
+            if not name.isdigit():
+                raise ValueError(f"{here} is a list: name an element by its index ({here}.0)")
+            if value is None:
+                raise ValueError(f"{here} is not set in the base: set it there to vary an element")
+            if int(name) >= len(value):
+                raise ValueError(
+                    f"index {name} is out of range: the base's {here} has {len(value)} element(s)"
+                )
+            if list_field is None:
+                list_field = here
+                list_value = [v.model_dump(mode="json") if isinstance(v, Params) else v for v in value]
+            annotation, value = items, value[int(name)]
+            continue
+        model = _params_model(annotation)
+        if model is None:
+            raise ValueError(f"{here} has no fields")
         if name not in model.model_fields:
-            raise ValueError(f"{name!r} is not a field of {where}; known: {', '.join(model.model_fields)}")
+            raise ValueError(f"{name!r} is not a field of {here}; known: {', '.join(model.model_fields)}")
         if depth == 0 and name in _NOT_VARIED:
             raise ValueError(f"{name} cannot be varied: {_NOT_VARIED[name]}")
-        inner = _params_model(model.model_fields[name].annotation)
+        field = model.model_fields[name]
+        extra = field.json_schema_extra
+        unit = str(extra.get("unit", "")) if isinstance(extra, dict) else ""
+        annotation, value = field.annotation, getattr(value, name)
         if parts[: depth + 1] == ["plant", "params"]:
-            inner = PLANTS[base.plant.model][0]
+            annotation = PLANTS[base.plant.model][0]
+            value = annotation.model_validate(value)
         elif parts[: depth + 1] == ["controller", "params"]:
-            inner = CONTROLLERS[base.plant.model][base.controller.name].params
-        if inner is None:
-            if depth != len(parts) - 1:
-                raise ValueError(f"{'.'.join(parts[: depth + 1])} has no fields")
-            extra = model.model_fields[name].json_schema_extra
-            return str(extra.get("unit", "")) if isinstance(extra, dict) else ""
-        model = inner
-    raise ValueError("names a group of fields, not one field")
+            annotation = CONTROLLERS[base.plant.model][base.controller.name].params
+            value = annotation.model_validate(value)
+    if _params_model(annotation) is not None:
+        raise ValueError("names a group of fields, not one field")
+    return Target(unit, _items(annotation) is not None, list_field, list_value)
 
 
 def parse_spec(data: Any) -> SweepSpec:
@@ -198,14 +285,23 @@ def parse_spec(data: Any) -> SweepSpec:
     sections: list[tuple[str, list[str]]] = [("grid", list(spec.grid))]
     if spec.random is not None:
         sections.append(("random.vary", list(spec.random.vary)))
+    seen = 0
     for section, paths in sections:
         for path in paths:
             try:
-                check_path(base, path)
+                found = target(base, path)
             except ValueError as e:
                 raise ScenarioError(f"{section}.{path}", str(e)) from None
             if section == "random.vary" and path in spec.grid:
                 raise ScenarioError(f"{section}.{path}", "is already a grid axis")
+            if section == "random.vary" and found.is_list:
+                raise ScenarioError(
+                    f"{section}.{path}", f"is a list: a draw is one number, vary an element ({path}.0)"
+                )
+            earlier, seen = spec.paths[:seen], seen + 1
+            inside = [p for p in earlier if p.startswith(path + ".") or path.startswith(p + ".")]
+            if inside:
+                raise ScenarioError(f"{section}.{path}", f"overlaps the varied field {inside[0]}")
     for i, name in enumerate(spec.metrics):
         if name not in METRICS:
             raise ScenarioError(f"metrics.{i}", f"unknown metric {name!r}; known: {', '.join(METRICS)}")

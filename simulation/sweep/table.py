@@ -3,7 +3,9 @@
 Columns: the varied fields under their dotted names, ``stable``, the metrics by name, ``error``
 (null, or ``{"field", "message"}``). CSV flattens the error into ``error.field`` and ``error.message``
 (empty when the scenario ran); Parquet keeps it as a struct column, the metrics as float64 (SI units as
-in :mod:`simulation.metrics`).
+in :mod:`simulation.metrics`). A whole list-valued field (``controller.params.filters``) is JSON text in
+CSV and in Parquet (there a string column, every value in it JSON text: a list's elements may be groups
+of differing fields, which a struct column would pad with nulls); JSON lines keep it a list.
 """
 
 from __future__ import annotations
@@ -26,6 +28,11 @@ def dump_row(row: Row) -> str:
     return json.dumps(row, allow_nan=False)
 
 
+def _cell(value: Any) -> Any:
+    """A varied field's value for a CSV or Parquet cell: a list as JSON text."""
+    return json.dumps(value, allow_nan=False) if isinstance(value, list) else value
+
+
 def _jsonl(rows: Iterable[Row], out: TextIO) -> None:
     for row in rows:
         out.write(dump_row(row) + "\n")
@@ -39,7 +46,7 @@ def _csv(rows: Iterable[Row], columns: Sequence[str], out: TextIO) -> None:
         error = row["error"] or {}
         writer.writerow(
             {
-                **{c: row[c] for c in columns if c != "error"},
+                **{c: _cell(row[c]) for c in columns if c != "error"},
                 "error.field": error.get("field"),
                 "error.message": error.get("message"),
             }
@@ -51,7 +58,11 @@ def _parquet(rows: Sequence[Row], paths: Sequence[str], metrics: Sequence[str], 
     import pyarrow.parquet as pq
 
     error = pa.struct([("field", pa.string()), ("message", pa.string())])
-    data: dict[str, Any] = {p: pa.array([r[p] for r in rows]) for p in paths}
+    data: dict[str, Any] = {}
+    for p in paths:
+        column = [r[p] for r in rows]
+        listed = any(isinstance(v, list) for v in column)
+        data[p] = pa.array([json.dumps(v) if listed and v is not None else v for v in column])
     data["stable"] = pa.array([r["stable"] for r in rows], pa.bool_())
     data.update({m: pa.array([r[m] for r in rows], pa.float64()) for m in metrics})
     data["error"] = pa.array([r["error"] for r in rows], error)

@@ -5,6 +5,7 @@ on a real local pool of 2 processes; tests/simulation/test_sweep_executors.py co
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,9 +16,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from simulation.catalog import ScenarioError
+from simulation.controllers.piezo import MODE_1, MODE_3
 from simulation.scenario import METRIC_UNITS, METRICS, run_scenario
 from simulation.sweep import LocalExecutor, SweepSpec, parse_spec, run_sweep, write_table
 from simulation.sweep.design import design
+from simulation.sweep.driver import chunk_spans
 from simulation.sweep.engine import plan_of, run_chunk
 
 
@@ -34,6 +37,15 @@ def base(duration: float = 0.05, **extra: Any) -> dict[str, Any]:
 
 
 GRID = {"plant.params.coulomb": {"linspace": [0.0, 3.0, 3]}, "controller.params.k_mp": [0.5, 2.0]}
+LOW_PASS = {"kind": "low_pass", "frequency": 300.0}
+FILTERED = {"name": "mrzv", "params": {"k_mp": 1.0, "filters": [LOW_PASS]}}
+PIEZO = {
+    "plant": {"model": "piezo_cruciform"},
+    "controller": {"name": "mrzv"},
+    "setpoint": 1e-6,
+    "duration": 0.004,
+    "metrics": ["rmse", "overshoot_percent"],
+}
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +86,33 @@ def pool() -> Iterator[LocalExecutor]:
         ({"base": base(), "metrics": ["rmse", "itae"]}, "metrics.1"),
         ({"base": base(), "executor": "ray"}, "executor"),
         ({"base": base(), "scheduler": "http://x:8786"}, "scheduler"),
+        (
+            {"base": base(), "grid": {"controller.params.filters.0.frequency": [1.0]}},
+            "grid.controller.params.filters.0.frequency",
+        ),
+        (
+            {"base": base(), "grid": {"controller.params.filters.first": [1.0]}},
+            "grid.controller.params.filters.first",
+        ),
+        (
+            {"base": base(), "grid": {"controller.params.impulse_times.1": [1.0]}},
+            "grid.controller.params.impulse_times.1",
+        ),
+        (
+            {"base": base(controller=FILTERED), "grid": {"controller.params.filters.0": [1.0]}},
+            "grid.controller.params.filters.0",
+        ),
+        (
+            {
+                "base": base(controller=FILTERED),
+                "grid": {"controller.params.filters": [[]], "controller.params.filters.0.frequency": [1.0]},
+            },
+            "grid.controller.params.filters.0.frequency",
+        ),
+        (
+            {"base": base(), "random": {"n": 2, "vary": {"controller.params.filters": {"uniform": [1, 2]}}}},
+            "random.vary.controller.params.filters",
+        ),
         ({"base": {**base(), "plant": {"model": "nope"}}}, "base.plant.model"),
         ({"base": {**base(), "duration": -1.0}}, "base.duration"),
         ({"grid": GRID}, "base"),
@@ -261,3 +300,88 @@ def test_cancel_keeps_the_rows_computed(pool: LocalExecutor) -> None:
     assert all(row in full for row in rows)
     ks = [r["controller.params.k_mp"] for r in rows]
     assert ks == sorted(ks)  # in input order
+
+
+def test_a_list_field_varies_whole_or_by_element_as_run_scenario_computes_it() -> None:
+    notch = {"kind": "notch", "frequency": 1600.0}
+    spec = parse_spec(
+        {
+            "base": {k: v for k, v in PIEZO.items() if k != "metrics"},
+            "grid": {
+                "controller.params.filters": [[], [notch], [{"kind": "notch"}], 5.0],
+                "controller.params.modes.1.omega_n": [9000.0, MODE_3.omega_n],  # the base's default modes
+            },
+            "metrics": PIEZO["metrics"],
+        }
+    )
+    assert spec.units()["controller.params.modes.1.omega_n"] == "rad/s"
+    rows = run_chunk(plan_of(spec), design(spec))
+    assert [r["controller.params.filters"] for r in rows[::2]] == [[], [notch], [{"kind": "notch"}], 5.0]
+    assert [r["error"]["field"] for r in rows if r["error"]] == [
+        "controller.params.filters.0.frequency"
+    ] * 2 + ["controller.params.filters"] * 2
+    for row in rows[:4]:
+        modes = [
+            MODE_1.model_dump(),
+            {"omega_n": row["controller.params.modes.1.omega_n"], "zeta": MODE_3.zeta},
+        ]
+        params = {"filters": row["controller.params.filters"], "modes": modes}
+        expected = run_scenario({**spec.base, "controller": {"name": "mrzv", "params": params}})
+        assert (row["stable"], row["rmse"], row["overshoot_percent"], row["error"]) == (
+            expected["stable"],
+            expected["metrics"]["rmse"],
+            expected["metrics"]["overshoot_percent"],
+            None,
+        )
+    assert rows[0]["rmse"] != rows[1]["rmse"] and rows[0]["rmse"] != rows[2]["rmse"]
+
+
+def test_list_columns_are_json_text_in_csv_and_parquet(tmp_path: Path) -> None:
+    shaped = {"k_mp": 1.0, "impulse_times": [0.0, 0.01], "impulse_amplitudes": [0.5, 0.5]}
+    spec = parse_spec(
+        {
+            "base": base(controller={"name": "mrzv", "params": shaped}),
+            "grid": {"controller.params.filters": [[], [LOW_PASS, LOW_PASS], 2.0]},
+            "random": {"n": 2, "vary": {"controller.params.impulse_times.1": {"uniform": [5e-3, 0.01]}}},
+            "metrics": ["rmse"],
+        }
+    )
+    rows = run_chunk(plan_of(spec), design(spec))
+    assert spec.units()["controller.params.impulse_times.1"] == "s"
+    assert [r["error"]["field"] for r in rows if r["error"]] == ["controller.params.filters"] * 2
+    assert rows[0]["rmse"] != rows[1]["rmse"] != rows[2]["rmse"]  # each draw and filter changes the run
+    for suffix in (".jsonl", ".csv", ".parquet"):
+        write_table(rows, spec.paths, spec.metrics, tmp_path / f"t{suffix}")
+    assert [json.loads(line) for line in (tmp_path / "t.jsonl").read_text().splitlines()] == rows
+    parquet = pq.read_table(tmp_path / "t.parquet").to_pylist()
+    with (tmp_path / "t.csv").open(newline="") as f:
+        table = list(csv.DictReader(f))
+    for read in (parquet, table):
+        assert [json.loads(r["controller.params.filters"]) for r in read] == [
+            r["controller.params.filters"] for r in rows
+        ]
+    assert [r["controller.params.impulse_times.1"] for r in parquet] == [
+        r["controller.params.impulse_times.1"] for r in rows
+    ]
+
+
+def test_chunks_cover_the_sweep_in_order_with_the_last_round_cut_finer() -> None:
+    spans = chunk_spans(1000, 167, 2)
+    sizes = [b - a for a, b in spans]
+    assert (
+        spans[0][0] == 0
+        and spans[-1][1] == 1000
+        and all(a == b for (_, a), (b, _) in itertools.pairwise(spans))
+    )
+    assert max(sizes[:4]) <= 167 and min(sizes[:4]) >= 166 and len(sizes) == 4 + 8 and max(sizes[4:]) <= 42
+    assert sum(sizes[4:]) == 2 * 167  # the last round: one chunk per worker, cut in 4
+    assert [b - a for a, b in chunk_spans(1000, 167, 1)] == [
+        167,
+        166,
+        167,
+        167,
+        166,
+        167,
+    ]  # one worker: no tail
+    assert chunk_spans(10, 3, 2, tail_split=1) == [(0, 2), (2, 5), (5, 8), (8, 10)]
+    assert chunk_spans(5, 100, 2) == [(i, i + 1) for i in range(5)]

@@ -1,5 +1,6 @@
 """The executors against real worker processes: a local pool and a Dask ``LocalCluster`` (also reached by
-its scheduler's address) give bit-identical tables, and a worker killed mid-sweep loses no row."""
+its scheduler's address) give bit-identical tables (also with a list-valued field), and a worker killed
+mid-sweep loses no row."""
 
 from __future__ import annotations
 
@@ -26,9 +27,12 @@ SPEC: dict[str, Any] = {
         "sample_rate": 2000.0,
         "sensor": {"noise_std": 1e-9},
     },
-    "grid": {"controller.params.k_mp": [0.5, 1.0, 2.0, -3.0]},
+    "grid": {
+        "controller.params.k_mp": [0.5, 1.0, 2.0, -3.0],
+        "controller.params.filters": [[], [{"kind": "low_pass", "frequency": 300.0}]],
+    },
     "random": {
-        "n": 10,
+        "n": 5,
         "seed": 11,
         "design": "latin_hypercube",
         "vary": {

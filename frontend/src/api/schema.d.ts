@@ -1609,9 +1609,9 @@ export interface components {
         Axis: {
             /**
              * Values
-             * @description Explicit values
+             * @description Explicit values (JSON lists for a list-valued field)
              */
-            values?: (number | string | boolean)[] | null;
+            values?: (number | string | boolean | unknown[])[] | null;
             /**
              * Linspace
              * @description n values from start to stop
@@ -7505,7 +7505,7 @@ export interface operations {
                 };
                 content: {
                     "application/json": {
-                        [key: string]: number | string | boolean | components["schemas"]["RowError"] | null;
+                        [key: string]: number | string | boolean | unknown[] | components["schemas"]["RowError"] | null;
                     }[];
                 };
             };

@@ -1,7 +1,7 @@
 // The sweep's pictures as SVG: a heatmap of a metric over two varied fields (unstable and error cells
 // hatched and crossed, a colour bar in the metric's unit) and a histogram of a metric.
 import { unitLabel } from "../units";
-import { cellText, colourAt, logRange, scaleOf, valueRange, type Axis, type Bins, type Cell, type Value } from "./table";
+import { cellText, colourAt, logRange, scaleOf, valueRange, valueText, type Axis, type Bins, type Cell, type Value } from "./table";
 
 const NS = "http://www.w3.org/2000/svg";
 
@@ -14,7 +14,7 @@ function el(tag: string, attrs: Record<string, string | number>, ...children: (N
 
 /** A tick's text for a value of a field in ``unit``, as in the table. */
 function tick(value: Value, unit: string): string {
-  return typeof value === "number" ? cellText(value, unit) : String(value);
+  return typeof value === "number" ? cellText(value, unit) : valueText(value);
 }
 
 const STATE_TEXT = { unstable: "unstable", error: "error", undefined: "undefined", missing: "not computed yet" };

@@ -2,7 +2,8 @@
 // (unstable and error cells kept apart), histogram bins, a colour scale and the columns' units.
 import { fmt, fmtSI, unitLabel } from "../units";
 
-export type Value = number | string | boolean | null | { field: string; message: string } | undefined;
+/** A cell: a number, name or flag, a whole list-valued field's list, an error, or nothing. */
+export type Value = number | string | boolean | null | unknown[] | { field: string; message: string } | undefined;
 export type Row = Record<string, Value>;
 
 export interface Axis {
@@ -13,11 +14,16 @@ export interface Axis {
   log: boolean;
 }
 
+/** A value that is not a number as text: a list as its JSON. */
+export function valueText(value: Value): string {
+  return typeof value === "object" && value !== null ? JSON.stringify(value) : String(value);
+}
+
 function compare(a: Value, b: Value): number {
   if (typeof a === "number" && typeof b === "number") return a - b;
   if (typeof a === "number") return -1;
   if (typeof b === "number") return 1;
-  return String(a).localeCompare(String(b));
+  return valueText(a).localeCompare(valueText(b));
 }
 
 function spread(steps: number[]): number {
@@ -173,7 +179,8 @@ export function heading(column: string, units: Record<string, string>): string {
   return u ? `${column} [${u}]` : column;
 }
 
-/** A cell's text: a quantity in engineering format with its unit, a flag or name as it is, an error's field. */
+/** A cell's text: a quantity in engineering format with its unit, a flag or name as it is, a list as JSON,
+ * an error's field. */
 export function cellText(value: Value, unit: string | undefined): string {
   if (value === null || value === undefined) return "–";
   if (typeof value === "number") {
@@ -182,6 +189,7 @@ export function cellText(value: Value, unit: string | undefined): string {
     if (/[/^]/.test(unit) && unit !== "1/s") return `${fmt(value)} ${unitLabel(unit)}`;
     return fmtSI(value, unit, 4, unit === "%" ? 1e-9 : undefined);
   }
+  if (Array.isArray(value)) return valueText(value);
   if (typeof value === "object") return `${value.field}: ${value.message}`;
   return String(value);
 }
