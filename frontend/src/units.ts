@@ -143,15 +143,18 @@ export function axisTicks(ticks: number[], unit: string): { label: string; value
 
 /**
  * Tick labels of a log axis: the ticks at 1, 2 and 5 of each decade (every tick when the axis spans less
- * than a decade), the others blank, so that the labels never run into each other.
+ * than a decade), the others blank, so that the labels never run into each other. With the values' SI
+ * ``unit``, each label is in engineering format with its own prefixed unit (``200 pm``, ``1 nm``), since
+ * one unit cannot fit decades apart; without, a plain number.
  */
-export function logAxisTicks(ticks: number[]): string[] {
+export function logAxisTicks(ticks: number[], unit?: string): string[] {
   const finite = ticks.filter((t) => Number.isFinite(t) && t > 0);
   const narrow = finite.length > 0 && Math.max(...finite) / Math.min(...finite) < 10;
   return ticks.map((t) => {
     if (!Number.isFinite(t) || t <= 0) return "";
     const lead = Math.round(t / 10 ** Math.floor(Math.log10(t) + 1e-9));
-    return narrow || lead === 1 || lead === 2 || lead === 5 ? fmt(t, 3) : "";
+    if (!(narrow || lead === 1 || lead === 2 || lead === 5)) return "";
+    return unit === undefined ? fmt(t, 3) : fmtSI(t, unit, 3, 0);
   });
 }
 

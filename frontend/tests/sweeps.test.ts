@@ -2,10 +2,15 @@
 // apart), histogram bins, units in headings and cells, and the presets accepted by the service's own
 // spec parser (simulation.sweep.parse_spec, run in the project's Python).
 import { describe, expect, it } from "vitest";
+import { Api } from "../src/api/client";
+import { Context } from "../src/context";
+import { SweepPanel } from "../src/panels/sweeps";
+import { Chart, unitAxis } from "../src/scope/chart";
 import { PRESETS, parseSpecText, presetText } from "../src/sweeps/presets";
 import { heatmapSvg } from "../src/sweeps/svg";
 import { axesOf, binCount, cellText, colourAt, gridAxes, heading, heatmapCells, histogram, logSpaced, scaleOf, valueRange, type Row } from "../src/sweeps/table";
 import { hasPython, py } from "./python";
+import "./canvas-stub";
 
 const KP = [-0.5, 0.1, 0.3];
 const KI = [125, 333, 1000, 3000];
@@ -118,6 +123,10 @@ describe("units", () => {
     expect(cellText(null, "m")).toBe("–");
     expect(cellText(false, undefined)).toBe("false");
     expect(cellText({ field: "controller.params.ki", message: "must be >= 0" }, undefined)).toBe("controller.params.ki: must be >= 0");
+    // a whole list-valued field (controller.params.filters): its JSON, also as a grid axis's values
+    expect(cellText([{ kind: "notch", frequency: 800 }], "")).toBe('[{"kind":"notch","frequency":800}]');
+    const lists = axesOf([{ f: [{ kind: "notch" }] }, { f: [] }, { f: [{ kind: "notch" }] }], ["f"])[0];
+    expect(lists.values).toEqual([[], [{ kind: "notch" }]]);
   });
 });
 
@@ -136,5 +145,64 @@ describe("presets", () => {
     expect(units).toMatchObject({ "controller.params.kp": "1", "controller.params.ki": "1/s", rmse: "m" });
     expect(mc).toBe(200);
     expect(mcUnits["plant.params.coulomb"]).toBe("m/s^2");
+  });
+});
+
+describe("the scatter's axes", () => {
+  /** An Api answering a finished 3-draw Monte Carlo over the sensor noise (log-uniform, metres). */
+  class SweepApi extends Api {
+    override async request(_method: string, url: string): Promise<unknown> {
+      const sweep = {
+        id: 1,
+        who: "reader",
+        status: "completed",
+        message: null,
+        spec: { base: { plant: { model: "friction_oscillator" } }, grid: {}, random: { n: 3, seed: 0, design: "independent", vary: { "sensor.noise_std": { log_uniform: [1e-10, 1e-8] } } }, metrics: ["rmse"] },
+        columns: ["sensor.noise_std", "stable", "rmse", "error"],
+        units: { "sensor.noise_std": "m", rmse: "m" },
+        created: "2026-12-23T00:00:00Z",
+        finished: "2026-12-23T00:00:01Z",
+        progress: { done: 3, stored: 3, total: 3, fraction: 1 },
+        links: { self: "/api/sweeps/1", csv: "", jsonl: "", parquet: "" },
+      };
+      if (url.startsWith("/api/sweeps/1/rows")) return [1.2e-10, 9e-10, 8e-9].map((n, k) => ({ "sensor.noise_std": n, stable: true, rmse: 3e-7 + k * 1e-8, error: null }));
+      if (url.startsWith("/api/sweeps/1")) return sweep;
+      return [sweep];
+    }
+  }
+
+  it("labels a log axis's ticks in engineering format with their units, and names the unit", () => {
+    const axis = unitAxis("sensor.noise_std (log)", "m", true);
+    expect(axis.label).toBe("sensor.noise_std (log) [m]");
+    const ticks = (axis.values as (u: unknown, splits: number[]) => string[])(null, [1e-10, 2e-10, 3e-10, 5e-10, 1e-9, 2e-9, 1e-8, 1e-6]);
+    expect(ticks).toEqual(["0.1 nm", "0.2 nm", "", "0.5 nm", "1 nm", "2 nm", "10 nm", "1 µm"]);
+    expect((unitAxis("k", "1", true).values as (u: unknown, splits: number[]) => string[])(null, [1e-6, 1e-3, 1e3])).toEqual(["1e-6", "0.001", "1000"]);
+  });
+
+  it("fits a linear axis's unit to its ticks and leaves a dimensionless axis without brackets", () => {
+    const plot = { axes: [{ label: "" }] };
+    const fitted = (unit: string, splits: number[]) => (unitAxis("x", unit, false).values as (u: unknown, s: number[], i: number) => string[])(plot, splits, 0);
+    expect(fitted("m", [0, 5e-7, 1e-6])).toEqual(["0.0", "0.5", "1.0"]);
+    expect(plot.axes[0].label).toBe("x [µm]");
+    expect(fitted("1", [0, 1, 2])).toEqual(["0", "1", "2"]);
+    expect(plot.axes[0].label).toBe("x");
+  });
+
+  it("the panel's scatter of a log-uniform draw has a log x axis in metres and the metric's unit on y", async () => {
+    const panel = new SweepPanel(new Context(new SweepApi()));
+    document.body.append(panel.element);
+    panel.element.dispatchEvent(new Event("tab-shown"));
+    const history = panel.element.querySelector<HTMLSelectElement>("#sweep-history")!;
+    await expect.poll(() => history.options.length).toBe(2);
+    history.value = "1";
+    history.dispatchEvent(new Event("change"));
+    await expect.poll(() => panel.element.querySelector("#sweep-scatter .chart")).not.toBeNull();
+    const plot = (panel as unknown as { scatter: Chart }).scatter.plot;
+    expect(plot.scales.x.distr).toBe(3); // log
+    expect(plot.axes[0].label).toBe("sensor.noise_std (log) [m]");
+    const ticks = (plot.axes[0].values as unknown as (u: unknown, splits: number[]) => string[])(plot, [1e-10, 1e-9, 1e-8]);
+    expect(ticks).toEqual(["0.1 nm", "1 nm", "10 nm"]);
+    expect(plot.axes[1].label).toMatch(/^rmse \[(nm|µm)\]$/);
+    panel.element.remove();
   });
 });

@@ -9,7 +9,7 @@ import { Chart } from "../scope/chart";
 import { PRESETS, parseSpecText, presetText } from "../sweeps/presets";
 import { heatmapSvg, histogramSvg } from "../sweeps/svg";
 import { axesOf, binCount, cellText, gridAxes, heading, heatmapCells, histogram, type Row } from "../sweeps/table";
-import { humanise, unitLabel } from "../units";
+import { humanise } from "../units";
 
 type Sweep = components["schemas"]["SweepOut"];
 
@@ -236,11 +236,12 @@ export class SweepPanel {
       .filter((r) => !r.error && r.stable !== false && typeof r[field] === "number" && typeof r[metric] === "number")
       .map((r) => [r[field] as number, r[metric] as number])
       .sort((a, b) => a[0] - b[0]);
-    const fieldUnit = unitLabel(s.units[field]);
-    // a log x axis for a log-uniform draw, a logspace axis or values that are log-spaced
+    // a log x axis for a log-uniform draw, a logspace axis or values that are log-spaced; both axes' ticks
+    // in engineering format with the fields' units
     const xLog = Boolean(s.spec.random?.vary[field]?.log_uniform || s.spec.grid?.[field]?.logspace || axesOf(this.rows, [field])[0].log);
     this.scatter = new Chart(this.scatterBox, {
-      xLabel: `${fieldUnit ? `${field} [${fieldUnit}]` : field}${xLog ? " (log)" : ""}`,
+      xLabel: xLog ? `${field} (log)` : field,
+      xUnit: s.units[field] ?? "",
       xLog,
       yLabel: metric,
       yUnit: s.units[metric] || "1",

@@ -1,7 +1,7 @@
 // A thin wrapper over uPlot: series with labels, units and colours, optional second y axis, measurement
 // cursors A/B drawn as vertical lines, an optional log x axis, and resizing with its container.
 import uPlot from "uplot";
-import { axisTicks, logAxisTicks } from "../units";
+import { axisTicks, logAxisTicks, unitLabel } from "../units";
 import { paddedRange } from "./range";
 import { CURSOR_COLORS } from "./traces";
 
@@ -40,6 +40,10 @@ export interface ChartSpec {
   ariaLabel?: string;
   /** Keep an empty right axis so the plot area lines up with a chart that has a second y axis. */
   reserveRight?: boolean;
+  /** The x values' SI unit: a linear axis then shows them in its fitted multiple, named in its label as
+   * `xLabel [unit]`; a log axis labels each tick in engineering format with its own prefix
+   * (units.logAxisTicks), its label naming the SI unit. Without it, the ticks are plain numbers. */
+  xUnit?: string;
   /** A log x axis (decades, ticks labelled at 1, 2 and 5 of each); x values must be > 0. */
   xLog?: boolean;
   /** A log y axis (decades, ticks labelled at 1, 2 and 5 of each); y values must be > 0 (else null). */
@@ -50,16 +54,28 @@ export interface ChartSpec {
   onCursor?: (idx: number | null) => void;
 }
 
-/** A y axis whose ticks are shown in the unit fitted to their magnitude, the label naming it. */
+/** ``name [unit]``, or ``name`` alone for a dimensionless value. */
+function named(name: string, unit: string): string {
+  const u = unitLabel(unit);
+  return u ? `${name} [${u}]` : name;
+}
+
+/** An axis whose ticks are shown in the unit fitted to their magnitude, the label naming it. */
 function fittedAxis(name: string, unit: string): Partial<uPlot.Axis> {
   return {
-    label: `${name} [${unit}]`,
+    label: named(name, unit),
     values: (u, splits, axisIdx) => {
       const fitted = axisTicks(splits, unit);
-      u.axes[axisIdx].label = `${name} [${fitted.label}]`;
+      u.axes[axisIdx].label = named(name, fitted.label);
       return fitted.values;
     },
   };
+}
+
+/** The ticks and label of an axis of values in ``unit`` (undefined: plain numbers), linear or log. */
+export function unitAxis(name: string, unit: string | undefined, log: boolean): Partial<uPlot.Axis> {
+  if (log) return { label: unit === undefined ? name : named(name, unit), values: (_u: uPlot, splits: number[]) => logAxisTicks(splits, unit) };
+  return unit === undefined ? { label: name } : fittedAxis(name, unit);
 }
 
 export const PALETTE = ["#1f6feb", "#d1242f", "#1a7f37", "#8250df", "#bf8700", "#0a7ea4", "#cf222e", "#57606a"];
@@ -83,7 +99,7 @@ export class Chart {
     const axisColor = "#24292f";
     const grid = { stroke: "#d8dee4", width: 1 };
     const axes: uPlot.Axis[] = [
-      { label: spec.xLabel, stroke: axisColor, grid, ticks: grid, ...(spec.xLog ? { values: (_u: uPlot, splits: number[]) => logAxisTicks(splits) } : {}) },
+      { stroke: axisColor, grid, ticks: grid, ...unitAxis(spec.xLabel, spec.xUnit, Boolean(spec.xLog)) },
       {
         label: spec.yLabel,
         stroke: axisColor,
@@ -91,8 +107,7 @@ export class Chart {
         ticks: grid,
         scale: "y",
         size: 70,
-        ...(spec.yUnit === undefined ? {} : fittedAxis(spec.yLabel, spec.yUnit)),
-        ...(spec.yLog ? { values: (_u: uPlot, splits: number[]) => logAxisTicks(splits) } : {}),
+        ...unitAxis(spec.yLabel, spec.yUnit, Boolean(spec.yLog)),
       },
     ];
     if (spec.y2Label) axes.push({ label: spec.y2Label, stroke: axisColor, scale: "y2", side: 1, grid: { show: false }, size: 70 });
