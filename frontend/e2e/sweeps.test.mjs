@@ -1,12 +1,21 @@
 // End-to-end: the Sweeps tab against a real `stagelab serve` in headless Chromium, as a reader (no token).
 // A misspelt field is refused naming it; a 2 x 2 corner of Table 5.2's PI grid on the piezo stage runs to
 // completion, its heatmap shows one cell per gain pair marked as the service's rows say (unstable cells
-// apart), the table shows units, and the export links download the same rows.
+// apart), the table shows units, and the export links download the same rows. A 10,000-scenario grid is
+// cancelled while it runs: it reads cancelled, with the rows computed so far (fewer than the total) in the
+// panel's table and in the service.
 // Every wait is for a condition with a generous deadline (busy 2-core machines), never a fixed sleep.
 import assert from "node:assert/strict";
 import { after, before, describe, test } from "node:test";
 import { openPanel, startStack, waitFor } from "./harness.mjs";
 
+/** Long enough to be running when Cancel is pressed (the same plant, so the workers' kernel is compiled). */
+const LONG = {
+  base: { plant: { model: "piezo_cruciform" }, controller: { name: "pi", params: {} }, setpoint: 1e-6, duration: 0.2 },
+  grid: { "controller.params.kp": { linspace: [0.1, 0.5, 100] }, "controller.params.ki": { linspace: [100, 1000, 100] } },
+  metrics: ["rmse"],
+  workers: 1,
+};
 const SPEC = {
   base: { plant: { model: "piezo_cruciform" }, controller: { name: "pi", params: {} }, setpoint: 1e-6, duration: 0.02 },
   grid: { "controller.params.kp": [0.3, 5], "controller.params.ki": [333, 3000] },
@@ -74,6 +83,31 @@ describe("the Sweeps tab in headless Chromium", { timeout: 900_000 }, () => {
     assert.equal(new TextDecoder().decode(parquet.slice(0, 4)), "PAR1");
     // the past sweeps: only the started one (the refused spec made none)
     assert.deepEqual(await page.$$eval("#sweep-history option", (os) => os.map((o) => o.value).filter(Boolean)), [String(id)]);
+    assert.deepEqual(errors, []);
+  });
+
+  test("a running sweep is cancelled: it keeps the rows computed, in the panel and in the service", async () => {
+    const { page, errors } = await openPanel(stack);
+    await page.click("#tab-sweeps");
+    await page.fill("#sweep-spec", JSON.stringify(LONG));
+    await page.click("#sweep-start");
+    const done = async () => Number(((await page.textContent("#sweep-progress-text")).match(/running — (\d+)\/10000 scenarios/) ?? [])[1] ?? 0);
+    await waitFor(async () => (await done()) > 0, { timeout: 300_000, interval: 200, what: "the first rows of the long sweep" });
+    assert.ok(await page.isEnabled("#sweep-cancel"));
+    await page.click("#sweep-cancel");
+    await waitFor(async () => /cancelled/.test(await page.textContent("#sweep-progress-text")), { timeout: 120_000, interval: 200, what: "the sweep cancelled" });
+    const id = Number((await page.textContent("#sweep-progress-text")).match(/#(\d+)/)[1]);
+    const sweep = await (await fetch(`${stack.url}/api/sweeps/${id}`)).json();
+    assert.equal(sweep.status, "cancelled");
+    assert.equal(sweep.progress.total, 10000);
+    assert.ok(sweep.progress.stored > 0 && sweep.progress.stored < 10000, JSON.stringify(sweep.progress));
+    const rows = await (await fetch(`${stack.url}/api/sweeps/${id}/rows`)).json();
+    assert.equal(rows.length, sweep.progress.stored);
+    // the panel shows the same rows: their count in the pager, the first page in the table, the progress text
+    await waitFor(async () => (await page.textContent("#sweep-page")).includes(`(${rows.length} rows)`), { what: "the kept rows in the table" });
+    assert.equal(await page.locator("#sweep-table tbody tr").count(), Math.min(rows.length, 50));
+    assert.match(await page.textContent("#sweep-progress-text"), new RegExp(`cancelled — \\d+/10000 scenarios`));
+    assert.ok(await page.isDisabled("#sweep-cancel"));
     assert.deepEqual(errors, []);
   });
 });
