@@ -66,6 +66,11 @@ def test_rows_on_stdout_in_input_order_and_a_parquet_table(tmp_path: Path) -> No
     [
         ({**SPEC, "grid": {"controller.params.kmp": [1.0]}}, (), "grid.controller.params.kmp"),
         ({**SPEC, "metrics": ["nope"]}, (), "metrics.0"),
+        (
+            {**SPEC, "grid": {"controller.params.filters.0.frequency": [1.0]}},  # the base has no stage
+            (),
+            "grid.controller.params.filters.0.frequency",
+        ),
         (SPEC, ("--workers", "0"), "workers"),
         (SPEC, ("--out", "rows.xlsx"), "--out"),
         ([1, 2], (), "sweep"),

@@ -98,6 +98,10 @@ def test_a_reader_runs_a_sweep_and_gets_the_engines_rows(server: RunningServer) 
     ("spec", "loc"),
     [
         ({**SPEC, "grid": {"controller.params.kmp": [1.0]}}, ["body", "grid", "controller", "params", "kmp"]),
+        (
+            {**SPEC, "grid": {"controller.params.filters.0.frequency": [1.0]}},  # the base has no stage
+            ["body", "grid", "controller", "params", "filters", 0, "frequency"],
+        ),
         ({**SPEC, "base": {**BASE, "duration": -1}}, ["body", "base", "duration"]),
         ({**SPEC, "metrics": ["overshoot"]}, ["body", "metrics"]),
         ([1, 2], ["body"]),
