@@ -8,8 +8,10 @@ k_mp up to 3 is stable at 10 kHz. Side by side in one run:
   samples/s on one core, timed like the sweeps (the mean over a batch of as many runs, best batch);
 * the sweep on a local pool of 1 and of 2 worker processes, and on a Dask ``LocalCluster`` of 2 worker
   processes: samples/s, warm (each executor first runs a small sweep, so its workers have compiled the
-  kernel; the start-up of a pool is reported apart), all executors kept open and timed in turn with the
-  kernel in each repeat (the best repeat of each), so that a change of the machine's load touches all;
+  kernel; the start-up of a pool is reported apart), timed in turn with the kernel in each repeat (the
+  best repeat of each), so that a change of the machine's load touches all: first the two local pools,
+  then (the pools closed) the Dask cluster, whose idle processes would otherwise take CPU from the
+  2-worker pool;
 * the kernel's samples/s over the 1-worker sweep's (target <= 1.5) and the 2-worker speed-up (>= 1.9);
 * ``run_scenario`` one by one, as before.
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import time
+from collections.abc import Callable
 from functools import partial
 from typing import Any
 
@@ -93,25 +96,28 @@ def run(quick: bool) -> tuple[list[Row], dict[str, Any]]:
     walls: dict[str, float] = {}
     tables: dict[str, Any] = {}
     starts: dict[str, float] = {}
-    with contextlib.ExitStack() as stack:
-        executors: dict[str, Executor] = {}
-        for name, make in (
-            ("local1", lambda: LocalExecutor(1)),
-            ("local2", lambda: LocalExecutor(WORKERS)),
-            ("dask2", lambda: DaskExecutor(workers=WORKERS)),
-        ):
-            start = time.perf_counter()
-            executors[name] = stack.enter_context(make())
-            run_sweep(warm, executors[name])
-            starts[name] = time.perf_counter() - start
-        # the kernel and the executors in turn, each repeat, so that a change of load touches them all
-        t_kernel = float("inf")
-        for _ in range(repeats):
-            one, samples = kernel_seconds(100 if quick else 1000, 1)
-            t_kernel = min(t_kernel, one)
-            for name, executor in executors.items():
-                wall, tables[name] = best_of(partial(run_sweep, spec, executor), 1)
-                walls[name] = min(walls.get(name, float("inf")), wall)
+    # the local pools first, without the Dask cluster: its idle scheduler, nannies and workers take about
+    # a tenth of a core, which a 2-worker sweep on 2 cores loses and a 1-worker sweep does not
+    groups: tuple[dict[str, Callable[[], Executor]], ...] = (
+        {"local1": lambda: LocalExecutor(1), "local2": lambda: LocalExecutor(WORKERS)},
+        {"dask2": lambda: DaskExecutor(workers=WORKERS)},
+    )
+    t_kernel, samples = float("inf"), 0
+    for group in groups:
+        with contextlib.ExitStack() as stack:
+            executors: dict[str, Executor] = {}
+            for name, make in group.items():
+                start = time.perf_counter()
+                executors[name] = stack.enter_context(make())
+                run_sweep(warm, executors[name])
+                starts[name] = time.perf_counter() - start
+            # the kernel and the executors in turn, each repeat, so that a change of load touches them all
+            for _ in range(repeats):
+                one, samples = kernel_seconds(100 if quick else 1000, 1)
+                t_kernel = min(t_kernel, one)
+                for name, executor in executors.items():
+                    wall, tables[name] = best_of(partial(run_sweep, spec, executor), 1)
+                    walls[name] = min(walls.get(name, float("inf")), wall)
     kernel_rate = samples / t_kernel
     total = n * samples
     t_serial, serial = best_of(lambda: [run_scenario(s) for s in scenarios(*grid)], repeats)
