@@ -101,7 +101,6 @@ export class Chart {
     const axes: uPlot.Axis[] = [
       { stroke: axisColor, grid, ticks: grid, ...unitAxis(spec.xLabel, spec.xUnit, Boolean(spec.xLog)) },
       {
-        label: spec.yLabel,
         stroke: axisColor,
         grid,
         ticks: grid,
