@@ -1,18 +1,19 @@
 // End-to-end: the Sweeps tab against a real `stagelab serve` in headless Chromium, as a reader (no token).
 // A misspelt field is refused naming it; a 2 x 2 corner of Table 5.2's PI grid on the piezo stage runs to
 // completion, its heatmap shows one cell per gain pair marked as the service's rows say (unstable cells
-// apart), the table shows units, and the export links download the same rows. A 10,000-scenario grid is
-// cancelled while it runs: it reads cancelled, with the rows computed so far (fewer than the total) in the
-// panel's table and in the service.
+// apart), the table shows units, and the export links download the same rows. A 10,000-scenario Monte
+// Carlo is cancelled while it runs: it reads cancelled, with the rows computed so far (fewer than the
+// total) in the panel's table and in the service.
 // Every wait is for a condition with a generous deadline (busy 2-core machines), never a fixed sleep.
 import assert from "node:assert/strict";
 import { after, before, describe, test } from "node:test";
 import { openPanel, startStack, waitFor } from "./harness.mjs";
 
-/** Long enough to be running when Cancel is pressed (the same plant, so the workers' kernel is compiled). */
+/** Long enough to be running when Cancel is pressed (the same plant, so the workers' kernel is compiled); a
+ * Monte Carlo, so the panel draws no 10,000-cell heatmap on every poll. */
 const LONG = {
   base: { plant: { model: "piezo_cruciform" }, controller: { name: "pi", params: {} }, setpoint: 1e-6, duration: 0.2 },
-  grid: { "controller.params.kp": { linspace: [0.1, 0.5, 100] }, "controller.params.ki": { linspace: [100, 1000, 100] } },
+  random: { n: 10000, seed: 1, vary: { "controller.params.ki": { uniform: [100, 1000] } } },
   metrics: ["rmse"],
   workers: 1,
 };
