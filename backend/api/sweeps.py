@@ -13,7 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field
 
 from backend.api.deps import JobCreated, RecordId, StoreDep, app_state, not_found, refused, unprocessable
-from backend.api.downloads import CSV, download
+from backend.api.downloads import CSV, PARQUET, download
 from backend.auth import Reader
 from backend.records.models import SweepRow
 from backend.rigs.commands import CommandError
@@ -24,7 +24,6 @@ from simulation.sweep import SweepSpec, write_table
 router = APIRouter(prefix="/api", tags=["sweeps"])
 
 JSONL = "application/jsonl"
-PARQUET = "application/vnd.apache.parquet"
 TABLES = {"csv": CSV, "jsonl": JSONL, "parquet": PARQUET}
 
 
