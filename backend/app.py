@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from backend import messages, stream
 from backend.api import (
+    design_model,
     estop,
     experiments,
     identifications,
@@ -183,6 +184,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(session.router)
     app.include_router(rigs.router)
+    app.include_router(design_model.router)
     app.include_router(estop.router)
     app.include_router(offline.router)
     app.include_router(shapers.router)

@@ -424,6 +424,29 @@ class StagelabClient:
         as ``stagelab identify`` without the plant, controller and sensor); its id."""
         return int(self._call("POST", f"/api/rigs/{rig_id}/identifications", spec)["id"])
 
+    def preview_model(
+        self, rig_id: str, identification: int | None = None, params: dict[str, Any] | None = None
+    ) -> dict[str, Any]:
+        """What designing the rig's controllers from the model an identification measured (and/or plant
+        ``params``, SI) would change: the redesigned controller, its sampled-data check at the rig's
+        rate and a predicted step of it and of today's controller, on the measured model."""
+        body = {"identification": identification, "params": params or {}}
+        return cast(dict[str, Any], self._call("POST", f"/api/rigs/{rig_id}/model/preview", body))
+
+    def use_model(
+        self,
+        rig_id: str,
+        identification: int | None = None,
+        params: dict[str, Any] | None = None,
+        *,
+        force: bool = False,
+    ) -> dict[str, Any]:
+        """Design the rig's controllers from the model an identification measured (and/or plant
+        ``params``, SI); the active controller is redesigned at once. ApiError(409) while tripped, or
+        (unless ``force``) when the redesign is unstable at the rig's rate; ``undo_params`` undoes it."""
+        body = {"identification": identification, "params": params or {}, "force": force}
+        return cast(dict[str, Any], self._call("PUT", f"/api/rigs/{rig_id}/model", body))
+
     def identification(self, identification_id: int) -> dict[str, Any]:
         """An identification's state and progress, and once estimated its ``result`` (the identify
         contract: frequencies in Hz, responses, coherence, fit, margins)."""

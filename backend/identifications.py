@@ -33,6 +33,7 @@ from backend.rigs.rig import BlockData
 from simulation.identify.answer import Bode, IdentifyResult, PredictedLoop, Prediction
 from simulation.identify.excitation import Signal, generate
 from simulation.identify.experiment import Recording, input_direction
+from simulation.identify.plant_model import measured_params
 from simulation.identify.predict import predict
 from simulation.identify.request import (
     IdentificationSpec,
@@ -41,6 +42,7 @@ from simulation.identify.request import (
     predicted_answer,
     summary,
 )
+from simulation.plants import PLANTS
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
 log = logging.getLogger(__name__)
@@ -375,6 +377,37 @@ def prediction(
         current=current,
         candidate=predicted_answer(candidate),
     )
+
+
+def identified_params(
+    store: Store, rigs: RigManager, identification_id: int, rig: LiveRig
+) -> dict[str, float]:
+    """The plant parameters identification ``identification_id`` measured, for ``rig``'s design model
+    (:func:`simulation.identify.plant_model.measured_params`: a time-domain fit's values, or the
+    plant's parameters fitted to the measured plant response), SI units. CommandError naming
+    ``identification`` when there is none, it holds no estimate, it is of another plant, or it gives
+    no parameters."""
+    row = store.identification(identification_id)
+    if row is None:
+        raise CommandError("identification", f"there is no identification {identification_id}")
+    if row.result is None or row.sample_rate is None:
+        raise CommandError("identification", f"identification {identification_id} holds no estimate")
+    result = IdentifyResult.model_validate(row.result)
+    model = rig.design_model
+    source = rigs.rigs.get(row.rig)
+    if result.parameters is not None:
+        same = result.parameters.params.keys() == set(PLANTS[model.model][0].model_fields)
+    else:
+        same = source is not None and source.design_model.model == model.model
+    if not same:
+        raise CommandError(
+            "identification", f"identification {identification_id} is not of a {model.model} plant"
+        )
+    try:
+        plant, design = resolve(model, ControllerChoice.model_validate(row.controller))
+        return measured_params(result, plant, design, row.sample_rate)
+    except ScenarioError as e:
+        raise CommandError("identification", f"identification {identification_id}: {e.detail}") from None
 
 
 def _complex(bode: Bode) -> np.ndarray:

@@ -16,13 +16,13 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, Field
 
+from backend.identifications import identified_params
 from backend.records.store import Store, Trace
 from backend.rigs.commands import CommandError
 from backend.rigs.manager import RigManager
 from simulation.loop import Loop, Measurement
 from simulation.metrics import step_metrics
 from simulation.params import Params, quantity
-from simulation.plants import PLANTS
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, resolve
 
 MAX_POINTS = 20_000
@@ -37,7 +37,8 @@ class ReplayRequest(Params):
     identification: int | None = quantity(
         None,
         "",
-        "Replay on the plant parameters this identification fitted in the time domain (fit.parameters)",
+        "Replay on the plant parameters this identification measured (fit.parameters, or the plant's "
+        "parameters fitted to its measured plant)",
         ge=1,
         le=2**63 - 1,
     )
@@ -81,7 +82,7 @@ def _number(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-def _summary(t: np.ndarray, y: np.ndarray, setpoint: float, initial: float) -> StepSummary:
+def step_summary(t: np.ndarray, y: np.ndarray, setpoint: float, initial: float) -> StepSummary:
     """The step metrics of ``y``; None where undefined: no step, or a simulation that diverged."""
     if setpoint == initial or t.size < 2 or not np.all(np.isfinite(y)):
         return StepSummary(overshoot_percent=None, settling_time=None, steady_state_error=None, rmse=None)
@@ -109,24 +110,6 @@ def _record(store: Store, request: ReplayRequest) -> tuple[str, int, Trace]:
     return "run", request.run, trace
 
 
-def _identified(store: Store, identification_id: int | None, plant: str) -> dict[str, float]:
-    """The plant parameters an identification fitted in the time domain ({} for None)."""
-    if identification_id is None:
-        return {}
-    row = store.identification(identification_id)
-    if row is None:
-        raise CommandError("identification", f"there is no identification {identification_id}")
-    fitted = (row.result or {}).get("parameters")
-    if not fitted:
-        raise CommandError(
-            "identification",
-            f"identification {identification_id} fitted no plant parameters (its spec's fit.parameters)",
-        )
-    if fitted["params"].keys() != set(PLANTS[plant][0].model_fields):
-        raise CommandError("identification", f"identification {identification_id} is not of a {plant} plant")
-    return dict(fitted["values"])
-
-
 def replay(store: Store, rigs: RigManager, request: ReplayRequest) -> ReplayOut:
     """Replay the record of ``request``; CommandError names the field that cannot be replayed."""
     source, record_id, trace = _record(store, request)
@@ -136,11 +119,10 @@ def replay(store: Store, rigs: RigManager, request: ReplayRequest) -> ReplayOut:
     rig = rigs.rigs.get(trace.rig)
     if rig is None:
         raise CommandError(source, f"its rig {trace.rig!r} is not on this service")
-    params = {
-        **rig.plant.params.model_dump(mode="json"),
-        **_identified(store, request.identification, rig.plant.name),
-        **request.plant_params,
-    }
+    identified: dict[str, float] = {}
+    if request.identification is not None:
+        identified = identified_params(store, rigs, request.identification, rig)
+    params = {**rig.plant.params.model_dump(mode="json"), **identified, **request.plant_params}
     plant_spec = PlantSpec(model=rig.plant.name, params=params)
     choice = ControllerChoice(name=controller["name"], params=controller["params"])
     try:
@@ -180,8 +162,8 @@ def replay(store: Store, rigs: RigManager, request: ReplayRequest) -> ReplayOut:
         rms_error=float(np.sqrt(np.mean(finite**2))) if finite.size else 0.0,
         max_error=float(np.max(np.abs(finite))) if finite.size else 0.0,
         metrics={
-            "measured": _summary(t, measured[after], setpoint, initial),
-            "simulated": _summary(t, simulated[after], setpoint, initial),
+            "measured": step_summary(t, measured[after], setpoint, initial),
+            "simulated": step_summary(t, simulated[after], setpoint, initial),
         },
         tripped=block.tripped,
     )

@@ -16,6 +16,7 @@ from backend.rigs.rig import BlockData, Capture
 from backend.rigs.triggers import TriggerConfig
 from simulation.identify.excitation import Signal
 from simulation.plants.base import PlantModel
+from simulation.scenario import PlantSpec
 
 
 class LiveRig(Protocol):
@@ -36,6 +37,10 @@ class LiveRig(Protocol):
     @property
     def plant(self) -> PlantModel:
         """The plant model, with its current parameters."""
+
+    @property
+    def design_model(self) -> PlantSpec:
+        """The plant model the rig's controllers are designed from (:meth:`set_design_model`)."""
 
     @property
     def samples(self) -> int:
@@ -84,6 +89,7 @@ class LiveRig(Protocol):
         self, name: str, params: dict[str, Any], who: str, force: bool = False, *, restore: bool = False
     ) -> dict[str, Any]: ...
     def patch_params(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]: ...
+    def set_design_model(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]: ...
     def undo_params(self, who: str) -> dict[str, Any]: ...
     def redo_params(self, who: str) -> dict[str, Any]: ...
     def arm(self, who: str, force: bool = False) -> dict[str, Any]: ...

@@ -50,6 +50,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,7 @@ from backend.rigs.triggers import TriggerConfig
 from simulation.identify.excitation import Signal
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
+from simulation.scenario import PlantSpec
 
 START_TIMEOUT = 120.0
 """s a loop process may take to import and build its rig."""
@@ -93,6 +95,7 @@ REQUESTS = frozenset(
         "set_trigger",
         "set_controller",
         "patch_params",
+        "set_design_model",
         "undo_params",
         "redo_params",
         "arm",
@@ -166,6 +169,8 @@ class RigProcess:
         self._time_scale = 1.0
         self._hello: dict[str, Any] | None = None
         self._plant: tuple[str, dict[str, Any], PlantModel] | None = None
+        self._model: PlantSpec | None = None
+        self._trigger: TriggerConfig | None = None
         self._status: dict[str, Any] = {}
         self._process: subprocess.Popen[bytes] | None = None
         self._sock: socket.socket | None = None
@@ -217,6 +222,13 @@ class RigProcess:
         return self._plant[2]
 
     @property
+    def design_model(self) -> PlantSpec:
+        """The plant model the rig's controllers are designed from, as the loop process last reported."""
+        if self._model is None:
+            raise RuntimeError(f"rig {self.id}: its loop process has not started")
+        return self._model
+
+    @property
     def running(self) -> bool:
         """True while the loop process runs its rig."""
         return self._process is not None and not self._ended.is_set() and self._process.poll() is None
@@ -244,9 +256,16 @@ class RigProcess:
 
     # ---- lifecycle ---------------------------------------------------------------------------------
 
-    def spawn(self, epoch: float, phase: float, priority: int, trip: tuple[str, str] | None = None) -> None:
+    def spawn(
+        self,
+        epoch: float,
+        phase: float,
+        priority: int,
+        trip: tuple[str, str] | None = None,
+        kept: Kept | None = None,
+    ) -> None:
         """Start the loop process; its rig's loop starts at once (see :meth:`Rig.start` for the arguments),
-        tripped with ``(reason, cause)`` if given."""
+        tripped with ``(reason, cause)`` if given, with what a restart ``kept`` of the old process."""
         self._start = (epoch, phase, priority)
         ours, theirs = wire.pair()
         root = str(Path(__file__).resolve().parents[2])  # where ``backend`` is imported from
@@ -259,7 +278,7 @@ class RigProcess:
             stdin=subprocess.DEVNULL,
         )
         theirs.close()
-        wire.send(ours, (self.config, epoch, phase, priority, trip))
+        wire.send(ours, (self.config, epoch, phase, priority, trip, kept))
         self._sock = ours
 
     def connect(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -429,6 +448,8 @@ class RigProcess:
         name, params = state["plant"]
         if self._plant is None or self._plant[:2] != (name, params):
             self._plant = (name, params, build_plant(name, PLANTS[name][0].model_validate(params)))
+        self._model = state["model"]
+        self._trigger = state["trigger"]
         if state["ready"]:
             self.ready.set()
 
@@ -480,7 +501,8 @@ class RigProcess:
         self.captures.clear()  # the new process numbers its captures afresh
         self._parser = wire.Parser()
         try:
-            self.spawn(*self._start, trip=(reason, "process_exit"))
+            kept = Kept(None if self._model is None else self._model.params, self._trigger)
+            self.spawn(*self._start, trip=(reason, "process_exit"), kept=kept)
             self._handshake()
         except (RigStartError, OSError) as e:
             log.error("rig %s: the restart failed: %s", self.id, e)
@@ -635,6 +657,10 @@ class RigProcess:
         """See :meth:`Rig.patch_params`."""
         return dict(self._request("patch_params", params, who, force=force))
 
+    def set_design_model(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
+        """See :meth:`Rig.set_design_model`."""
+        return dict(self._request("set_design_model", params, who, force=force))
+
     def undo_params(self, who: str) -> dict[str, Any]:
         """See :meth:`Rig.undo_params`."""
         return dict(self._request("undo_params", who))
@@ -700,11 +726,13 @@ def _serve(
     phase: float,
     priority: int,
     trip: tuple[str, str] | None,
+    kept: Kept | None,
     *,
     sock: socket.socket,
 ) -> None:
-    """The loop process: build the rig (tripped with ``(reason, cause)`` if given), start its loop,
-    answer requests until told to stop, and send a status copy when none came for a while."""
+    """The loop process: build the rig (tripped with ``(reason, cause)`` if given, with the design
+    model and the trigger a restart ``kept``, audited as the ``service``'s), start its loop, answer
+    requests until told to stop, and send a status copy when none came for a while."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the service, which stops us
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     sys.setswitchinterval(SWITCH_INTERVAL)  # a request being answered yields to the loop within 0.2 ms
@@ -716,6 +744,11 @@ def _serve(
         outlet.send(("failed", f"{type(e).__name__}: {e}"))
         outlet.drain(5.0)
         return
+    if kept is not None:  # before the latch, which refuses a new design model
+        if kept.model is not None and kept.model != rig.design_model.params:
+            rig.set_design_model(kept.model, "service")
+        if kept.trigger is not None:
+            rig.set_trigger(kept.trigger, "service")
     if trip is not None:
         rig.latch(*trip)  # before the loop starts: at once
     forwarder = _Forwarder(rig, outlet)
@@ -783,7 +816,18 @@ def _state(rig: Rig) -> dict[str, Any]:
         "ready": rig.ready.is_set(),
         "time_scale": rig.time_scale,
         "plant": (rig.plant.name, rig.plant.params.model_dump(mode="json")),
+        "model": rig.design_model,
+        "trigger": rig.trigger_config,
     }
+
+
+@dataclass(frozen=True)
+class Kept:
+    """What a restarted loop process keeps of the one that died: the design model's parameters (None:
+    as configured) and the channel trigger's configuration (None: off)."""
+
+    model: dict[str, Any] | None
+    trigger: TriggerConfig | None
 
 
 class _Forwarder:

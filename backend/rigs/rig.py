@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from backend.rigs.commands import COMMAND_TIMEOUT, NO_DEADLINE, TICKET, Exclusive, Reply, Ticket
 from backend.rigs.commands import CommandError as CommandError  # where the rigs' callers import it
@@ -47,6 +48,8 @@ from simulation.envelope import check_envelope, error_envelope, measurement_nois
 from simulation.identify.excitation import Limits, Signal, check
 from simulation.loop import INTERNALS as INTERNALS  # a simulated rig's channels after the controls
 from simulation.metrics import step_metrics
+from simulation.params import Params
+from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
 
@@ -688,6 +691,11 @@ class Rig:
 
         return self._submit(apply)
 
+    @property
+    def trigger_config(self) -> TriggerConfig | None:
+        """The channel trigger's configuration (None: off)."""
+        return None if self._trigger is None else self._trigger.config
+
     def capture(self, capture_id: int) -> Capture:
         """A stored capture by id."""
         for c in self.captures:
@@ -817,6 +825,13 @@ class Rig:
     def _controller(self) -> dict[str, Any]:
         return {"name": self.design.name, "params": self.controller_params}
 
+    @property
+    def design_model(self) -> PlantSpec:
+        """The plant model the rig's controllers are designed from (reference models, shapers of the
+        plant, the error envelope): the configured one until :meth:`set_design_model` (a simulated
+        rig's disturbances change the plant it simulates, not this)."""
+        return self._plant_spec
+
     def _change_controller(
         self,
         command: str,
@@ -827,31 +842,75 @@ class Rig:
         retune: bool,
         undo: Direction | None,
         restore: bool = False,
+        model: PlantSpec | None = None,
     ) -> dict[str, Any]:
-        """Caller's thread, holding ``_tuning``: check and prepare ``design``, then (loop thread) refuse
-        it while tripped (a switch, unless it ``restore``s) or when it would make the armed loop
-        unstable, apply it, keep the history and audit it."""
-        check = self._sampled_check(design)
+        """Caller's thread, holding ``_tuning``: check and prepare ``design`` (designed from ``model``,
+        which becomes the design model; None: the present one), then (loop thread) refuse it while
+        tripped (a switch, unless it ``restore``s; a new design model) or when it would make the armed
+        loop unstable, apply it, keep the history (controller and design model) and audit it."""
+        spec = model or self._plant_spec
+        built = self._plant if model is None else build_plant(model.model, _plant_params(model))
+        loop_plant = self._plant_with(built)
+        check = self._sampled_check(design, loop_plant)
+        judged = check if loop_plant is built else self._sampled_check(design, built)  # and on the new model
         prepared = self._prepare_controller(design)
 
         def apply() -> dict[str, Any]:
-            if not (retune or restore):
-                self._refuse_while_tripped("a controller switch")
-            forced = self._refuse_unstable(design, check, force) if self.armed else False
-            old = self._controller()
+            if not (retune or restore) or model is not None:
+                self._refuse_while_tripped("a controller switch" if model is None else "a new design model")
+            forced = False
+            if self.armed:
+                forced = self._refuse_unstable(design, judged, force) or self._refuse_unstable(
+                    design, check, force
+                )
+            old, before = self._controller(), self._snapshot()
             self._apply_controller(design, prepared, retune=retune)
             self.design, self.controller_params = design, design.params.model_dump(mode="json")
             self.stability = check
+            if model is not None:
+                self._plant_spec, self._plant = spec, built
             if undo is None:
-                self.history.changed(old)
+                self.history.changed(before)
             else:
-                self.history.moved(undo, old)
+                self.history.moved(undo, before)
             new = self._controller()
+            if command == "design_model":
+                old, new = before, self._snapshot()
             event = "parameters_changed" if retune else "controller_switched"
             self._event(event, name=design.name, params=self.controller_params)
             return self._accepted(command, who, old, new, forced=forced, history=self.history.counts())
 
         return self._submit(apply)
+
+    def _plant_with(self, model: PlantModel) -> PlantModel:
+        """The plant the loop runs (what the sampled check judges) when ``model`` is the design model:
+        ``model`` itself, the model of the real stage (a simulated rig: the plant it simulates)."""
+        return model
+
+    def _snapshot(self) -> dict[str, Any]:
+        """The controller and the design model's parameters (a history entry)."""
+        return {**self._controller(), "model": dict(self._plant_spec.params)}
+
+    def set_design_model(self, params: dict[str, Any], who: str, force: bool = False) -> dict[str, Any]:
+        """Design from a plant model with ``params`` laid over the present design model's (the measured
+        model of an identification, SI units): the active controller is redesigned from it (reference
+        model, shaper of the plant) and swapped in at the next sample, bumpless. Refused naming the
+        parameter (422) when the plant's model refuses it; while tripped; and (unless ``force``) when
+        the redesigned controller makes the armed loop unstable at the rig's rate (409 naming
+        ``controller``). Audited (``design_model``), undone and redone with the controller history.
+        The simulated plant of a simulated rig is not changed."""
+        with self._tuning:
+            spec = self._plant_spec.model_copy(update={"params": {**self._plant_spec.params, **params}})
+            try:
+                _plant_params(spec)
+            except ValidationError as e:
+                first = e.errors()[0]
+                where = ".".join(str(p) for p in first["loc"])
+                raise CommandError(f"params.{where}", str(first["msg"])) from None
+            design = design_for(spec, self.design.name, self.controller_params, self.rate)
+            return self._change_controller(
+                "design_model", design, who, force, retune=True, undo=None, model=spec
+            )
 
     def set_controller(
         self, name: str, params: dict[str, Any], who: str, force: bool = False, *, restore: bool = False
@@ -891,9 +950,14 @@ class Rig:
             entry = self.history.peek(direction)
             if entry is None:
                 raise CommandError("history", f"there is nothing to {direction}", kind="conflict")
-            design = self._design(entry["name"], entry["params"])
+            model = None
+            if entry["model"] != self._plant_spec.params:
+                model = self._plant_spec.model_copy(update={"params": entry["model"]})
+            design = design_for(model or self._plant_spec, entry["name"], entry["params"], self.rate)
             retune = entry["name"] == self.design.name
-            return self._change_controller(direction, design, who, False, retune=retune, undo=direction)
+            return self._change_controller(
+                direction, design, who, False, retune=retune, undo=direction, model=model
+            )
 
     def undo_params(self, who: str) -> dict[str, Any]:
         """Return to the controller before the last change (multi-level; see :meth:`step_history`)."""
@@ -1082,6 +1146,7 @@ class Rig:
             "display_unit": self.config.display_unit,
             "faults": [],
             "plant_params": self.plant.params.model_dump(mode="json"),
+            "model_params": _plant_params(self._plant_spec).model_dump(mode="json"),
             "noise_std": None,
             "loop": {**self.stats.as_dict(), "realtime": self.realtime, "process": os.getpid()},
             "pacing": self.pacing,
@@ -1130,6 +1195,11 @@ def design_for(plant: PlantSpec, name: str, params: dict[str, Any], rate: float)
     except ScenarioError as e:
         raise CommandError(e.field.removeprefix("controller."), e.detail) from None
     return design
+
+
+def _plant_params(spec: PlantSpec) -> Params:
+    """The validated parameters of ``spec`` (pydantic's ValidationError when its model refuses them)."""
+    return PLANTS[spec.model][0].model_validate(spec.params)
 
 
 def finite(value: float) -> float | None:

@@ -244,7 +244,12 @@ class RigStatus(Strict):
     travel: tuple[float, float] = Field(description="m")
     display_unit: Literal["m", "mm", "um", "nm"]
     faults: list[str] = Field(description="Faults injected now (a simulated rig's)")
-    plant_params: dict[str, Any]
+    plant_params: dict[str, Any] = Field(
+        description="The plant's parameters (a simulated rig's: the plant it simulates), SI"
+    )
+    model_params: dict[str, Any] = Field(
+        description="The design model's parameters, SI: the plant model the controllers are designed from"
+    )
     noise_std: float | None = Field(description="Sensor noise, m rms (null: not a simulated rig)")
     loop: LoopStatus
     pacing: Pacing | NotYet
@@ -302,6 +307,22 @@ class ControllerRecord(CommandRecord):
     command: Literal["controller", "parameters", "undo", "redo"]
     old: ControllerRef
     new: ControllerRef
+    forced: bool = Field(description="A refusal (unstable at the rig's rate) overridden by force")
+    history: HistoryCounts
+
+
+class DesignState(ControllerRef):
+    """A controller and the design model it was designed from."""
+
+    model: dict[str, Any] = Field(description="The design model's plant parameters, SI")
+
+
+class DesignModelRecord(CommandRecord):
+    """A new design model, and the active controller redesigned from it."""
+
+    command: Literal["design_model"]
+    old: DesignState
+    new: DesignState
     forced: bool = Field(description="A refusal (unstable at the rig's rate) overridden by force")
     history: HistoryCounts
 

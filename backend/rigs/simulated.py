@@ -207,6 +207,10 @@ class SimulatedRig(Rig):
         if self.armed:
             (self.loop.retune if retune else self.loop.switch)(design)
 
+    def _plant_with(self, model: PlantModel) -> PlantModel:
+        """The plant simulated: a design model does not change it."""
+        return self.plant
+
     def _persisting(self) -> tuple[str, str] | None:
         """An active NaN or converter fault, or a reading stuck where the noise should move it."""
         for kind, why in (
@@ -276,7 +280,6 @@ class SimulatedRig(Rig):
         def apply() -> dict[str, Any]:
             old = {**self._plant_params.model_dump(), "noise_std": self.loop.measurement.noise_std}
             self._plant_params = params
-            self._plant_spec = self._plant_spec.model_copy(update={"params": params.model_dump()})
             self.loop.plant = plant
             self.stability = check
             if noise is not None:

@@ -1,0 +1,148 @@
+"""A measured model as a rig's design model: what it changes, and its preview before it is applied.
+
+The parameters come from an identification (:func:`backend.identifications.identified_params`) or are
+given; they are laid over the rig's design model, and the active controller is redesigned from the
+result. The preview judges that design on the measured model itself: the sampled-data check at the
+rig's rate, and a step (10 % of the travel from the present set point, towards the middle, for the
+rig's capture length) of the redesigned controller and of today's, both on the measured model, noise
+free, behind the rig's sensor bandwidth. Applying is :meth:`backend.rigs.rig.Rig.set_design_model`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, Field, ValidationError
+
+from backend.identifications import identified_params
+from backend.records.store import Store
+from backend.replay import MAX_POINTS, StepSummary, step_summary
+from backend.rigs.commands import CommandError
+from backend.rigs.live import LiveRig
+from backend.rigs.manager import RigManager
+from backend.rigs.rig import design_for
+from backend.rigs.schema import Stability
+from simulation.analysis import closed_loop, stability
+from simulation.controllers import ControllerDesign
+from simulation.loop import Loop, Measurement
+from simulation.params import Params, quantity
+from simulation.plants import PLANTS, build_plant
+from simulation.plants.base import PlantModel
+from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError
+
+STEP_SHARE = 0.1
+"""The preview's step, as a share of the travel span."""
+
+
+class DesignModelBody(Params):
+    """The plant parameters the rig's controllers are to be designed from: an identification's, or
+    given (laid over the identification's), SI units."""
+
+    identification: int | None = quantity(
+        None, "", "Use the plant parameters this identification measured", ge=1, le=2**63 - 1
+    )
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Plant parameters laid over the design model (and the identification's), SI",
+    )
+    force: bool = Field(
+        False, description="Run a design unstable at the rig's sample rate anyway (audited as forced)"
+    )
+
+
+class PredictedStep(BaseModel):
+    """A simulated step from the rig's set point, t = 0 at the step."""
+
+    t: list[float] = Field(description="s")
+    position: list[float] = Field(description="m")
+    metrics: StepSummary
+    tripped: bool = Field(description="The simulation diverged")
+
+
+class DesignModelPreview(BaseModel):
+    """What the new design model would change, judged on the measured model before it is applied."""
+
+    changes: dict[str, float] = Field(description="The parameters laid over the design model, SI")
+    model: dict[str, Any] = Field(description="Every design-model parameter after the change, SI")
+    controller: ControllerChoice = Field(description="The active controller, redesigned from the new model")
+    stability: Stability | None = Field(
+        description="The redesigned controller on the measured model at the rig's rate (null: a relay)"
+    )
+    setpoint: float = Field(description="m, the step's target")
+    initial: float = Field(description="m, the rig's set point")
+    redesigned: PredictedStep = Field(description="The redesigned controller on the measured model")
+    today: PredictedStep = Field(description="Today's controller on the measured model")
+
+
+def design_changes(store: Store, rigs: RigManager, rig: LiveRig, body: DesignModelBody) -> dict[str, Any]:
+    """The parameters ``body`` lays over the rig's design model (CommandError naming the field)."""
+    measured: dict[str, Any] = {}
+    if body.identification is not None:
+        measured = identified_params(store, rigs, body.identification, rig)
+    changes = {**measured, **body.params}
+    if not changes:
+        raise CommandError("params", "give an identification or plant parameters")
+    return changes
+
+
+def _step(
+    rig: LiveRig, plant: PlantModel, design: ControllerDesign, initial: float, setpoint: float
+) -> PredictedStep:
+    sensor = getattr(rig.config, "sensor", None)
+    lo, hi = rig.config.travel
+    loop = Loop(
+        plant,
+        design,
+        rig.rate,
+        initial,
+        Measurement(getattr(sensor, "bandwidth", None)),
+        limit=10 * max(abs(lo), abs(hi)),
+    )
+    n = max(2, round(rig.config.capture_post * rig.rate))
+    block = loop.run(np.full(n, setpoint))
+    t, y = block.t - block.t[0], block.position
+    step = max(1, math.ceil(t.size / MAX_POINTS))
+    return PredictedStep(
+        t=t[::step].tolist(),
+        position=np.nan_to_num(y[::step]).tolist(),
+        metrics=step_summary(t, y, setpoint, initial),
+        tripped=block.tripped,
+    )
+
+
+def preview(store: Store, rigs: RigManager, rig: LiveRig, body: DesignModelBody) -> DesignModelPreview:
+    """The preview of ``body`` on ``rig`` (see the module docstring; CommandError naming the field)."""
+    changes = design_changes(store, rigs, rig, body)
+    now = rig.design_model
+    spec = PlantSpec(model=now.model, params={**now.params, **changes})
+    try:
+        plant = build_plant(spec.model, PLANTS[spec.model][0].model_validate(spec.params))
+    except ValidationError as e:
+        first = e.errors()[0]
+        raise CommandError("params." + ".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
+    active = rig.status()["controller"]
+    name, params = active["name"], active["params"]
+    redesigned = design_for(spec, name, params, rig.rate)
+    current = design_for(now, name, params, rig.rate)
+    try:
+        check: dict[str, Any] | None = {
+            **stability(closed_loop(plant, redesigned, rig.rate)),
+            "sample_rate": rig.rate,
+        }
+    except ScenarioError:
+        check = None  # a relay has no linear loop to check
+    lo, hi = rig.config.travel
+    initial = float(rig.setpoint)
+    target = initial + STEP_SHARE * (hi - lo) * (1.0 if initial <= 0.5 * (lo + hi) else -1.0)
+    return DesignModelPreview(
+        changes=changes,
+        model=plant.params.model_dump(mode="json"),
+        controller=ControllerChoice(name=name, params=redesigned.params.model_dump(mode="json")),
+        stability=None if check is None else Stability.model_validate(check),
+        setpoint=target,
+        initial=initial,
+        redesigned=_step(rig, plant, redesigned, initial, target),
+        today=_step(rig, plant, current, initial, target),
+    )
