@@ -168,7 +168,18 @@ def test_estop_all_stops_every_rig_and_reports_one_that_does_not_answer(watched:
 def test_a_dead_loop_process_is_restarted_tripped_until_re_armed_and_audited(
     watched: RunningServer,
 ) -> None:
+    """... and it keeps its channel trigger and its design model (audited as the service's)."""
+    trigger = {
+        "channel": "error",
+        "level": 2e-7,
+        "edge": "rising",
+        "pre": 0.005,
+        "post": 0.02,
+        "mode": "normal",
+    }
     with _client(watched) as http:
+        assert http.put(f"/api/rigs/{RIG}/trigger/config", json=trigger).status_code == 200
+        assert http.put(f"/api/rigs/{RIG}/model", json={"params": {"gain_1": 0.8}}).status_code == 200
         assert http.post(f"/api/rigs/{RIG}/arm").status_code == 200
         old = _status(http)["loop"]["process"]
         os.kill(old, signal.SIGKILL)
@@ -181,6 +192,8 @@ def test_a_dead_loop_process_is_restarted_tripped_until_re_armed_and_audited(
         status = wait_for(restarted, 300.0, "the loop process's restart (it compiles its kernels again)")
         assert status["armed"] is False and status["trip"]["cause"] == "process_exit"
         assert "exit code -9" in status["trip"]["reason"]
+        assert {k: status["trigger"][k] for k in trigger} == trigger and status["trigger"]["fired"] == 0
+        assert status["model_params"]["gain_1"] == 0.8
         health = _health(watched)
         assert health["running"] and health["tripped"] and health["trip_cause"] == "process_exit"
         r = http.post(f"/api/rigs/{RIG}/setpoint", json={"position": 1e-6})
@@ -190,12 +203,20 @@ def test_a_dead_loop_process_is_restarted_tripped_until_re_armed_and_audited(
         )
         assert restart["who"] == "service" and restart["old"]["process"] == old
         assert restart["new"]["process"] == status["loop"]["process"]
+        kept = [
+            a
+            for a in _audit(http)
+            if a["who"] == "service" and a["command"] in ("trigger_config", "design_model")
+        ]
+        assert {a["command"] for a in kept} == {"trigger_config", "design_model"}
         assert http.post(f"/api/rigs/{RIG}/arm").status_code == 200
         assert _status(http)["trip"] is None and _health(watched)["ready"] is True
         sample = http.post(f"/api/rigs/{RIG}/setpoint", json={"position": 1e-6}).json()["sample"]
         assert sample >= 0
         assert http.post(f"/api/rigs/{RIG}/setpoint", json={"position": 0.0}).status_code == 200
         assert http.post(f"/api/rigs/{RIG}/disarm").status_code == 200
+        assert http.delete(f"/api/rigs/{RIG}/trigger/config").status_code == 200
+        assert http.post(f"/api/rigs/{RIG}/controller/undo").status_code == 200  # the configured model
 
 
 def test_anonymous_reads_past_their_rate_get_429_with_retry_after(unwatched: RunningServer) -> None:
