@@ -43,7 +43,7 @@ from simulation.identify.request import (
     summary,
 )
 from simulation.plants import PLANTS
-from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError, check_rate, resolve
+from simulation.scenario import ControllerChoice, ScenarioError, check_rate, resolve
 
 log = logging.getLogger(__name__)
 
@@ -263,10 +263,8 @@ class IdentificationJob:
             if status == "completed":
                 raise _EndError("failed", "less than half of the excitation was recorded")
             return None
-        model = self.rig.plant
-        spec = PlantSpec(model=model.name, params=model.params.model_dump(mode="json"))
-        try:
-            plant, design = resolve(spec, ControllerChoice.model_validate(self.controller))
+        try:  # the design model: what the controller was designed from, and the fit starts from
+            plant, design = resolve(self.rig.design_model, ControllerChoice.model_validate(self.controller))
             done = analyse(self._recording(record), self.signal, plant, design, self.spec)
         except ScenarioError as e:
             raise _EndError("failed", f"the estimate failed: {e}") from None
@@ -357,9 +355,8 @@ def prediction(
     result = IdentifyResult.model_validate(row.result)
     f = np.array([np.nan if v is None else v for v in result.frequencies])
     measured = _complex(result.plant)
-    spec = PlantSpec(model=rig.plant.name, params=rig.plant.params.model_dump(mode="json"))
     try:
-        plant, design = resolve(spec, choice)
+        plant, design = resolve(rig.design_model, choice)
         check_rate(design, row.sample_rate)
         candidate = predict(f, measured, plant, design, row.sample_rate)
     except ScenarioError as e:

@@ -3,6 +3,9 @@
 The recorded plant inputs are replayed into the plant (the compiled kernel, Coulomb friction and
 its stick-slip included) from rest at the first measured position, and the chosen parameters are
 adjusted until the simulated position matches the measured one (``scipy.optimize.least_squares``).
+A plant unstable on its own (the dual solenoid: its magnetic stiffness is negative) drifts away from
+any open-loop replay, so it is replayed in its closed loop instead (:class:`ClosedLoop`): the recorded
+raw set point and excitation drive the controller that ran, on the plant with the trial parameters.
 Each parameter's standard uncertainty is the square root of the diagonal of ``s^2 (J^T J)^-1``
 (J the Jacobian at the solution, ``s^2`` the residual variance), valid for white measurement noise.
 """
@@ -34,6 +37,27 @@ class ParameterFit:
     signal_rms: float
 
 
+@dataclass(frozen=True)
+class ClosedLoop:
+    """What a closed-loop replay runs: the controller that was in the loop, the raw set point of each
+    sample (m) and the excitation added to its outputs (samples x inputs, plant input units)."""
+
+    design: ControllerDesign
+    setpoint: FloatArray
+    injection: FloatArray
+
+
+def replay_closed(
+    plant_name: str, params: Params, loop: ClosedLoop, sample_rate: float, initial: float
+) -> FloatArray:
+    """The position (m) of plant ``plant_name`` with ``params`` in ``loop``, from rest at ``initial`` (m)."""
+    run = Loop(build_plant(plant_name, params), loop.design, sample_rate, initial, limit=np.inf)
+    block = run.run(loop.setpoint, injection=loop.injection)
+    position = np.full(loop.setpoint.shape[0], np.nan)
+    position[: block.position.size] = block.position
+    return position
+
+
 def replay(
     plant_name: str, params: Params, control: FloatArray, sample_rate: float, initial: float
 ) -> FloatArray:
@@ -56,10 +80,12 @@ def fit_parameters(
     control: FloatArray,
     measured: FloatArray,
     sample_rate: float,
+    closed: ClosedLoop | None = None,
 ) -> ParameterFit:
     """Least-squares estimates of the ``free`` parameters of ``plant_name``, starting from ``start``
     (every other parameter held at its value there), from the recorded plant inputs ``control``
-    (samples x inputs) and the measured position ``measured`` (m) at ``sample_rate`` (Hz).
+    (samples x inputs) and the measured position ``measured`` (m) at ``sample_rate`` (Hz); replayed
+    in ``closed`` (the loop the record was taken in) instead of from ``control`` when given.
 
     Raises ValueError naming a parameter that does not exist or is not a number."""
     model = PLANTS[plant_name][0]
@@ -79,7 +105,10 @@ def fit_parameters(
         return start.model_copy(update={n: float(v) for n, v in zip(free, x * scale, strict=True)})
 
     def residual(x: FloatArray) -> FloatArray:
-        sim = replay(plant_name, params_at(x), control, sample_rate, float(y[0]))
+        if closed is None:
+            sim = replay(plant_name, params_at(x), control, sample_rate, float(y[0]))
+        else:
+            sim = replay_closed(plant_name, params_at(x), closed, sample_rate, float(y[0]))
         r = sim - y
         return np.asarray(np.where(np.isfinite(r), r, 1.0))
 

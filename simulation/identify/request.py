@@ -32,12 +32,13 @@ from simulation.identify.experiment import Recording, input_direction, run_excit
 from simulation.identify.margins import Margins as MarginValues
 from simulation.identify.margins import margins
 from simulation.identify.modal_fit import ModalModel, fit_modes
-from simulation.identify.parameter_fit import ParameterFit, fit_parameters
+from simulation.identify.parameter_fit import ClosedLoop, ParameterFit, fit_parameters
 from simulation.identify.predict import LoopPrediction
 from simulation.identify.sampled import (
     ComplexArray,
     closed_loop_response,
     controller_response,
+    plant_linear_model,
     plant_response,
 )
 from simulation.loop import Loop, Measurement
@@ -185,13 +186,24 @@ def check_parameters(fit: FitRequest, plant: PlantModel) -> None:
         raise ScenarioError(f"fit.start.{unknown[0]}", "not among fit.parameters")
 
 
-def _fit_parameters(recording: Recording, plant: PlantModel, fit: FitRequest) -> ParameterFit | None:
-    """The time-domain fit of ``fit.parameters`` to the recording (None when none are asked for)."""
+def _fit_parameters(
+    recording: Recording, plant: PlantModel, design: ControllerDesign, fit: FitRequest
+) -> ParameterFit | None:
+    """The time-domain fit of ``fit.parameters`` to the recording (None when none are asked for),
+    replayed in its closed loop when the plant is unstable on its own at the operating point."""
     if not fit.parameters:
         return None
     start = plant.params.model_copy(update=fit.start)
     control, measured = recording.control, recording.measured
-    return fit_parameters(plant.name, start, fit.parameters, control, measured, recording.sample_rate)
+    direction = input_direction(plant)
+    closed = None
+    if np.max(np.linalg.eigvals(plant_linear_model(plant, design, direction).a).real) > 0:
+        injection = np.zeros_like(control)
+        if recording.injection == "plant_input":
+            injection = np.outer(recording.excitation, direction)
+        closed = ClosedLoop(design, recording.setpoint, injection)
+    rate = recording.sample_rate
+    return fit_parameters(plant.name, start, fit.parameters, control, measured, rate, closed)
 
 
 def analyse(
@@ -219,7 +231,7 @@ def analyse(
         est,
         model,
         of,
-        _fit_parameters(recording, plant, spec.fit),
+        _fit_parameters(recording, plant, design, spec.fit),
         plant_response(plant, design, rate, direction, f),
         closed_loop_response(plant, design, rate, f),
         recording.tripped,

@@ -3,8 +3,10 @@ real server: a piezo rig whose model is the thesis's (5.4) while the stage it si
 from it (a disturbance: what the model does not know). An identification measures the stage, its
 measured model is previewed and applied (``PUT /api/rigs/{id}/model``), the MRZV's reference model
 follows the measured modes, undo returns to the old model; refusals while held, tripped and when the
-redesign is unstable at the rig's rate. Then the predicted loop of the identification with a filter
-stage: a notch changes the predicted loop gain at its frequency by its depth."""
+redesign is unstable at the rig's rate. The predicted loop of the identification with a filter stage:
+a notch changes the predicted loop gain at its frequency by its depth. And the balance-controlled
+solenoid, whose friction drifted from its model's: F_c fitted in the time domain from a live chirp
+(replayed in its closed loop: the solenoid is unstable on its own), then its design model."""
 
 from __future__ import annotations
 
@@ -34,7 +36,30 @@ safe_outputs = [0.0]
 controller = {{ name = "pi", params = {{ kp = {PI["kp"]}, ki = {PI["ki"]} }} }}
 plant = {{ model = "piezo_cruciform", params = {{ zeta_2 = 0.05, gain_1 = 0.7692, gain_2 = 0.2309 }} }}
 sensor = {{ noise_std = 0.5e-9, seed = 2 }}
+
+[[rigs]]
+id = "solenoid"
+sample_rate = 10000.0
+travel = [-1.5e-3, 1.5e-3]
+initial_position = -0.65e-3
+safe_outputs = [0.0, 0.0]
+controller = {{ name = "mrzvb", params = {{}} }}
+plant = {{ model = "dual_solenoid" }}
+sensor = {{ noise_std = 0.5e-6, seed = 1 }}
 """
+FRICTION = 1.3  # m/s^2: Section 7.1.3's largest F_c; the solenoid's model has its 0.72
+CHIRP = {
+    "excitation": {
+        "kind": "chirp",
+        "injection": "setpoint",
+        "amplitude": 3e-4,
+        "f_min": 1.0,
+        "f_max": 30.0,
+        "duration": 4.0,
+        "periods": 1,
+    },
+    "fit": {"modes": 1, "parameters": ["coulomb", "viscous"]},
+}
 PRBS = {
     "excitation": {
         "kind": "prbs",
@@ -160,3 +185,23 @@ def test_the_predicted_loop_includes_the_candidates_filter_stages(
     assert notched[k] - plain[k] == pytest.approx(-depth, abs=1e-6)
     far = np.abs(f - f[k]) > 10 * 0.2 * f[k]
     assert np.max(np.abs(notched[far] - plain[far])) < 1.0  # a notch acts near its frequency only
+
+
+def test_the_solenoids_friction_is_fitted_live_in_the_time_domain_and_becomes_its_model(
+    measured: tuple[StagelabClient, int],
+) -> None:
+    lab, _ = measured
+    lab.disturbance("solenoid", plant={"coulomb": FRICTION})
+    lab.arm("solenoid")
+    try:
+        state = lab.wait_identification(lab.identify("solenoid", CHIRP))
+        assert state["status"] == "completed", state["message"]
+        fitted = state["result"]["parameters"]
+        assert fitted["values"]["coulomb"] == pytest.approx(FRICTION, rel=0.10)  # from the model's 0.72
+        assert fitted["values"]["viscous"] == pytest.approx(18.5, rel=0.10)
+        assert fitted["residual_rms"] < 2 * 0.5e-6  # down to the sensor noise
+        record = lab.use_model("solenoid", state["id"])
+        assert record["new"]["model"]["coulomb"] == fitted["values"]["coulomb"]
+        assert lab.rig("solenoid")["model_params"]["coulomb"] == fitted["values"]["coulomb"]
+    finally:
+        lab.disarm("solenoid")
