@@ -181,7 +181,7 @@ plant = { model = "friction_oscillator", params = { omega_n = 130.0, zeta = 0.05
 sensor = { noise_std = 1e-6, seed = 1 }
 `;
 
-describe("the reference model from a measured plant in headless Chromium", { timeout: 900_000 }, () => {
+describe("the reference model and the rig's model from a measured plant in headless Chromium", { timeout: 900_000 }, () => {
   let stack;
   let folder;
   before(async () => {
@@ -243,6 +243,35 @@ describe("the reference model from a measured plant in headless Chromium", { tim
     assert.equal(await page.locator(".field.pending").count(), 0);
     assert.equal(await page.locator("#params-proposal").isHidden(), true);
     assert.match(await page.textContent("#controller-status"), /^Retune omega_m = [\d.]+, zeta_m = [\d.]+: done/);
+    assert.deepEqual(errors, []);
+    await page.close();
+  });
+
+  test("Use as the rig's model: the measured plant previewed with its predicted step, then the rig's design model", async () => {
+    await service(stack, "PUT", "/api/rigs/oscillator/model", { params: { omega_n: 100, zeta: 0.03 }, force: false }); // the thesis's model
+    const { page, errors } = await openPanel(stack, { login: true, rig: "oscillator" });
+    await page.click("#tab-identify");
+    await waitFor(async () => /#1: completed/.test(await page.textContent("#ident-progress-text")), { timeout: 120_000, what: "identification #1" });
+    await waitFor(async () => !(await page.locator("#ident-model").isDisabled()), { what: "Use as the rig's model enabled" });
+    await page.click("#ident-model");
+    await waitFor(async () => /redesigned from identification #1's model is stable at the rig's rate on the measured model, largest \|z\| 0\.\d+\. Not applied/.test(await page.textContent("#ident-model-status")), { what: "the preview" });
+    const cell = (name, col) => page.textContent(`#ident-model-changes [data-param="${name}"] td:nth-of-type(${col})`);
+    assert.equal(await cell("omega_n", 1), "100");
+    const omega = Number(await cell("omega_n", 2));
+    const zeta = Number(await cell("zeta", 2));
+    console.log(`the oscillator's model from identification #1: omega_n = ${omega} rad/s (130 exact), zeta = ${zeta} (0.05 exact)`);
+    assert.ok(Math.abs(omega / 130 - 1) < 0.005, `omega_n ${omega}`);
+    assert.ok(Math.abs(zeta / 0.05 - 1) < 0.1, `zeta ${zeta}`);
+    assert.equal(await cell("omega_n", 3), "rad/s");
+    assert.deepEqual(await page.locator("#ident-model-steps tbody tr").evaluateAll((r) => r.map((x) => x.dataset.step)), ["today", "redesigned"]);
+    assert.match(await page.textContent("#ident-model-steps caption"), /^Predicted step .* on the measured model$/);
+    assert.equal((await status(page)).model_params.omega_n, 100); // nothing applied yet
+
+    await page.click("#ident-model-apply");
+    await waitFor(async () => /designed from identification #1's model \(mrc redesigned at sample [\d,]+\)/.test(await page.textContent("#ident-model-status")), { what: "the model applied" });
+    const s = await status(page);
+    assert.ok(Math.abs(s.model_params.omega_n / 130 - 1) < 0.005 && s.plant_params.omega_n === 130, JSON.stringify(s.model_params));
+    assert.equal(await page.locator("#ident-model-apply").isHidden(), true);
     assert.deepEqual(errors, []);
     await page.close();
   });

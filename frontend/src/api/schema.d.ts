@@ -470,6 +470,54 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/model/preview": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Preview Design Model
+         * @description What the design model of ``body`` would change, judged on the measured model: the active
+         *     controller redesigned from it, its sampled-data check at the rig's rate, and a step of it and of
+         *     today's controller on the measured model. A pure computation (no rig is touched). 422 names the
+         *     field (``identification``, ``params.zeta_1``).
+         */
+        post: operations["preview_design_model_api_rigs__rig_id__model_preview_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/rigs/{rig_id}/model": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        /**
+         * Set Design Model
+         * @description Design the rig's controllers from the plant parameters of ``body`` (an identification's measured
+         *     model, with ``params`` laid over it): the active controller is redesigned and swapped in at the next
+         *     sample, bumpless; a simulated rig's simulated plant is not changed. Refused while tripped or held by
+         *     a job (409), and (unless ``force``) when the redesigned controller makes the armed loop unstable at
+         *     the rig's rate (409 naming ``controller`` with its largest |z|). Audited as ``design_model``;
+         *     undone and redone with the controller (``/controller/undo``).
+         */
+        put: operations["set_design_model_api_rigs__rig_id__model_put"];
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/estop": {
         parameters: {
             query?: never;
@@ -2056,6 +2104,122 @@ export interface components {
             phase: string;
         };
         /**
+         * DesignModelBody
+         * @description The plant parameters the rig's controllers are to be designed from: an identification's, or
+         *     given (laid over the identification's), SI units.
+         */
+        DesignModelBody: {
+            /**
+             * Identification
+             * @description Use the plant parameters this identification measured
+             */
+            identification?: number | null;
+            /**
+             * Params
+             * @description Plant parameters laid over the design model (and the identification's), SI
+             */
+            params?: {
+                [key: string]: unknown;
+            };
+            /**
+             * Force
+             * @description Run a design unstable at the rig's sample rate anyway (audited as forced)
+             * @default false
+             */
+            force: boolean;
+        };
+        /**
+         * DesignModelPreview
+         * @description What the new design model would change, judged on the measured model before it is applied.
+         */
+        DesignModelPreview: {
+            /**
+             * Changes
+             * @description The parameters laid over the design model, SI
+             */
+            changes: {
+                [key: string]: number;
+            };
+            /**
+             * Model
+             * @description Every design-model parameter after the change, SI
+             */
+            model: {
+                [key: string]: unknown;
+            };
+            /** @description The active controller, redesigned from the new model */
+            controller: components["schemas"]["ControllerChoice"];
+            /** @description The redesigned controller on the measured model at the rig's rate (null: a relay) */
+            stability: components["schemas"]["Stability"] | null;
+            /**
+             * Setpoint
+             * @description m, the step's target
+             */
+            setpoint: number;
+            /**
+             * Initial
+             * @description m, the rig's set point
+             */
+            initial: number;
+            /** @description The redesigned controller on the measured model */
+            redesigned: components["schemas"]["PredictedStep"];
+            /** @description Today's controller on the measured model */
+            today: components["schemas"]["PredictedStep"];
+        };
+        /**
+         * DesignModelRecord
+         * @description A new design model, and the active controller redesigned from it.
+         */
+        DesignModelRecord: {
+            /**
+             * Command
+             * @constant
+             */
+            command: "design_model";
+            /** Who */
+            who: string;
+            old: components["schemas"]["DesignState"];
+            new: components["schemas"]["DesignState"];
+            /**
+             * Sample
+             * @description Rig sample index at which it took effect
+             */
+            sample: number;
+            /**
+             * Time
+             * @description Rig time of that sample, s
+             */
+            time: number;
+            /**
+             * Forced
+             * @description A refusal (unstable at the rig's rate) overridden by force
+             */
+            forced: boolean;
+            history: components["schemas"]["HistoryCounts"];
+        };
+        /**
+         * DesignState
+         * @description A controller and the design model it was designed from.
+         */
+        DesignState: {
+            /** Name */
+            name: string;
+            /**
+             * Params
+             * @description Parameters of the controller's model in the catalog
+             */
+            params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Model
+             * @description The design model's plant parameters, SI
+             */
+            model: {
+                [key: string]: unknown;
+            };
+        };
+        /**
          * Distribution
          * @description One randomly drawn field: ``uniform [low, high]``, ``normal [mean, std]`` or
          *     ``log_uniform [low, high]`` (0 < low), in the field's unit.
@@ -3273,6 +3437,28 @@ export interface components {
             margins: components["schemas"]["Margins"];
         };
         /**
+         * PredictedStep
+         * @description A simulated step from the rig's set point, t = 0 at the step.
+         */
+        PredictedStep: {
+            /**
+             * T
+             * @description s
+             */
+            t: number[];
+            /**
+             * Position
+             * @description m
+             */
+            position: number[];
+            metrics: components["schemas"]["StepSummary"];
+            /**
+             * Tripped
+             * @description The simulation diverged
+             */
+            tripped: boolean;
+        };
+        /**
          * Prediction
          * @description Today's measured loop beside the loop a candidate controller would make with the measured plant.
          */
@@ -3598,7 +3784,7 @@ export interface components {
             run?: number | null;
             /**
              * Identification
-             * @description Replay on the plant parameters this identification fitted in the time domain (fit.parameters)
+             * @description Replay on the plant parameters this identification measured (fit.parameters, or the plant's parameters fitted to its measured plant)
              */
             identification?: number | null;
             /**
@@ -3734,8 +3920,18 @@ export interface components {
              * @description Faults injected now (a simulated rig's)
              */
             faults: string[];
-            /** Plant Params */
+            /**
+             * Plant Params
+             * @description The plant's parameters (a simulated rig's: the plant it simulates), SI
+             */
             plant_params: {
+                [key: string]: unknown;
+            };
+            /**
+             * Model Params
+             * @description The design model's parameters, SI: the plant model the controllers are designed from
+             */
+            model_params: {
                 [key: string]: unknown;
             };
             /**
@@ -6253,6 +6449,76 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["CaptureFull"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    preview_design_model_api_rigs__rig_id__model_preview_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["DesignModelBody"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DesignModelPreview"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    set_design_model_api_rigs__rig_id__model_put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["DesignModelBody"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DesignModelRecord"];
                 };
             };
             /** @description Validation Error */

@@ -4,7 +4,8 @@
 // response, the fitted model and the margins, the recording's downloads, the rig's past identifications,
 // "Use for the shaper" (the service designs a shaper from the fitted closed-loop modes; the design is
 // handed to the Shaper tab), "Use for the reference model" (the fitted plant's dominant mode proposed as
-// the controller's omega_m and zeta_m, in the controller's form, not applied), and the power spectral
+// the controller's omega_m and zeta_m, in the controller's form, not applied), "Use as the rig's model"
+// (the measured plant parameters as the rig's design model, previewed, then applied), and the power spectral
 // density of the recording. The Bode charts exist only while the tab is shown.
 import { ApiError } from "../api/client";
 import type { components } from "../api/schema";
@@ -12,6 +13,7 @@ import { act, setHold, type Context } from "../context";
 import { h, labelled, say } from "../dom";
 import { marginsTable, modelTable, parametersTable } from "../identify/answer-tables";
 import { bodeView, RESPONSES, type ResponseKey } from "../identify/bode-data";
+import { DesignModelView } from "../identify/design-model";
 import { historyLabel, kindText, outcomeText, progressText, rigIdentifications, startBlocked } from "../identify/job";
 import { referenceProposal, type DominantMode } from "../identify/reference-model";
 import { amplitudeUnit, buildRequest, defaultAmplitude, defaultForm, fieldsFor, KINDS, type FieldKey, type IdentifyForm } from "../identify/request";
@@ -56,6 +58,7 @@ export class IdentifyPanel {
   private shaperOut: HTMLElement;
   private referenceButton: HTMLButtonElement;
   private referenceOut: HTMLElement;
+  private model: DesignModelView;
   readonly spectrum: SpectrumView;
   /** The running job followed here, or null. */
   private current: number | null = null;
@@ -175,6 +178,8 @@ export class IdentifyPanel {
     this.referenceButton = h("button", { type: "button", id: "ident-reference", disabled: true, "aria-describedby": "ident-reference-status" }, "Use for the reference model");
     this.referenceButton.addEventListener("click", () => this.useForReference());
     this.referenceOut = h("div", { class: "status-line", role: "status", id: "ident-reference-status" });
+    this.model = new DesignModelView(ctx);
+    this.model.button.addEventListener("click", () => this.shown && void this.model.preview(this.shown.id));
     this.spectrum = new SpectrumView(ctx, "ident", { channel: "position", part: "all" });
     this.element = h(
       "section",
@@ -194,6 +199,7 @@ export class IdentifyPanel {
       this.shaperOut,
       h("div", { class: "field-row" }, this.referenceButton),
       this.referenceOut,
+      this.model.element,
       h("h3", {}, "Spectrum of the recording"),
       this.spectrum.element,
     );
@@ -497,6 +503,7 @@ export class IdentifyPanel {
   /** "Use for the reference model" is enabled when the shown fit gives the active controller's omega_m and
    * zeta_m; else the reason is shown beside it. */
   private updateReference(): void {
+    this.model.update(this.shown);
     const r = this.shown?.result;
     const s = this.ctx.status;
     if (!r || !s) {
