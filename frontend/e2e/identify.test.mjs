@@ -251,7 +251,8 @@ describe("the reference model and the rig's model from a measured plant in headl
     await service(stack, "PUT", "/api/rigs/oscillator/model", { params: { omega_n: 100, zeta: 0.03 }, force: false }); // the thesis's model
     const { page, errors } = await openPanel(stack, { login: true, rig: "oscillator" });
     await page.click("#tab-identify");
-    await waitFor(async () => /#1: completed/.test(await page.textContent("#ident-progress-text")), { timeout: 120_000, what: "identification #1" });
+    await waitFor(async () => (await page.locator('#ident-history option[value="1"]').count()) === 1, { what: "identification #1 listed" });
+    await page.selectOption("#ident-history", "1");
     await waitFor(async () => !(await page.locator("#ident-model").isDisabled()), { what: "Use as the rig's model enabled" });
     await page.click("#ident-model");
     await waitFor(async () => /redesigned from identification #1's model is stable at the rig's rate on the measured model, largest \|z\| 0\.\d+\. Not applied/.test(await page.textContent("#ident-model-status")), { what: "the preview" });
