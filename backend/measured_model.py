@@ -14,7 +14,7 @@ import math
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field
 
 from backend.identifications import identified_params
 from backend.records.store import Store
@@ -22,13 +22,13 @@ from backend.replay import MAX_POINTS, StepSummary, step_summary
 from backend.rigs.commands import CommandError
 from backend.rigs.live import LiveRig
 from backend.rigs.manager import RigManager
-from backend.rigs.rig import design_for
+from backend.rigs.rig import design_for, plant_params_of
 from backend.rigs.schema import Stability
 from simulation.analysis import closed_loop, stability
 from simulation.controllers import ControllerDesign
 from simulation.loop import Loop, Measurement
 from simulation.params import Params, quantity
-from simulation.plants import PLANTS, build_plant
+from simulation.plants import build_plant
 from simulation.plants.base import PlantModel
 from simulation.scenario import ControllerChoice, PlantSpec, ScenarioError
 
@@ -117,11 +117,7 @@ def preview(store: Store, rigs: RigManager, rig: LiveRig, body: DesignModelBody)
     changes = design_changes(store, rigs, rig, body)
     now = rig.design_model
     spec = PlantSpec(model=now.model, params={**now.params, **changes})
-    try:
-        plant = build_plant(spec.model, PLANTS[spec.model][0].model_validate(spec.params))
-    except ValidationError as e:
-        first = e.errors()[0]
-        raise CommandError("params." + ".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
+    plant = build_plant(spec.model, plant_params_of(spec))
     active = rig.status()["controller"]
     name, params = active["name"], active["params"]
     redesigned = design_for(spec, name, params, rig.rate)

@@ -849,7 +849,7 @@ class Rig:
         tripped (a switch, unless it ``restore``s; a new design model) or when it would make the armed
         loop unstable, apply it, keep the history (controller and design model) and audit it."""
         spec = model or self._plant_spec
-        built = self._plant if model is None else build_plant(model.model, _plant_params(model))
+        built = self._plant if model is None else build_plant(model.model, plant_params_of(model))
         loop_plant = self._plant_with(built)
         check = self._sampled_check(design, loop_plant)
         judged = check if loop_plant is built else self._sampled_check(design, built)  # and on the new model
@@ -901,12 +901,7 @@ class Rig:
         The simulated plant of a simulated rig is not changed."""
         with self._tuning:
             spec = self._plant_spec.model_copy(update={"params": {**self._plant_spec.params, **params}})
-            try:
-                _plant_params(spec)
-            except ValidationError as e:
-                first = e.errors()[0]
-                where = ".".join(str(p) for p in first["loc"])
-                raise CommandError(f"params.{where}", str(first["msg"])) from None
+            plant_params_of(spec)
             design = design_for(spec, self.design.name, self.controller_params, self.rate)
             return self._change_controller(
                 "design_model", design, who, force, retune=True, undo=None, model=spec
@@ -1146,7 +1141,7 @@ class Rig:
             "display_unit": self.config.display_unit,
             "faults": [],
             "plant_params": self.plant.params.model_dump(mode="json"),
-            "model_params": _plant_params(self._plant_spec).model_dump(mode="json"),
+            "model_params": plant_params_of(self._plant_spec).model_dump(mode="json"),
             "noise_std": None,
             "loop": {**self.stats.as_dict(), "realtime": self.realtime, "process": os.getpid()},
             "pacing": self.pacing,
@@ -1197,9 +1192,13 @@ def design_for(plant: PlantSpec, name: str, params: dict[str, Any], rate: float)
     return design
 
 
-def _plant_params(spec: PlantSpec) -> Params:
-    """The validated parameters of ``spec`` (pydantic's ValidationError when its model refuses them)."""
-    return PLANTS[spec.model][0].model_validate(spec.params)
+def plant_params_of(spec: PlantSpec) -> Params:
+    """The validated parameters of ``spec``; CommandError naming the refused one (``params.zeta_1``)."""
+    try:
+        return PLANTS[spec.model][0].model_validate(spec.params)
+    except ValidationError as e:
+        first = e.errors()[0]
+        raise CommandError("params." + ".".join(str(p) for p in first["loc"]), str(first["msg"])) from None
 
 
 def finite(value: float) -> float | None:
