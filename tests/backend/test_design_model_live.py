@@ -67,7 +67,7 @@ PRBS = {
         "amplitude": 1e-7,
         "f_min": 20.0,
         "f_max": 4000.0,
-        "duration": 10.0,
+        "duration": 5.0,
     }
 }
 
