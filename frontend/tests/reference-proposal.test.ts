@@ -26,6 +26,7 @@ const STATUS = {
   controller: { name: "mrc", params: { zeta_m: null, omega_m: null, k_mp: 2 } },
   controllers: ["mrc", "mrzv"],
   plant_params: {},
+  model_params: {},
   param_history: { undo: 0, redo: 0 },
 } as unknown as RigStatus;
 

@@ -34,6 +34,7 @@ const STATUS = {
   id: "solenoid-x",
   plant: "dual_solenoid",
   plant_params: {},
+  model_params: {},
   sample_rate: 10000,
   setpoint: 0,
   travel: [-0.001, 0.001],

@@ -137,12 +137,12 @@ export class ControllerPanel {
 
   /** The sampled-data check: is the active design stable at the rig's sample rate, not only in continuous time? */
   private async checkStability(s: RigStatus): Promise<void> {
-    const key = JSON.stringify([s.id, s.controller, s.plant_params, s.sample_rate]);
+    const key = JSON.stringify([s.id, s.controller, s.model_params, s.sample_rate]);
     if (key === this.checkedFor || !this.ctx.isOperator) return;
     this.checkedFor = key;
     try {
       const r = await this.ctx.api.call("post", "/api/analysis/linearize", {
-        body: { plant: { model: s.plant, params: s.plant_params }, controller: { name: s.controller.name, params: s.controller.params }, sample_rate: s.sample_rate },
+        body: { plant: { model: s.plant, params: s.model_params }, controller: { name: s.controller.name, params: s.controller.params }, sample_rate: s.sample_rate },
       });
       if (key !== this.checkedFor) return;
       const rate = `${fmt(s.sample_rate / 1000)} kHz`;

@@ -173,7 +173,7 @@ export class ShaperPanel {
     const s = this.ctx.status;
     if (!s) return;
     const r = (await act(this.out, "Linearise", () =>
-      this.ctx.api.call("post", "/api/analysis/linearize", { body: { plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate } }),
+      this.ctx.api.call("post", "/api/analysis/linearize", { body: { plant: { model: s.plant, params: s.model_params }, controller: s.controller, sample_rate: s.sample_rate } }),
     )) as Linearization | null;
     if (!r) return;
     this.out.textContent += ` — ${r.stable ? "stable" : "UNSTABLE"} in continuous time, ${r.discrete_stable ? "stable" : "UNSTABLE"} at ${fmt(r.sample_rate / 1000)} kHz (largest |z| = ${fmt(r.max_discrete_pole_magnitude, 6)})`;
@@ -189,7 +189,7 @@ export class ShaperPanel {
     const s = this.ctx.status;
     if (this.source === "model") {
       if (!s) return null;
-      return { kind, source: "model", plant: { model: s.plant, params: s.plant_params }, controller: s.controller, sample_rate: s.sample_rate };
+      return { kind, source: "model", plant: { model: s.plant, params: s.model_params }, controller: s.controller, sample_rate: s.sample_rate };
     }
     if (this.source === "identification") {
       if (this.identification === null) return null;
@@ -333,7 +333,7 @@ export class ShaperPanel {
     const delay = shaper.times[shaper.times.length - 1];
     const duration = Math.min(2, Math.max(0.05, 20 * delay));
     const scenario = {
-      plant: { model: s.plant, params: s.plant_params },
+      plant: { model: s.plant, params: s.model_params },
       controller: { name: s.controller.name, params: { ...s.controller.params, ...this.params(shaper) } },
       initial_position: s.setpoint,
       setpoint: target,
