@@ -64,7 +64,7 @@ class PredictedStep(BaseModel):
 class DesignModelPreview(BaseModel):
     """What the new design model would change, judged on the measured model before it is applied."""
 
-    changes: dict[str, float] = Field(description="The parameters laid over the design model, SI")
+    changes: dict[str, Any] = Field(description="The parameters laid over the design model, SI")
     model: dict[str, Any] = Field(description="Every design-model parameter after the change, SI")
     controller: ControllerChoice = Field(description="The active controller, redesigned from the new model")
     stability: Stability | None = Field(

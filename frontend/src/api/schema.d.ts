@@ -2138,7 +2138,7 @@ export interface components {
              * @description The parameters laid over the design model, SI
              */
             changes: {
-                [key: string]: number;
+                [key: string]: unknown;
             };
             /**
              * Model

@@ -98,7 +98,7 @@ export class DesignModelView {
         { "data-param": name },
         h("th", { scope: "row" }, name),
         h("td", {}, typeof today === "number" ? fmt(today, 5) : "–"),
-        h("td", { "data-col": "measured" }, fmt(value, 5)),
+        h("td", { "data-col": "measured" }, typeof value === "number" ? fmt(value, 5) : String(value)),
         h("td", {}, unit),
       );
     });
