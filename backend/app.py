@@ -19,6 +19,7 @@ from backend import messages, stream
 from backend.api import (
     audit,
     captures,
+    design_model,
     estop,
     experiments,
     identifications,
@@ -186,6 +187,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(session.router)
     app.include_router(rigs.router)
+    app.include_router(design_model.router)
     app.include_router(estop.router)
     app.include_router(offline.router)
     app.include_router(shapers.router)
