@@ -13,7 +13,14 @@ from typing import Any, TypeVar
 from pydantic import Field, ValidationError
 
 from simulation import filters
-from simulation.controllers import CONTROLLERS, ControllerDesign, LoopMismatchError, build_controller
+from simulation.controllers import (
+    CONTROLLERS,
+    ControllerDesign,
+    DualStageDesign,
+    LoopMismatchError,
+    build_controller,
+    build_dual_stage,
+)
 from simulation.params import Params, quantity
 from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
@@ -100,17 +107,34 @@ def resolve_plant(plant: PlantSpec) -> PlantModel:
         raise ScenarioError("plant.params", str(e)) from None
 
 
-def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
-    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
+def _controller_params(model: PlantModel, controller: ControllerChoice) -> Params:
+    """The validated parameters of a controller of a built plant; ScenarioError names the bad field."""
     specs = CONTROLLERS[model.name]
     if controller.name not in specs:
         raise ScenarioError(
             "controller.name",
             f"unknown controller {controller.name!r} for {model.name}; known: {', '.join(specs)}",
         )
-    ctrl_params = validate_model(specs[controller.name].params, controller.params, "controller.params.")
+    return validate_model(specs[controller.name].params, controller.params, "controller.params.")
+
+
+def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
+    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
+    ctrl_params = _controller_params(model, controller)
     try:
         return build_controller(model, controller.name, ctrl_params)
+    except LoopMismatchError as e:
+        raise ScenarioError("controller.name", str(e)) from None
+    except ValueError as e:
+        raise _named(e, ctrl_params) from None
+
+
+def resolve_dual_stage(model: PlantModel, controller: ControllerChoice) -> DualStageDesign:
+    """Validate and build a dual-stage controller of a built plant (``hybrid_xy``); ScenarioError names
+    the bad field."""
+    ctrl_params = _controller_params(model, controller)
+    try:
+        return build_dual_stage(model, controller.name, ctrl_params)
     except LoopMismatchError as e:
         raise ScenarioError("controller.name", str(e)) from None
     except ValueError as e:

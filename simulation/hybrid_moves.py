@@ -40,9 +40,10 @@ def axis_of(channel: Channel) -> int:
     return AXES.index(channel.measure[-1])
 
 
-def setpoints(design: DualStageDesign, target: tuple[float, float], samples: int) -> FloatArray:
-    """Each channel's set point (samples x channels, m): the target's on the axis it reads."""
-    return np.tile([target[axis_of(ch)] for ch in design.channels], (samples, 1))
+def setpoints(design: DualStageDesign, targets: FloatArray) -> FloatArray:
+    """Each channel's set point (samples x channels, m) from the target's (samples x 2: x, y, m): the
+    target's on the axis it reads."""
+    return np.column_stack([targets[:, axis_of(ch)] for ch in design.channels])
 
 
 def alone(design: DualStageDesign, stage: str) -> DualStageDesign:
@@ -75,6 +76,40 @@ class MoveResult:
         return self.tracking.x.settling_time, self.tracking.y.settling_time
 
 
+def run(
+    plant: PlantModel,
+    design: DualStageDesign,
+    targets: FloatArray,
+    at: tuple[float, float] | None = None,
+    band: float = 10e-9,
+    active: FloatArray | None = None,
+    seed: int = 0,
+) -> MoveResult:
+    """Run the target's set points ``targets`` (samples x 2: x, y, m; one per base-rate sample from t = 0)
+    from rest with the coarse stages at ``at`` (m; None: the first set point) and measure the tracking:
+    settling into ``+-band`` (m) of the last set point, the errors over the samples where ``active`` (a
+    mask; None: all) is true. A run cut short by a trip is measured up to the trip."""
+    params = plant.params
+    assert isinstance(params, hx.HybridXYParams)
+    loop = start(plant, design, (float(targets[0, 0]), float(targets[0, 1])) if at is None else at, seed)
+    block = loop.run(setpoints(design, targets))
+    done = len(block.t)
+    positions = np.column_stack([block.outputs[f"position_{axis}"] for axis in AXES])
+    fine = np.column_stack([block.outputs[f"fine_{axis}"] for axis in AXES])
+    mask = None if active is None else active[:done]
+    tracking = tracking_metrics(block.t, targets[:done], positions, band=band, active=mask, fine=fine)
+    retries = [
+        sum(
+            int(loop.controller_state(k)[kernel.RS_COUNT])
+            for k, ch in enumerate(design.channels)
+            if ch.design.kind == kernel.CTRL_RETRY and axis_of(ch) == i
+        )
+        for i in range(2)
+    ]
+    at_rest = fine[-1] / np.array(hx.fine_range(params))
+    return MoveResult(block, tracking, (float(at_rest[0]), float(at_rest[1])), (retries[0], retries[1]))
+
+
 def move(
     plant: PlantModel,
     design: DualStageDesign,
@@ -86,27 +121,8 @@ def move(
 ) -> MoveResult:
     """Step the target from ``at`` to ``target`` (m) at t = 0 and run ``duration`` s; settling into
     ``+-band`` (m) of the target."""
-    params = plant.params
-    assert isinstance(params, hx.HybridXYParams)
-    loop = start(plant, design, at, seed)
-    samples = round(duration * BASE_RATE)
-    block = loop.run(setpoints(design, target, samples))
-    stroke = hx.fine_range(params)
-    positions = np.column_stack([block.outputs[f"position_{axis}"] for axis in AXES])
-    fine = np.column_stack([block.outputs[f"fine_{axis}"] for axis in AXES])
-    tracking = tracking_metrics(
-        block.t, np.broadcast_to(target, positions.shape), positions, band=band, fine=fine
-    )
-    retries = [
-        sum(
-            int(loop.controller_state(k)[kernel.RS_COUNT])
-            for k, ch in enumerate(design.channels)
-            if ch.design.kind == kernel.CTRL_RETRY and axis_of(ch) == i
-        )
-        for i in range(2)
-    ]
-    at_rest = fine[-1] / np.array(stroke)
-    return MoveResult(block, tracking, (float(at_rest[0]), float(at_rest[1])), (retries[0], retries[1]))
+    targets = np.tile(np.array(target, dtype=float), (round(duration * BASE_RATE), 1))
+    return run(plant, design, targets, at, band, seed=seed)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from simulation.catalog import (
     ControllerChoice,
@@ -30,6 +30,8 @@ from simulation.params import Params, quantity
 from simulation.plants.base import FloatArray, PlantModel
 
 MAX_SAMPLES = 50_000_000
+MULTI_AXIS = ("hybrid_xy",)
+"""Plants whose scenarios are two-axis (:mod:`simulation.hybrid_scenario`)."""
 
 
 class SensorSpec(Params):
@@ -54,6 +56,13 @@ class Scenario(Params):
     sensor: SensorSpec = Field(default_factory=SensorSpec, description="Sensor in the loop")
     max_trace_points: int = quantity(20_000, "", "Traces are decimated to at most this many samples", ge=2)
     include_traces: bool = quantity(True, "", "Return the traces (False: metrics only, for sweeps)")
+
+    @field_validator("setpoint", mode="before")
+    @classmethod
+    def _one_axis(cls, value: Any) -> Any:
+        if isinstance(value, (list, tuple)):
+            raise ValueError(f"a number (m) for a single-axis plant; [x, y] is for {', '.join(MULTI_AXIS)}")
+        return value
 
 
 @dataclass(frozen=True)
@@ -96,15 +105,19 @@ def run_block(prepared: Prepared) -> Block:
     return loop.run(np.full(n, s.setpoint))
 
 
+def growing(error: FloatArray) -> bool:
+    """True when ``|error|`` in its last fifth exceeds everything before it (a diverging run)."""
+    e = np.abs(error)
+    tail = max(1, len(e) // 5)
+    return len(e) > 10 and float(e[-tail:].max()) > 1.0001 * float(e[:-tail].max())
+
+
 def is_stable(block: Block, setpoint: float) -> bool:
     """False when the run tripped, or when the error in its last fifth exceeds everything before it."""
-    e = np.abs(block.position - setpoint)
-    tail = max(1, len(e) // 5)
-    growing = len(e) > 10 and float(e[-tail:].max()) > 1.0001 * float(e[:-tail].max())
-    return not block.tripped and not growing
+    return not block.tripped and not growing(block.position - setpoint)
 
 
-def _clean(a: FloatArray | None, step: int) -> list[Any] | None:
+def clean(a: FloatArray | None, step: int) -> list[Any] | None:
     if a is None:
         return None
     values: list[Any] = np.where(np.isfinite(a[::step]), a[::step], 0.0).tolist()
@@ -226,11 +239,11 @@ def result(prepared: Prepared, block: Block) -> dict[str, Any]:
             "amplitudes": prepared.design.shaper.amplitudes.tolist(),
         },
         "traces": {
-            "t": _clean(block.t, step),
-            "position": _clean(block.position, step),
-            "command": _clean(block.command, step),
-            "model_position": _clean(block.model_position, step),
-            "control": _clean(block.control, step),
+            "t": clean(block.t, step),
+            "position": clean(block.position, step),
+            "command": clean(block.command, step),
+            "model_position": clean(block.model_position, step),
+            "control": clean(block.control, step),
         }
         if s.include_traces
         else dict.fromkeys(("t", "position", "command", "model_position", "control")),
@@ -238,6 +251,13 @@ def result(prepared: Prepared, block: Block) -> dict[str, Any]:
 
 
 def run_scenario(data: dict[str, Any]) -> dict[str, Any]:
-    """Validate, simulate and summarise one scenario (the public JSON contract)."""
+    """Validate, simulate and summarise one scenario (the public JSON contract): a plant of
+    :data:`MULTI_AXIS` by :func:`simulation.hybrid_scenario.run_hybrid` (its result a
+    ``HybridScenarioResult``), any other as one axis (:class:`ScenarioResult`)."""
+    plant = data.get("plant") if isinstance(data, dict) else None
+    if isinstance(plant, dict) and plant.get("model") in MULTI_AXIS:
+        from simulation.hybrid_scenario import run_hybrid  # it builds on this module
+
+        return run_hybrid(data)
     prepared = prepare(data)
     return result(prepared, run_block(prepared))
