@@ -8,16 +8,21 @@ import numpy as np
 
 from reproduce.report import Context, Section, figure, fmt, table
 from simulation.controllers import CONTROLLERS, build_dual_stage
-from simulation.controllers.dual_stage import FOTONIC_RESOLUTION
-from simulation.hybrid_moves import CASES, MoveResult, alone, friction_monte_carlo, move, tally
+from simulation.controllers.dual_stage import BASE_RATE, FOTONIC_RESOLUTION
+from simulation.hybrid_moves import CASES, MoveResult, alone, friction_monte_carlo, move, run, tally
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
+from simulation.plants import piezo_cruciform as pz
+from simulation.trajectories import RasterSpec, raster
 
 HEADING = "Section 6.1 / Chapter 8: the hybrid XY stage under dual-stage control"
 MOVES = {"1 mm step on x": (1e-3, 0.0), "(1 mm, 0.5 mm) diagonal": (1e-3, 0.5e-3)}
 DESIGNS = ("mrzvb_pi", "split")
 DURATION = 0.2  # s of stage time per move
 GOAL = 0.1  # s: issue 13's settling goal into +-10 nm
+RASTER = 20e-6  # m: the raster's square field (issue 13, item 7)
+LINE_RATE = 10.0  # lines/s
+LINES = 20  # lines over the field
 
 
 def _error(value: float) -> str:
@@ -88,8 +93,34 @@ def section(ctx: Context) -> Section:
             ]
         )
 
-    fig, ax = figure(1, 2, width=11.0, height=4.2)
-    a, b = ax[0, 0], ax[0, 1]
+    lines = ctx.pick(LINES, 4)  # quick: the field's first 4 lines (its error repeats every line pair)
+    pitch = RASTER / (LINES - 1)
+    spec = RasterSpec(width=RASTER, height=pitch * (lines - 1), line_rate=LINE_RATE, lines=lines)
+    path = raster(spec, BASE_RATE)
+    scans = {}
+    raster_rows = []
+    for name in DESIGNS:
+        defaults = CONTROLLERS["hybrid_xy"][name].params()
+        for retry, ctrl in (("on", defaults), ("off", defaults.model_copy(update={"retry_pulse": 0.0}))):
+            scan = run(plant, build_dual_stage(plant, name, ctrl), path.setpoints, active=path.active)
+            scans[name, retry] = scan
+            tr = scan.tracking
+            raster_rows.append(
+                [
+                    name,
+                    retry,
+                    _error(tr.rms_error),
+                    _error(tr.peak_error),
+                    *(f"{_error(a.rms_error)} / {_error(a.peak_error)}" for a in (tr.x, tr.y)),
+                    *(fmt(a.fine_share, ".2f") for a in (tr.x, tr.y)),
+                ]
+            )
+    speed = float(np.max(np.abs(np.diff(path.setpoints[:, 0])))) * BASE_RATE
+    fine = CONTROLLERS["hybrid_xy"][DESIGNS[0]].params().fine
+    lag = speed / (fine.ki * pz.dc_gain(params.fine_x))
+
+    fig, ax = figure(1, 3, width=15.0, height=4.2)
+    a, b, c = ax[0, 0], ax[0, 1], ax[0, 2]
     step = "1 mm step on x"
     for label in (DESIGNS[0], DESIGNS[1], "solenoid alone (MRZVB + retries)", "piezo alone (PI)"):
         r = runs[label, step]
@@ -111,7 +142,16 @@ def section(ctx: Context) -> Section:
     b.set_title(f"{DESIGNS[0]}: the two stages share the move")
     b.legend(fontsize=7)
     b.grid(True, alpha=0.3)
-    image = ctx.save(fig, "hybrid_dual_stage", "Dual-stage moves of the hybrid stage")
+    c.plot(path.setpoints[:, 0] * 1e6, path.setpoints[:, 1] * 1e6, "k", lw=0.6, label="set point")
+    for name in DESIGNS:
+        out = scans[name, "on"].block.outputs
+        c.plot(out["position_x"] * 1e6, out["position_y"] * 1e6, lw=0.8, label=f"target, {name}")
+    c.set_xlabel("x (µm)")
+    c.set_ylabel("y (µm)")
+    c.set_title(f"{RASTER * 1e6:.0f} µm raster at {LINE_RATE:.0f} lines/s, {lines} of {LINES} lines")
+    c.legend(fontsize=7)
+    c.grid(True, alpha=0.3)
+    image = ctx.save(fig, "hybrid_dual_stage", "Dual-stage moves and a raster of the hybrid stage")
 
     body = (
         "The thesis names the integrated stage of Figure 6.1 as future work (Chapter 8) and never tests it; "
@@ -130,6 +170,32 @@ def section(ctx: Context) -> Section:
         + f"\n\nSlowest dual-stage settling into ±10 nm: {slowest * 1e3:.1f} ms (goal {GOAL * 1e3:.0f} ms). "
         "'fine at rest' is the fine stage's displacement at the end as a share of its range (the "
         "claim keeps it within 80 %).\n\n"
+        + f"\n\n**Raster**: a {RASTER * 1e6:.0f} µm x {RASTER * 1e6:.0f} µm field, {LINES} lines along x "
+        f"(pitch {_error(pitch)}; run here: its first {lines}) at {LINE_RATE:.0f} lines/s (line and "
+        "turnaround 0.1 s; `simulation.trajectories.raster` at its "
+        f"default limits, line speed {speed * 1e3:.3g} mm/s), the target's error over the lines (not the "
+        "turnarounds), the designs at their defaults and with the coarse retries off (`retry_pulse` 0). "
+        "'fine share' is the fine stage's displacement range over the target's per axis. Along a line the "
+        "fine loop (integral action only by default: K_p = 0, K_i = "
+        f"{fine.ki:g} under a 150 Hz low-pass) runs behind by v / (K_i g) = {_error(lag)} (g the (5.4) "
+        "actuator's DC gain); the field fits in the fine stage's range, and the coarse stage, at this line "
+        "speed, sticks (the thesis's Coulomb friction) until its error passes the retry band: the retry "
+        "pulse then jumps it by micrometres, which the fine loop takes out slowly, and those jumps are "
+        "the peaks. Without retries the coarse stage stays put and the fine stage scans the field alone.\n\n"
+        + table(
+            [
+                "design",
+                "coarse retries",
+                "RMS error (vector)",
+                "peak error (vector)",
+                "x RMS / peak",
+                "y RMS / peak",
+                "fine share x",
+                "fine share y",
+            ],
+            raster_rows,
+        )
+        + "\n\n"
         + image
         + f"\n\n**Friction Monte Carlo** ({draws} seeded draws, 1 mm step on x, {DURATION * 1e3:.0f} ms): "
         "the x solenoid's F_c uniform in 0.5-1.6 m/s² and F_s = F_c + uniform 0-0.8 m/s². Each draw runs "
