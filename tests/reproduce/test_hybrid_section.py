@@ -1,4 +1,5 @@
-"""The report's hybrid-stage section: its tables carry the measured moves and the Monte Carlo's counts."""
+"""The report's hybrid-stage section: its tables carry the measured moves, the raster and the Monte Carlo's
+counts."""
 
 from __future__ import annotations
 
@@ -29,5 +30,17 @@ def test_the_hybrid_section_reports_each_move_and_each_monte_carlo_case(tmp_path
     for r in counts:
         n = [int(m) for m in re.findall(r"(\d+) \(\d+ %\)", r)]
         assert sum(n) == 50  # quick: 50 draws, each in one case
+    # the raster (quick: its first 4 lines): each design with and without coarse retries; without them the
+    # fine stage scans alone (share 1.00) within a micrometre, and the retries' jumps are the peaks
+    scans = {
+        (c[0], c[1]): c
+        for r in rows
+        if (c := [x.strip() for x in r.strip("|").split("|")])[1] in ("on", "off")
+    }
+    assert set(scans) == {(d, retry) for d in hybrid.DESIGNS for retry in ("on", "off")}
+    for d in hybrid.DESIGNS:
+        off, on = scans[d, "off"], scans[d, "on"]
+        assert off[2].endswith(" nm") and float(off[2][:-3]) < 1000 and off[6:8] == ["1.00", "1.00"]
+        assert on[3].endswith("µm") and float(on[3][:-3]) > 3
     assert ctx.figures and ctx.figures[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not ctx.findings  # the goal is met, so nothing to record
