@@ -13,7 +13,7 @@ from backend.api.deps import unprocessable
 from backend.auth import Operator, Reader
 from simulation.analysis import Linearization, linearize
 from simulation.catalog import ScenarioError, describe
-from simulation.scenario import ScenarioResult, run_scenario
+from simulation.scenario import MULTI_AXIS, ScenarioResult, run_scenario
 
 router = APIRouter(prefix="/api", tags=["offline"])
 
@@ -68,8 +68,19 @@ async def _offline(work: Callable[[Any], dict[str, Any]], data: dict[str, Any]) 
 
 @router.post("/simulations", response_model=ScenarioResult, response_model_exclude_unset=True)
 async def simulate(who: Operator, scenario: dict[str, Any] = Body(...)) -> dict[str, Any]:  # noqa: B008
-    """Run a scenario (the library's JSON contract) offline, as fast as possible."""
-    return await _offline(run_scenario, scenario)
+    """Run a scenario (the library's JSON contract) offline, as fast as possible; one axis only."""
+    return await _offline(_one_axis, scenario)
+
+
+def _one_axis(data: Any) -> dict[str, Any]:
+    """``run_scenario`` of a single-axis scenario; a two-axis plant is refused naming ``plant.model`` (its
+    ``HybridScenarioResult`` is not this route's answer: ``stagelab simulate`` or ``run_scenario`` run it)."""
+    plant = data.get("plant") if isinstance(data, dict) else None
+    if isinstance(plant, dict) and plant.get("model") in MULTI_AXIS:
+        raise ScenarioError(
+            "plant.model", f"{plant['model']} is two-axis: run it with `stagelab simulate` or run_scenario"
+        )
+    return run_scenario(data)
 
 
 @router.post("/analysis/linearize", response_model=Linearization)

@@ -126,6 +126,18 @@ def test_non_finite_numbers_are_a_422_naming_the_field(
         assert status["trip"] is None, status  # nothing reached the rig
 
 
+def test_a_two_axis_scenario_on_the_one_axis_route_is_a_422_naming_the_plant(
+    stagelab_server: tuple[str, str],
+) -> None:
+    base_url, token = stagelab_server
+    body = {"plant": {"model": "hybrid_xy"}, "controller": {"name": "split"}, "setpoint": [1e-6, 0.0]}
+    answer = httpx.post(
+        f"{base_url}/api/simulations", json=body, headers={"Authorization": f"Bearer {token}"}, timeout=30
+    )
+    assert answer.status_code == 422, answer.text
+    assert ["body", "plant", "model"] in _locs(answer), answer.text
+
+
 def test_a_huge_linearization_gain_is_a_422_naming_it(stagelab_server: tuple[str, str]) -> None:
     base_url, token = stagelab_server
     body = {"plant": {"model": "piezo_cruciform"}, "controller": {"name": "pi", "params": {"kp": 1e308}}}
