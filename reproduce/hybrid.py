@@ -8,7 +8,7 @@ import numpy as np
 
 from reproduce.report import Context, Section, figure, fmt, table
 from simulation.controllers import CONTROLLERS, build_dual_stage
-from simulation.controllers.dual_stage import BASE_RATE, FOTONIC_RESOLUTION
+from simulation.controllers.dual_stage import BASE_RATE, FOTONIC_RESOLUTION, fine_pi
 from simulation.hybrid_moves import CASES, MoveResult, alone, friction_monte_carlo, move, run, tally
 from simulation.plants import build_plant
 from simulation.plants import hybrid_xy as hx
@@ -116,7 +116,7 @@ def section(ctx: Context) -> Section:
                 ]
             )
     speed = float(np.max(np.abs(np.diff(path.setpoints[:, 0])))) * BASE_RATE
-    fine = CONTROLLERS["hybrid_xy"][DESIGNS[0]].params().fine
+    fine = fine_pi()  # both designs' default fine loop
     lag = speed / (fine.ki * pz.dc_gain(params.fine_x))
 
     fig, ax = figure(1, 3, width=15.0, height=4.2)
