@@ -93,7 +93,7 @@ def section(ctx: Context) -> Section:
             ]
         )
 
-    lines = ctx.pick(LINES, 4)  # quick: the field's first 4 lines (its error repeats every line pair)
+    lines = ctx.pick(LINES, 4)  # quick: the field's first 4 lines (x's error repeats every line pair)
     pitch = RASTER / (LINES - 1)
     spec = RasterSpec(width=RASTER, height=pitch * (lines - 1), line_rate=LINE_RATE, lines=lines)
     path = raster(spec, BASE_RATE)
@@ -170,7 +170,7 @@ def section(ctx: Context) -> Section:
         + f"\n\nSlowest dual-stage settling into ±10 nm: {slowest * 1e3:.1f} ms (goal {GOAL * 1e3:.0f} ms). "
         "'fine at rest' is the fine stage's displacement at the end as a share of its range (the "
         "claim keeps it within 80 %).\n\n"
-        + f"\n\n**Raster**: a {RASTER * 1e6:.0f} µm x {RASTER * 1e6:.0f} µm field, {LINES} lines along x "
+        + f"**Raster**: a {RASTER * 1e6:.0f} µm x {RASTER * 1e6:.0f} µm field, {LINES} lines along x "
         f"(pitch {_error(pitch)}; run here: its first {lines}) at {LINE_RATE:.0f} lines/s (line and "
         "turnaround 0.1 s; `simulation.trajectories.raster` at its "
         f"default limits, line speed {speed * 1e3:.3g} mm/s), the target's error over the lines (not the "
