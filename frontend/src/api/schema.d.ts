@@ -571,7 +571,7 @@ export interface paths {
         put?: never;
         /**
          * Simulate
-         * @description Run a scenario (the library's JSON contract) offline, as fast as possible.
+         * @description Run a scenario (the library's JSON contract) offline, as fast as possible; one axis only.
          */
         post: operations["simulate_api_simulations_post"];
         delete?: never;
