@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-from reproduce import chapter3, chapter4, chapter5, chapter7, hybrid, inventory, phase_plane
+from reproduce import chapter3, chapter4, chapter5, chapter7, hybrid, inventory, phase_plane, piezo_hysteresis
 from reproduce.report import Context, Section
 
 __all__ = ["write_report"]
@@ -41,6 +41,7 @@ def write_report(out: Path, quick: bool = False) -> Path:
     body += s4
     body += timed("Chapter 5", lambda: chapter5.sections(ctx))
     body += timed("Chapter 7", lambda: chapter7.sections(ctx, zvoo))
+    body.append(timed("Piezo hysteresis", lambda: piezo_hysteresis.section(ctx)))
     body.append(timed("Hybrid stage", lambda: hybrid.section(ctx)))
     findings = "\n".join(f"{i}. {text}" for i, text in enumerate(ctx.findings, 1))
     total = time.perf_counter() - start

@@ -42,6 +42,7 @@ PI_GRID = "Table 5.2"
 SHAPERS_5 = "Tables 5.3 and 5.4"
 PIEZO_77 = "Table 7.7:"
 SHAPED = "Figures 7.11-7.13:"
+HYSTERESIS = "Figures 7.19 and 7.20:"
 
 ITEMS: tuple[Item, ...] = (
     Item("Figure 1.1", "Converse effects on the cruciform actuator", "illustration",
@@ -129,11 +130,10 @@ ITEMS: tuple[Item, ...] = (
     Item("Figure 7.17", "MRZV on the piezo at 1 µm", "compared", PIEZO_77),
     Item("Figure 7.18", "MRZV on the piezo at 1.2 µm", "compared", PIEZO_77),
     Item("Figure 7.19", "Hysteresis of the open-loop piezo", "not reproduced",
-         "the plant's Bouc-Wen hysteresis has no parameters fitted to the thesis's stage (the third "
-         "repeat of Table 7.7 turns on an uncalibrated one); a fit needs the figure's data, which the "
-         "thesis prints only as a plot"),
-    Item("Figure 7.20", "MRZV steady state at several set points", "not reproduced",
-         "the same uncalibrated hysteresis as Figure 7.19"),
+         "the thesis prints no drive amplitude, frequency or loop width; the Figures 7.19 and 7.20 section "
+         "draws the loop of a Bouc-Wen fitted to Table 7.7's 2-mode ZV steady states, with nothing to check "
+         "it against"),
+    Item("Figure 7.20", "MRZV steady state at several set points", "compared", HYSTERESIS),
     Item("Table 7.1", "ZV shaper parameters (experimental)", "not reproduced",
          "its t2 of 0.034/0.048/0.058 s were retuned by hand on the stage; the report designs t2 from "
          "simulated peak times (Table 4.1's section, which lists the difference)"),

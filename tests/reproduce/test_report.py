@@ -51,6 +51,7 @@ HEADINGS = [
     "Table 7.4:",
     "Table 7.5:",
     "Table 7.7:",
+    "Figures 7.19 and 7.20:",
     "Section 6.1 / Chapter 8: the hybrid XY stage",
     "Where the simulation and the thesis disagree",
     "Every table and figure of the thesis",
