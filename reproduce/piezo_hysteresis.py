@@ -6,7 +6,7 @@ steady state at several set points) are plots only, with no drive amplitude, fre
 no model is fitted (Section 1.2.4 names Bouc-Wen among six). What it prints is the effect: Section 7.2.2
 blames the 2-mode ZV's set-point-dependent steady-state error (Table 7.7: +0.0232, -0.0165, -0.0473 µm at
 0.5, 1, 1.2 µm) on hysteresis that "may change with the amplitude of the drive voltage", and Section 7.2.3
-says MRZV removes it (0.0002, -0.0002, 0.0044 µm). The fit (``python -m reproduce.piezo_hysteresis``):
+says MRZV removes it (0.0002, -0.0002, 0.0044 µm). The fit (``python -m reproduce.fit_hysteresis``):
 Bouc-Wen alpha and beta = gamma (the plant's symmetric form) minimising the 2-mode ZV's simulated minus
 measured steady state ``y/r`` at the three set points (three numbers, two parameters). Judged on what was
 not fitted: the 2-mode ZV's RMSE and settling time, and MRZV's steady states relative to 1 µm.
@@ -14,11 +14,8 @@ not fitted: the 2-mode ZV's RMSE and settling time, and MRZV's steady states rel
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -251,7 +248,7 @@ def section(ctx: Context) -> Section:
         "2-mode ZV steady states, which change with the set point (Section 7.2.2 blames hysteresis). "
         "Fitted: Bouc-Wen alpha and beta = gamma on the identified model (5.4), so that the 2-mode ZV's "
         "steady state y/r at 0.5, 1 and 1.2 µm equals the experiment's (noise-free steps from rest at 1 MHz, "
-        f"{DURATION:g} s records; rerun with `python -m reproduce.piezo_hysteresis`). Three numbers, two "
+        f"{DURATION:g} s records; rerun with `python -m reproduce.fit_hysteresis`). Three numbers, two "
         "parameters. Predicted, not fitted: the ZV's RMSE and settling time, and MRZV's. 'without' is (5.4) "
         "with no hysteresis.\n\n"
         + fit_table
@@ -271,15 +268,3 @@ def section(ctx: Context) -> Section:
         "\n\n" + _figure(ctx, loops, rel)
     )
     return Section(HEADING, body)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Rerun the fit and print it as JSON."""
-    parser = argparse.ArgumentParser(description="Fit the piezo's Bouc-Wen hysteresis to Table 7.7's ZV.")
-    parser.parse_args(argv)
-    print(json.dumps(asdict(fit(Context(out=Path("."), quick=False))), indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

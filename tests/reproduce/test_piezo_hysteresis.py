@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import io
+import json
+from contextlib import redirect_stdout
+
 import numpy as np
 import pytest
 
+from reproduce import fit_hysteresis
 from reproduce import piezo_hysteresis as ph
 from reproduce.chapter7 import PZ_SETPOINTS, THESIS_77
 from reproduce.report import Context
@@ -12,8 +17,13 @@ from reproduce.report import Context
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[ph.HysteresisFit, ph.SteadyStates]:
+    """The fit as its command prints it, and the steps at Table 7.7's set points with it."""
+    out = io.StringIO()
+    with redirect_stdout(out):
+        assert fit_hysteresis.main([]) == 0
+    printed = json.loads(out.getvalue())
+    f = ph.HysteresisFit(**{**printed, "residuals": tuple(printed["residuals"])})
     ctx = Context(out=tmp_path_factory.mktemp("hysteresis"), quick=True)
-    f = ph.fit(ctx)
     return f, ph.steady_states(ctx, f.alpha, f.beta, PZ_SETPOINTS)
 
 
