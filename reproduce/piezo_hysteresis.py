@@ -168,8 +168,8 @@ def thesis_relative(label: str) -> list[float]:
 HEADING = "Figures 7.19 and 7.20: the piezo's hysteresis, fitted to Table 7.7's 2-mode ZV steady states"
 
 
-def _figure(ctx: Context, loops: list[Loop], rel: dict[str, list[float]]) -> str:
-    """Figure 7.19's loops beside Figure 7.20's relative steady states; the markdown that shows them."""
+def _figure(ctx: Context, loops: list[Loop], ss: SteadyStates) -> str:
+    """Figure 7.19's loops beside Figure 7.20's steady states; the markdown that shows them."""
     fig, ax = figure(1, 2, height=3.8)
     for loop in loops:
         label = f"±{loop.amplitude * 1e6:g} µm: width {loop.width * 100:.1f} %"
@@ -177,14 +177,16 @@ def _figure(ctx: Context, loops: list[Loop], rel: dict[str, list[float]]) -> str
     ax[0, 0].set_title("Figure 7.19: open loop, quasi-static (fitted)", fontsize=9)
     ax[0, 0].set_xlabel("input-referred drive (µm)")
     ax[0, 0].set_ylabel("position (µm)")
-    for label, style in (("open loop", ":"), (ZV[0], "-"), (MRZV[0], "-")):
-        ax[0, 1].plot(np.array(FIG_SETPOINTS) * 1e6, rel[label], style, marker="o", ms=3, lw=0.9, label=label)
+    sps = np.array(FIG_SETPOINTS) * 1e6
+    for label in (ZV[0], MRZV[0]):
+        ax[0, 1].plot(sps, ss.ratios(label), marker="o", ms=3, lw=0.9, label=label)
+    ax[0, 1].axhline(identified_dc_gain(), color="0.5", ls=":", lw=0.9, label="(5.4), no hysteresis")
     for label, marker in ((ZV[0], "x"), (MRZV[0], "+")):
-        sps = np.array(PZ_SETPOINTS) * 1e6
-        ax[0, 1].plot(sps, thesis_relative(label), marker, color="k", ms=7, label=f"{label}, thesis")
-    ax[0, 1].set_title("Figure 7.20: steady state / set point, relative to 1 µm", fontsize=9)
+        th = [thesis_ratio(label, sp * 1e6) for sp in PZ_SETPOINTS]
+        ax[0, 1].plot(np.array(PZ_SETPOINTS) * 1e6, th, marker, color="k", ms=7, label=f"{label}, thesis")
+    ax[0, 1].set_title("Figure 7.20: steady state over set point", fontsize=9)
     ax[0, 1].set_xlabel("set point (µm)")
-    ax[0, 1].set_ylabel("(y/r) / (y/r at 1 µm)")
+    ax[0, 1].set_ylabel("y / r")
     for a in ax[0]:
         a.grid(True, alpha=0.3)
         a.legend(fontsize=7)
@@ -265,6 +267,6 @@ def section(ctx: Context) -> Section:
         f"(5.4) to {mr1:.4f} r (see the findings), and Figure 7.19's loop itself: drawn from the fitted "
         "model (quasi-static drive 0 -> +U -> -U -> +U, the last two legs), its width (largest gap between "
         f"the branches over the peak-to-peak position) is {widths}, with nothing in the thesis to compare."
-        "\n\n" + _figure(ctx, loops, rel)
+        "\n\n" + _figure(ctx, loops, ss)
     )
     return Section(HEADING, body)
