@@ -14,7 +14,11 @@ from backend.settings import Settings
 
 PUBLIC_MUTATIONS = {"/api/login", "/api/logout"}
 # POST only to carry a body: pure computations that change nothing, so readers may call them
-PURE_COMPUTATIONS = {"/api/shapers/design", "/api/identifications/{identification_id}/predict"}
+PURE_COMPUTATIONS = {
+    "/api/shapers/design",
+    "/api/identifications/{identification_id}/predict",
+    "/api/rigs/{rig_id}/model/preview",  # the redesign a measured model would give; nothing is applied
+}
 # offline jobs that touch no rig: readers may run sweeps, as they may simulate (one at a time, below the
 # service's priority: backend/sweeps.py)
 OFFLINE_JOBS = {"/api/sweeps", "/api/sweeps/{sweep_id}/cancel"}
