@@ -63,7 +63,7 @@ const settle = async () => {
 let catalog: Catalog;
 // the real catalog (its import takes long on a busy machine)
 beforeAll(() => {
-  if (hasPython) catalog = JSON.parse(py("import json; from backend.api.offline import catalog; print(json.dumps(catalog()))"));
+  if (hasPython) catalog = JSON.parse(py("import json; from simulation.catalog import describe; print(json.dumps(describe()))"));
 }, 120_000);
 
 async function panels(status: RigStatus = STATUS) {

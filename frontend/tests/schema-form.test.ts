@@ -199,7 +199,7 @@ describe("SchemaForm", () => {
 describe.skipIf(!hasPython)("SchemaForm on every controller of the real catalog", () => {
   let catalog: Catalog;
   beforeAll(() => {
-    catalog = JSON.parse(py("import json; from backend.api.offline import catalog; print(json.dumps(catalog()))"));
+    catalog = JSON.parse(py("import json; from simulation.catalog import describe; print(json.dumps(describe()))"));
   }, 120_000); // the catalog's import takes a minute on a loaded machine
 
   it("renders each controller's defaults as a valid form that gives the defaults back", () => {

@@ -419,6 +419,31 @@ function objectListField(id: string, name: string, s: JsonSchema, root: JsonSche
   };
 }
 
+/** A nested parameter model (e.g. a dual-stage controller's coarse and fine laws): its own sub-form in a group. */
+function objectField(id: string, name: string, s: JsonSchema, root: JsonSchema, fire: (commit: boolean) => void): Field {
+  const shell = new FieldShell(id, name, s, false, false);
+  const box = el("fieldset", { class: "object-item", "aria-labelledby": `${id}-label` });
+  shell.root.insertBefore(box, shell.root.querySelector(".field-hint"));
+  let form = new SchemaForm({ ...s, $defs: root.$defs }, defaultsOf(s, root), { idPrefix: id, onCommit: () => fire(true), onInput: () => fire(false) });
+  box.append(form.element);
+  return {
+    name,
+    root: shell.root,
+    read() {
+      const r = form.result();
+      if (!r.valid) return { ok: false, error: Object.entries(r.errors).map(([k, v]) => `${k} ${v}`).join(", ") };
+      return { ok: true, value: r.value };
+    },
+    write(v) {
+      const values = v !== null && typeof v === "object" ? (v as Record<string, unknown>) : defaultsOf(s, root);
+      form = new SchemaForm({ ...s, $defs: root.$defs }, values, { idPrefix: id, onCommit: () => fire(true), onInput: () => fire(false) });
+      box.replaceChildren(form.element);
+    },
+    setError: (m) => shell.setError(m, []),
+    setDisabled: (d) => form.setDisabled(d),
+  };
+}
+
 /** The defaults of every property of an object schema. */
 export function defaultsOf(schema: JsonSchema, root: JsonSchema = schema): Record<string, unknown> {
   const out: Record<string, unknown> = {};
@@ -468,6 +493,7 @@ export class SchemaForm {
       if (item.type === "object" || item.properties) return objectListField(id, name, { ...s, items: item }, this.schema, nullable, fire);
       return numberListField(id, name, s, nullable, fire);
     }
+    if (s.type === "object" || s.properties) return objectField(id, name, s, this.schema, fire);
     return textField(id, name, s, nullable, fire);
   }
 
