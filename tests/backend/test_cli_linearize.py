@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.backend.helpers import stagelab
+
 REQUEST: dict[str, Any] = {
     "plant": {"model": "hybrid_xy", "params": {}},
     "coarse": {"name": "balance", "params": {}},
@@ -17,21 +14,8 @@ REQUEST: dict[str, Any] = {
 }
 
 
-def linearize(request: dict[str, Any]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "backend.cli", "linearize", "-"],
-        input=json.dumps(request),
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        timeout=600,
-        check=False,
-    )
-
-
 def test_the_hybrid_stage_is_linearized_per_axis() -> None:
-    done = linearize(REQUEST)
+    done = stagelab("linearize", REQUEST)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert out["plant"] == "hybrid_xy" and set(out["axes"]) == {"coarse_x", "coarse_y", "fine_x", "fine_y"}
@@ -46,7 +30,7 @@ def test_the_hybrid_stage_is_linearized_per_axis() -> None:
 
 
 def test_bad_input_exits_2_naming_the_field() -> None:
-    done = linearize({**REQUEST, "fine": {"name": "mrzvb", "params": {}}})
+    done = stagelab("linearize", {**REQUEST, "fine": {"name": "mrzvb", "params": {}}})
     assert done.returncode == 2
     assert done.stderr.startswith("error: fine.name: unknown controller 'mrzvb' for piezo_cruciform")
     assert "Traceback" not in done.stderr

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.backend.helpers import stagelab
+
 SCENARIO: dict[str, Any] = {
     "plant": {"model": "hybrid_xy", "params": {}},
     "controller": {"name": "split", "params": {}},
@@ -18,21 +15,8 @@ SCENARIO: dict[str, Any] = {
 }
 
 
-def simulate(scenario: dict[str, Any]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "backend.cli", "simulate", "-"],
-        input=json.dumps(scenario),
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        timeout=600,
-        check=False,
-    )
-
-
 def test_a_hybrid_scenario_answers_per_axis() -> None:
-    done = simulate(SCENARIO)
+    done = stagelab("simulate", SCENARIO)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert out["plant"] == "hybrid_xy" and out["controller"] == "split" and out["reference"] == "move"
@@ -43,7 +27,9 @@ def test_a_hybrid_scenario_answers_per_axis() -> None:
 
 
 def test_bad_input_exits_2_naming_the_field() -> None:
-    done = simulate({**SCENARIO, "trajectory": {"kind": "raster", "width": 1e-5, "height": 0.0, "lines": 2}})
+    done = stagelab(
+        "simulate", {**SCENARIO, "trajectory": {"kind": "raster", "width": 1e-5, "height": 0.0, "lines": 2}}
+    )
     assert done.returncode == 2
     assert done.stderr.startswith("error: trajectory.line_rate: "), done.stderr
     assert "Traceback" not in done.stderr
