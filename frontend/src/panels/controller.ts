@@ -135,31 +135,43 @@ export class ControllerPanel {
     void this.checkStability(s);
   }
 
-  /** The sampled-data check: is the active design stable at the rig's sample rate, not only in continuous time? */
+  /** The sampled-data check: is the active design stable at the rig's sample rate, not only in continuous time?
+   * The rig's own check (its status's ``stability``, on the plant its loop runs, which is what an arm is judged
+   * by) when it has one; else the linearisation of its design model. */
   private async checkStability(s: RigStatus): Promise<void> {
-    const key = JSON.stringify([s.id, s.controller, s.model_params, s.sample_rate]);
-    if (key === this.checkedFor || !this.ctx.isOperator) return;
+    const key = JSON.stringify([s.id, s.controller, s.model_params, s.sample_rate, s.stability]);
+    if (key === this.checkedFor) return;
+    if (s.stability) {
+      this.checkedFor = key;
+      this.showStability(s.stability.sampled_stable, s.stability.continuous_stable, s.stability.max_pole_magnitude, s.sample_rate);
+      return;
+    }
+    if (!this.ctx.isOperator) return;
     this.checkedFor = key;
     try {
       const r = await this.ctx.api.call("post", "/api/analysis/linearize", {
         body: { plant: { model: s.plant, params: s.model_params }, controller: { name: s.controller.name, params: s.controller.params }, sample_rate: s.sample_rate },
       });
       if (key !== this.checkedFor) return;
-      const rate = `${fmt(s.sample_rate / 1000)} kHz`;
-      const z = fmt(r.max_discrete_pole_magnitude, 6);
-      this.stability.dataset.level = r.discrete_stable ? "ok" : "bad";
-      this.stability.textContent = r.discrete_stable
-        ? `Linearised loop stable at ${rate} (largest |z| = ${z}).`
-        : r.stable
-          ? `Warning: stable in continuous time but UNSTABLE at ${rate} (largest |z| = ${z}): do not arm this design.`
-          : `Warning: the linearised loop is unstable (largest |z| = ${z} at ${rate}).`;
-      this.ctx.emit("stability", { stable: r.discrete_stable, text: this.stability.textContent });
+      this.showStability(r.discrete_stable, r.stable, r.max_discrete_pole_magnitude, s.sample_rate);
     } catch (e) {
       if (key !== this.checkedFor) return;
       this.stability.dataset.level = "idle";
       this.stability.textContent = e instanceof ApiError ? `No linear check: ${e.message}` : "";
       this.ctx.emit("stability", { stable: null, text: this.stability.textContent });
     }
+  }
+
+  private showStability(sampled: boolean, continuous: boolean, magnitude: number, sampleRate: number): void {
+    const rate = `${fmt(sampleRate / 1000)} kHz`;
+    const z = fmt(magnitude, 6);
+    this.stability.dataset.level = sampled ? "ok" : "bad";
+    this.stability.textContent = sampled
+      ? `Linearised loop stable at ${rate} (largest |z| = ${z}).`
+      : continuous
+        ? `Warning: stable in continuous time but UNSTABLE at ${rate} (largest |z| = ${z}): do not arm this design.`
+        : `Warning: the linearised loop is unstable (largest |z| = ${z} at ${rate}).`;
+    this.ctx.emit("stability", { stable: sampled, text: this.stability.textContent });
   }
 
   private build(s: RigStatus): void {
