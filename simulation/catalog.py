@@ -8,6 +8,7 @@ Every refusal names the offending input by its dotted path (``ScenarioError.fiel
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from pydantic import Field, ValidationError
@@ -26,6 +27,7 @@ from simulation.plants import PLANTS, build_plant
 from simulation.plants.base import PlantModel
 
 P = TypeVar("P", bound=Params)
+D = TypeVar("D")
 
 SHAPERS = {
     "zv": "Zero vibration, two impulses per mode (3.17)-(3.20)",
@@ -107,38 +109,35 @@ def resolve_plant(plant: PlantSpec) -> PlantModel:
         raise ScenarioError("plant.params", str(e)) from None
 
 
-def _controller_params(model: PlantModel, controller: ControllerChoice) -> Params:
-    """The validated parameters of a controller of a built plant; ScenarioError names the bad field."""
+def _built(
+    model: PlantModel, controller: ControllerChoice, build: Callable[[PlantModel, str, Params], D]
+) -> D:
+    """``controller`` of a built plant, validated and built by ``build``; ScenarioError names the bad field
+    (``controller.name`` also for a controller of the other loop)."""
     specs = CONTROLLERS[model.name]
     if controller.name not in specs:
         raise ScenarioError(
             "controller.name",
             f"unknown controller {controller.name!r} for {model.name}; known: {', '.join(specs)}",
         )
-    return validate_model(specs[controller.name].params, controller.params, "controller.params.")
-
-
-def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
-    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
-    ctrl_params = _controller_params(model, controller)
+    ctrl_params = validate_model(specs[controller.name].params, controller.params, "controller.params.")
     try:
-        return build_controller(model, controller.name, ctrl_params)
+        return build(model, controller.name, ctrl_params)
     except LoopMismatchError as e:
         raise ScenarioError("controller.name", str(e)) from None
     except ValueError as e:
         raise _named(e, ctrl_params) from None
+
+
+def resolve_controller(model: PlantModel, controller: ControllerChoice) -> ControllerDesign:
+    """Validate and build a controller of a built plant; ScenarioError names the bad field."""
+    return _built(model, controller, build_controller)
 
 
 def resolve_dual_stage(model: PlantModel, controller: ControllerChoice) -> DualStageDesign:
     """Validate and build a dual-stage controller of a built plant (``hybrid_xy``); ScenarioError names
     the bad field."""
-    ctrl_params = _controller_params(model, controller)
-    try:
-        return build_dual_stage(model, controller.name, ctrl_params)
-    except LoopMismatchError as e:
-        raise ScenarioError("controller.name", str(e)) from None
-    except ValueError as e:
-        raise _named(e, ctrl_params) from None
+    return _built(model, controller, build_dual_stage)
 
 
 def _named(error: ValueError, params: Params) -> ScenarioError:
