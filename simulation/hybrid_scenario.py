@@ -31,6 +31,8 @@ from simulation.controllers import DualStageDesign
 from simulation.controllers.dual_stage import BASE_RATE
 from simulation.hybrid_moves import MoveResult, run
 from simulation.params import Params, quantity
+from simulation.plants import dual_solenoid as ds
+from simulation.plants import hybrid_xy as hx
 from simulation.plants.base import FloatArray, PlantModel
 from simulation.scenario import MAX_SAMPLES, clean, growing
 from simulation.tracking import TrackingMetrics
@@ -216,13 +218,25 @@ def _result(
     }
 
 
+def _within_reach(plant: PlantModel, points: FloatArray, field: str) -> None:
+    """Refuse set points (samples x 2, m) beyond a coarse stage's end stops (``x_max`` per axis), naming
+    ``field``."""
+    for axis, first in enumerate((hx.PX, hx.PY)):
+        reach = float(plant.p[first + ds.X_MAX])
+        if not np.all(np.abs(points[:, axis]) <= reach):
+            raise ScenarioError(field, f"{'xy'[axis]} beyond the stage's end stops at +-{reach:.6g} m")
+
+
 def run_hybrid(data: Any) -> dict[str, Any]:
     """Validate, simulate and summarise one two-axis scenario (:class:`HybridScenarioResult`)."""
     s = validate_request(HybridScenario, data, "scenario")
     plant = resolve_plant(s.plant)
     design = resolve_dual_stage(plant, s.controller)
     targets, active, kind = _targets(s)
+    _within_reach(plant, targets, "setpoint" if kind == "step" else "trajectory")
     at = s.initial_position if kind == "step" else None
+    if at is not None:
+        _within_reach(plant, np.array([at]), "initial_position")
     try:
         r = run(plant, design, targets, at, s.band, active)
     except ValueError as e:  # fewer than two samples before a trip: nothing to measure

@@ -70,6 +70,8 @@ def test_a_trajectory_longer_than_its_path_holds_its_last_point() -> None:
     [
         ({"setpoint": 1e-3, "duration": 0.1}, "setpoint"),
         ({"setpoint": [1e-3, 0.0]}, "duration"),
+        ({"setpoint": [1e308, 0.0], "duration": 0.01}, "setpoint"),  # beyond the end stops: no overflow
+        ({"setpoint": [0.0, 1e-3], "initial_position": [0.0, -2e-3], "duration": 0.01}, "initial_position"),
         ({"trajectory": {**RASTER, "kind": "zigzag"}}, "trajectory.kind"),
         ({"trajectory": {**RASTER, "line_rate": 1e4}}, "trajectory.line_rate"),
         ({"trajectory": {**RASTER, "lines": 1}}, "trajectory.lines"),
