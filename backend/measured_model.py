@@ -84,7 +84,31 @@ def design_changes(store: Store, rigs: RigManager, rig: LiveRig, body: DesignMod
     changes = {**measured, **body.params}
     if not changes:
         raise CommandError("params", "give an identification or plant parameters")
+    _analysable(rig, changes, f"params.{next(iter(body.params))}" if len(body.params) == 1 else "params")
     return changes
+
+
+def _analysable(rig: LiveRig, changes: dict[str, Any], field: str) -> None:
+    """Refuse (naming ``field``) a design model whose loop with the active controller cannot be analysed:
+    values so extreme (e.g. a mode at 1e300 rad/s) that its matrices overflow or are singular."""
+    now = rig.design_model
+    spec = PlantSpec(model=now.model, params={**now.params, **changes})
+    active = rig.status()["controller"]
+    try:
+        design = design_for(spec, active["name"], active["params"], rig.rate)
+    except CommandError:
+        return  # a parameter the model refuses: the redesign names it, as before
+    try:
+        plant = build_plant(spec.model, plant_params_of(spec))
+        magnitude = stability(closed_loop(plant, design, rig.rate))["max_pole_magnitude"]
+    except ScenarioError:
+        return  # a relay: no linear loop to analyse
+    except (ArithmeticError, ValueError) as e:  # numpy's LinAlgError is a ValueError
+        raise CommandError(field, f"the model cannot be analysed with the active controller: {e}") from None
+    if not math.isfinite(magnitude):
+        raise CommandError(
+            field, "the model cannot be analysed with the active controller: its loop overflows"
+        )
 
 
 def _step(

@@ -105,7 +105,7 @@ def resolve_plant(plant: PlantSpec) -> PlantModel:
     plant_params = validate_model(PLANTS[plant.model][0], plant.params, "plant.params.")
     try:
         return build_plant(plant.model, plant_params)
-    except ValueError as e:
+    except (ValueError, ArithmeticError) as e:  # e.g. a mode at 1e300 rad/s overflows its matrices
         raise ScenarioError("plant.params", str(e)) from None
 
 

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from simulation.catalog import ScenarioError
-from simulation.scenario import run_scenario
+from simulation.scenario import prepare, run_scenario
 
 SOLENOID = {
     "plant": {"model": "dual_solenoid", "params": {}},
@@ -157,3 +157,15 @@ def test_cli_bad_input_exits_2_naming_the_field_without_traceback(payload: str, 
     done = _cli("simulate", payload)
     assert done.returncode == 2
     assert field in done.stderr and "Traceback" not in done.stderr + done.stdout
+
+
+def test_a_plant_whose_parameters_overflow_its_matrices_names_its_parameters() -> None:
+    scenario = {
+        "plant": {"model": "piezo_cruciform", "params": {"omega_1": 1e300}},
+        "controller": {"name": "pi", "params": {}},
+        "setpoint": 1e-6,
+        "duration": 0.01,
+    }
+    with pytest.raises(ScenarioError) as e:  # was an OverflowError (a 500 behind the design-model route)
+        prepare(scenario)
+    assert e.value.field == "plant.params"
